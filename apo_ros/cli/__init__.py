@@ -1,0 +1,1 @@
+"""Entry points: argument parsing and printing only; the work is done by library functions."""

@@ -1,0 +1,34 @@
+"""The project's own errors: every bad input ends in one of these, naming what was bad."""
+
+
+class ApoError(Exception):
+    """Base class. ``where`` names the file, field, parameter or topic at fault."""
+
+    def __init__(self, message: str, where: str = ""):
+        self.message = message
+        self.where = where
+        super().__init__(f"{where}: {message}" if where else message)
+
+
+class ModelError(ApoError):
+    """A plant model file is malformed (shape, value, missing field) or unusable (pencil)."""
+
+
+class AssumptionError(ApoError):
+    """The model violates one of the paper's assumptions A1-A5 or a derived design condition."""
+
+
+class DesignError(ApoError):
+    """The LMI design failed (solver failure, infeasible) or its result did not verify."""
+
+
+class GainsError(ApoError):
+    """A gains parameter file is malformed; ``where`` is the parameter name."""
+
+
+class ScenarioError(ApoError):
+    """A scenario file is malformed."""
+
+
+class BagError(ApoError):
+    """A bag folder or MCAP file is missing, truncated or corrupted."""

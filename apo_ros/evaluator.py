@@ -1,0 +1,102 @@
+"""Residual evaluation: per-actuator fault flags with a threshold and hysteresis (no ROS).
+
+The per-actuator evaluation signal is the fault law's output, f_hat = Γ U (r + σ ∫ r) (50): the
+residual r projected onto each actuator's fault direction and integrated, i.e. the residual
+turned into one signal per actuator. The residual itself cannot serve: once f_hat has caught
+up with a constant fault, r returns to zero while the fault is still there.
+
+    ε_j  = first-order low-pass of f_hat_j (time constant ``filter_tau``, exact for any dt)
+    flag_j rises when |ε_j| > threshold_j, and falls once |ε_j| < release_ratio * threshold_j
+    has held for ``hold_time`` seconds (so a sinusoidal fault crossing zero stays flagged).
+
+Thresholds come from a fault-free run: threshold_j = safety * max_t |ε_j(t)| after a settling
+time (``derive_thresholds``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DetectionSettings:
+    threshold: tuple[float, ...]
+    release_ratio: float = 0.5
+    hold_time: float = 0.3  # s
+    filter_tau: float = 0.005  # s
+
+    def validate(self, p: int) -> None:
+        from .errors import GainsError
+
+        if len(self.threshold) != p or not all(np.isfinite(t) and t > 0 for t in self.threshold):
+            raise GainsError(f"needs {p} positive finite thresholds, got {list(self.threshold)}", "detection.threshold")
+        if not (0 < self.release_ratio <= 1):
+            raise GainsError(f"must be in (0, 1], got {self.release_ratio}", "detection.release_ratio")
+        if not (np.isfinite(self.hold_time) and self.hold_time >= 0):
+            raise GainsError(f"must be >= 0, got {self.hold_time}", "detection.hold_time")
+        if not (np.isfinite(self.filter_tau) and self.filter_tau >= 0):
+            raise GainsError(f"must be >= 0, got {self.filter_tau}", "detection.filter_tau")
+
+
+class ResidualEvaluator:
+    def __init__(self, settings: DetectionSettings):
+        self.s = settings
+        self.on = np.asarray(settings.threshold, dtype=float)
+        self.off = self.on * settings.release_ratio
+        self.hold_ns = int(round(settings.hold_time * 1e9))
+        self.reset()
+
+    def reset(self) -> None:
+        p = self.on.size
+        self.eps = np.zeros(p)
+        self.flags = np.zeros(p, dtype=bool)
+        self.quiet_since = np.full(p, -1, dtype=np.int64)  # stamp since |ε| < off, -1: not quiet
+        self.t_ns: int | None = None
+
+    def step(self, t_ns: int, f_hat: np.ndarray) -> np.ndarray:
+        """Update with one sample; returns the flags (a view, do not keep)."""
+        if self.t_ns is None or self.s.filter_tau == 0:
+            self.eps[:] = f_hat
+        else:
+            a = np.exp(-(t_ns - self.t_ns) * 1e-9 / self.s.filter_tau)
+            self.eps *= a
+            self.eps += (1.0 - a) * f_hat
+        self.t_ns = t_ns
+        mag = np.abs(self.eps)
+        rise = mag > self.on
+        quiet = mag < self.off
+        self.quiet_since[~quiet] = -1
+        newly = quiet & (self.quiet_since < 0)
+        self.quiet_since[newly] = t_ns
+        fall = self.flags & quiet & (t_ns - self.quiet_since >= self.hold_ns)
+        self.flags |= rise
+        self.flags &= ~fall
+        return self.flags
+
+    def run(self, t_ns: np.ndarray, f_hat: np.ndarray):
+        """(flags, eps) arrays over a record."""
+        F = np.empty(f_hat.shape, dtype=bool)
+        E = np.empty(f_hat.shape)
+        for k in range(len(t_ns)):
+            F[k] = self.step(int(t_ns[k]), f_hat[k])
+            E[k] = self.eps
+        return F, E
+
+
+def filtered(t_ns: np.ndarray, f_hat: np.ndarray, tau: float) -> np.ndarray:
+    """The evaluation signal ε over a record (same filter as the evaluator)."""
+    ev = ResidualEvaluator(DetectionSettings(threshold=(1.0,) * f_hat.shape[1], filter_tau=tau))
+    return ev.run(t_ns, f_hat)[1]
+
+
+def derive_thresholds(t_ns: np.ndarray, f_hat_fault_free: np.ndarray, settle: float = 2.0,
+                      safety: float = 1.5, filter_tau: float = 0.005) -> tuple[float, ...]:
+    """threshold_j = safety * max |ε_j| over a fault-free record, after ``settle`` seconds."""
+    eps = filtered(t_ns, f_hat_fault_free, filter_tau)
+    sel = (t_ns - t_ns[0]) * 1e-9 >= settle
+    if not np.any(sel):
+        raise ValueError(f"the fault-free record is shorter than the settling time {settle} s")
+    peak = np.abs(eps[sel]).max(axis=0)
+    floor = 1e-9  # a noise-free run would give a zero threshold
+    return tuple(float(max(safety * pk, floor)) for pk in peak)

@@ -1,0 +1,350 @@
+"""Gains file: a ROS 2 parameters YAML for the observer node (``/**: ros__parameters:``).
+
+Every matrix is written as ``{shape: [..] (integers), data: [..] (floats, row-major)}``; every
+float is written with a decimal point (``0.0``, ``1.0e-05``) because rclpy never turns a YAML
+integer into a double. The same validation serves the YAML file (design, simulate, offline)
+and the node's parameters (``gains_from_flat`` takes the dotted parameter names), so an error
+always names the parameter. A file is written atomically: a failed design never replaces a good
+file.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .design import ObserverGains
+from .errors import GainsError
+from .evaluator import DetectionSettings
+from .files import atomic_write_text, load_yaml
+
+GAINS_FORMAT = "apo_ros/gains/1"
+
+
+@dataclass(frozen=True)
+class RuntimeSettings:
+    discretization: str = "exact"  # or "vertex"
+    reset_after: float = 1.0  # s: a longer gap between samples restarts the observer
+
+
+@dataclass
+class GainsFile:
+    gains: ObserverGains
+    detection: DetectionSettings | None
+    runtime: RuntimeSettings
+    provenance: dict
+
+
+# ----------------------------------------------------------------------------------------------
+# writing
+
+
+def _float(x: float) -> str:
+    x = float(x)
+    if not math.isfinite(x):
+        raise GainsError(f"non-finite value {x}", "write")
+    s = repr(x)
+    if "e" in s or "E" in s:
+        mant, exp = s.lower().split("e")
+        if "." not in mant:
+            mant += ".0"
+        if exp[0] not in "+-":
+            exp = "+" + exp
+        return f"{mant}e{exp}"
+    return s if "." in s else s + ".0"
+
+
+class _Flow(list):
+    """A list written in flow style."""
+
+
+def _represent_flow(dumper, data):
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=True)
+
+
+class _FloatStr(str):
+    """A float already formatted; written plain (unquoted)."""
+
+
+def _represent_floatstr(dumper, data):
+    return dumper.represent_scalar("tag:yaml.org,2002:float", str(data))
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+_Dumper.add_representer(_Flow, _represent_flow)
+_Dumper.add_representer(_FloatStr, _represent_floatstr)
+
+
+def _mat(a: np.ndarray) -> dict:
+    a = np.asarray(a, dtype=float)
+    out = {"shape": _Flow(int(s) for s in a.shape)}
+    if a.size:
+        out["data"] = _Flow(_FloatStr(_float(v)) for v in a.ravel(order="C"))
+    return out
+
+
+def _floats(v) -> _Flow:
+    return _Flow(_FloatStr(_float(x)) for x in v)
+
+
+def _plain(v: Any) -> Any:
+    """Provenance values as ROS parameter types: floats with a point, no None, no nesting of lists."""
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items() if x is not None}
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, int):
+        return v
+    if isinstance(v, float):
+        return _FloatStr(_float(v))
+    if isinstance(v, (list, tuple)):
+        if all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) and v:
+            return _floats(v)
+        return _Flow(str(x) for x in v) if v else "[]"
+    if isinstance(v, np.ndarray):
+        return _mat(v)
+    return str(v)
+
+
+def gains_to_params(gf: GainsFile) -> dict:
+    g = gf.gains
+    P: dict[str, Any] = {
+        "format": GAINS_FORMAT,
+        "observer_type": g.kind,
+        "dims": {"n": g.n, "m": g.m, "p": g.p, "l": int(g.theta_lo.size), "h": g.h},
+        "labels": {k: _Flow(v) for k, v in g.labels.items() if v},
+        "theta": {"min": _floats(g.theta_lo), "max": _floats(g.theta_hi)} if g.theta_lo.size else {},
+    }
+    if not P["theta"]:
+        del P["theta"]
+    for name in ("T1", "T2", "S", "C", "K", "N", "L", "G", "F"):
+        P[name] = _mat(getattr(g, name))
+    if g.kind == "apo":
+        P["U"] = _mat(g.U)
+        P["Gamma"] = _mat(g.Gamma)
+        P["sigma"] = _FloatStr(_float(g.sigma))
+    else:
+        P["KI"] = _mat(g.KI)
+    P["intersample"] = {k: _mat(getattr(g, k)) for k in ("Zp", "CV1", "CV2", "A21", "A22")}
+    P["observer"] = {"discretization": gf.runtime.discretization,
+                     "reset_after": _FloatStr(_float(gf.runtime.reset_after))}
+    if gf.detection is not None:
+        d = gf.detection
+        P["detection"] = {"threshold": _floats(d.threshold), "release_ratio": _FloatStr(_float(d.release_ratio)),
+                          "hold_time": _FloatStr(_float(d.hold_time)), "filter_tau": _FloatStr(_float(d.filter_tau))}
+    P["design"] = _plain(gf.provenance)
+    return P
+
+
+def gains_to_yaml(gf: GainsFile, header: str = "") -> str:
+    doc = {"/**": {"ros__parameters": gains_to_params(gf)}}
+    body = yaml.dump(doc, Dumper=_Dumper, sort_keys=False, width=100, default_flow_style=False)
+    head = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+    return head + body
+
+
+def write_gains(path: str | Path, gf: GainsFile, header: str = "") -> None:
+    text = gains_to_yaml(gf, header)
+    load_gains_text(text, str(path))  # never write what we could not read back
+    atomic_write_text(path, text)
+
+
+# ----------------------------------------------------------------------------------------------
+# reading
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    if isinstance(d, dict):
+        for k, v in d.items():
+            key = f"{prefix}.{k}" if prefix else str(k)
+            if isinstance(v, dict):
+                out.update(_flatten(v, key))
+            else:
+                out[key] = v
+    return out
+
+
+class _Params:
+    def __init__(self, flat: dict[str, Any], source: str):
+        self.flat, self.source = flat, source
+
+    def err(self, msg: str, name: str) -> GainsError:
+        return GainsError(msg, f"{self.source}: parameter '{name}'" if self.source else f"parameter '{name}'")
+
+    def has(self, name: str) -> bool:
+        return name in self.flat
+
+    def get(self, name: str, default: Any = ...):
+        if name not in self.flat:
+            if default is ...:
+                raise self.err("missing", name)
+            return default
+        return self.flat[name]
+
+    def string(self, name: str, default: Any = ...) -> str:
+        v = self.get(name, default)
+        if not isinstance(v, str):
+            raise self.err(f"must be a string, got {v!r}", name)
+        return v
+
+    def integer(self, name: str) -> int:
+        v = self.get(name)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.err(f"must be an integer, got {v!r}", name)
+        return v
+
+    def real(self, name: str, default: Any = ..., positive: bool = False, nonneg: bool = False) -> float:
+        v = self.get(name, default)
+        if isinstance(v, bool) or not isinstance(v, float):
+            hint = " (write 1.0, not 1)" if isinstance(v, int) and not isinstance(v, bool) else ""
+            raise self.err(f"must be a float, got {v!r}{hint}", name)
+        if not math.isfinite(v):
+            raise self.err(f"must be finite, got {v}", name)
+        if positive and v <= 0:
+            raise self.err(f"must be > 0, got {v}", name)
+        if nonneg and v < 0:
+            raise self.err(f"must be >= 0, got {v}", name)
+        return v
+
+    def floats(self, name: str, length: int | None = None) -> np.ndarray:
+        v = self.get(name)
+        if not isinstance(v, (list, tuple)) or not all(isinstance(x, float) for x in v):
+            ints = isinstance(v, (list, tuple)) and any(isinstance(x, int) and not isinstance(x, bool) for x in v)
+            raise self.err("must be a list of floats" + (" (write 0.0, never 0)" if ints else f", got {type(v).__name__}"), name)
+        a = np.array(v, dtype=float)
+        if not np.all(np.isfinite(a)):
+            raise self.err(f"non-finite value at index {int(np.flatnonzero(~np.isfinite(a))[0])}", name)
+        if length is not None and a.size != length:
+            raise self.err(f"has {a.size} values, expected {length}", name)
+        return a
+
+    def strings(self, name: str, length: int) -> list[str]:
+        v = self.get(name)
+        if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v) or len(v) != length:
+            raise self.err(f"must be a list of {length} strings", name)
+        return list(v)
+
+    def matrix(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        sh = self.get(f"{name}.shape")
+        if not isinstance(sh, (list, tuple)) or not all(isinstance(x, int) and not isinstance(x, bool) for x in sh):
+            raise self.err("must be a list of integers", f"{name}.shape")
+        if tuple(sh) != tuple(shape):
+            raise self.err(f"wrong shape {list(sh)}, expected {list(shape)}", f"{name}.shape")
+        size = int(np.prod(shape))
+        if size == 0:
+            if self.has(f"{name}.data") and self.flat[f"{name}.data"]:
+                raise self.err("must be empty for a zero-size shape", f"{name}.data")
+            return np.zeros(shape)
+        return self.floats(f"{name}.data", size).reshape(shape)
+
+
+def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
+    """Validate and build gains from dotted parameter names (a node's parameters or a flattened
+    file). Raises GainsError naming the parameter at fault."""
+    P = _Params(flat, source)
+    fmt = P.string("format", GAINS_FORMAT)
+    if fmt != GAINS_FORMAT:
+        raise P.err(f"unsupported format {fmt!r}, expected {GAINS_FORMAT!r}", "format")
+    kind = P.string("observer_type")
+    if kind not in ("apo", "pipo"):
+        raise P.err(f"must be 'apo' or 'pipo', got {kind!r}", "observer_type")
+    n, m, p, l, h = (P.integer(f"dims.{k}") for k in ("n", "m", "p", "l", "h"))
+    for k, v in dict(n=n, m=m, p=p).items():
+        if not 1 <= v <= 1024:
+            raise P.err(f"must be in 1..1024, got {v}", f"dims.{k}")
+    if not 0 <= l <= 10 or h != 2 ** l:
+        raise P.err(f"needs h = 2^l with l in 0..10, got l={l}, h={h}", "dims.h")
+    lo = P.floats("theta.min", l) if l else np.zeros(0)
+    hi = P.floats("theta.max", l) if l else np.zeros(0)
+    bad = np.flatnonzero(~(lo < hi))
+    if bad.size:
+        raise P.err(f"theta.min[{bad[0]}] = {lo[bad[0]]} is not below theta.max[{bad[0]}] = {hi[bad[0]]}", "theta.min")
+    labels = {
+        "states": P.strings("labels.states", n) if P.has("labels.states") else [f"x{i + 1}" for i in range(n)],
+        "inputs": P.strings("labels.inputs", p) if P.has("labels.inputs") else [f"u{i + 1}" for i in range(p)],
+        "outputs": P.strings("labels.outputs", m) if P.has("labels.outputs") else [f"y{i + 1}" for i in range(m)],
+        "parameters": P.strings("labels.parameters", l) if P.has("labels.parameters") else [f"theta{i + 1}" for i in range(l)],
+    }
+    shapes = dict(T1=(n, n), T2=(n, m), S=(m, m), C=(m, n), K=(h, n, m), N=(h, n, n), L=(h, n, m), G=(h, n, p), F=(h, n, p))
+    mats = {k: P.matrix(k, sh) for k, sh in shapes.items()}
+    zp_shape = P.get("intersample.Zp.shape")
+    r = zp_shape[0] if isinstance(zp_shape, (list, tuple)) and zp_shape and isinstance(zp_shape[0], int) else -1
+    if not 0 <= r <= n:
+        raise P.err(f"must be [r, {n}] with 0 <= r <= {n}", "intersample.Zp.shape")
+    inter = dict(Zp=P.matrix("intersample.Zp", (r, n)), CV1=P.matrix("intersample.CV1", (m, r)),
+                 CV2=P.matrix("intersample.CV2", (m, n - r)), A21=P.matrix("intersample.A21", (h, n - r, r)),
+                 A22=P.matrix("intersample.A22", (h, n - r, n - r)))
+    g = ObserverGains(kind=kind, theta_lo=lo, theta_hi=hi, labels=labels, **mats, **inter)
+    if kind == "apo":
+        g.U = P.matrix("U", (h, p, m))
+        g.Gamma = P.matrix("Gamma", (p, p))
+        g.sigma = P.real("sigma", positive=True)
+        ev = np.linalg.eigvalsh((g.Gamma + g.Gamma.T) / 2)
+        if not np.allclose(g.Gamma, g.Gamma.T, atol=1e-12 * max(1.0, np.abs(g.Gamma).max())) or ev.min() <= 0:
+            raise P.err("must be symmetric positive definite", "Gamma.data")
+    else:
+        g.KI = P.matrix("KI", (h, p, m))
+    # stability: refuse gains whose error dynamics are not stable at every vertex
+    from .design import error_dynamics
+
+    for i in range(h):
+        if kind == "apo":
+            worst = float(np.max(np.linalg.eigvals(g.N[i]).real))
+            if worst >= 0:
+                raise P.err(f"N_{i + 1} = T1 A_{i + 1} + K_{i + 1} C is not Hurwitz (max Re eig {worst:+.4g})", "N.data")
+        worst = float(np.max(np.linalg.eigvals(error_dynamics(g, i)).real))
+        if worst >= 0:
+            raise P.err(f"the (e, e_f) error dynamics at vertex {i + 1} are unstable (max Re eig {worst:+.4g})",
+                        "U.data" if kind == "apo" else "KI.data")
+    for i in range(h):
+        if inter["A22"].size and np.linalg.matrix_rank(inter["A22"][i]) < n - r:
+            raise P.err(f"A22 of vertex {i + 1} is singular (the plant would not be index 1)", "intersample.A22.data")
+    disc = P.string("observer.discretization", "exact")
+    if disc not in ("exact", "vertex"):
+        raise P.err(f"must be 'exact' or 'vertex', got {disc!r}", "observer.discretization")
+    runtime = RuntimeSettings(disc, P.real("observer.reset_after", 1.0, positive=True))
+    detection = None
+    if P.has("detection.threshold"):
+        detection = DetectionSettings(
+            threshold=tuple(P.floats("detection.threshold", p)),
+            release_ratio=P.real("detection.release_ratio", 0.5, positive=True),
+            hold_time=P.real("detection.hold_time", 0.3, nonneg=True),
+            filter_tau=P.real("detection.filter_tau", 0.005, nonneg=True),
+        )
+        try:
+            detection.validate(p)
+        except GainsError as exc:
+            raise P.err(exc.message, exc.where) from None
+    prov = {k[len("design."):]: v for k, v in flat.items() if k.startswith("design.")}
+    return GainsFile(g, detection, runtime, prov)
+
+
+def _ros_params(doc: Any, source: str) -> dict:
+    if not isinstance(doc, dict) or not doc:
+        raise GainsError("a gains file is a mapping '/**: {ros__parameters: {...}}'", source)
+    for key in ("/**", *doc.keys()):
+        sec = doc.get(key)
+        if isinstance(sec, dict) and isinstance(sec.get("ros__parameters"), dict):
+            return sec["ros__parameters"]
+    raise GainsError("no 'ros__parameters' section (expected '/**: {ros__parameters: {...}}')", source)
+
+
+def load_gains_text(text: str, source: str = "<gains>") -> GainsFile:
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise GainsError(f"not valid YAML ({' '.join(str(exc).split())})", source) from None
+    return gains_from_flat(_flatten(_ros_params(doc, source)), source)
+
+
+def load_gains(path: str | Path) -> GainsFile:
+    doc = load_yaml(path, GainsError)
+    return gains_from_flat(_flatten(_ros_params(doc, str(path))), str(path))

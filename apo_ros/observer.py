@@ -1,0 +1,258 @@
+"""Discrete-time observer core (no ROS): the APO (9) with the fault law (50), or the PIPO.
+
+Continuous-time observer, state ξ = [z; η] (APO: η = ∫ r from start-up, so (50) reads
+f_hat = Γ U(ρ) (r + σ η); PIPO: η = f_hat):
+    ξ' = A(ρ) ξ + Bu(ρ) u + By(ρ) y,    x_hat = z + T2 y,   r = S (y - C x_hat),
+    f_hat = Cf(ρ) ξ + Df(ρ) y.
+
+Discretisation: between samples k and k+1 the plant's u, f, d and θ are held (zero-order hold,
+as a DAC holds a command), so the measured output moves only with the consistent motion of the
+DAE: y(s) = y_k + C Π(θ) (z_true(s) - z_true,k) (see design.intersample_model). The observer
+models its y(s) the same way with its own z, y(s) ≈ y_k + C Π(θ) (z(s) - z_k), which turns the
+interval into an LTI ODE in ξ with constant forcing, integrated exactly. The model is exact
+whenever the estimate error e = z_true - z is zero, so for a ZOH plant the disturbance
+decoupling holds exactly in discrete time: the fault-free residual stays at rounding level,
+whatever the amplitude of d. While e ≠ 0 (transients, faults) the per-interval error is
+C Π (e(s) - e_k) = O(dt |ė|), and it vanishes with e.
+
+Two schemes:
+* ``exact``: the interval's matrices at the sample's θ, one matrix exponential per sample
+  (size nξ + 1): no blending error.
+* ``vertex``: the exact discretisation of every vertex, cached per dt, blended with ρ_k. Error
+  per step ||Σ ρ_i e^{A_i dt} - e^{A(ρ) dt}|| <= (dt²/2) max_i,j ||A_i - A_j|| max_i ||A_i|| + O(dt³):
+  it shrinks with dt² per step (dt after the errors settle). Cheap: one matrix-vector product.
+
+dt is taken from consecutive sample stamps (integer nanoseconds). A gap longer than
+``reset_after`` seconds restarts the observer from the new sample; shorter gaps are integrated
+over the true dt with the last inputs held. A stamp that does not advance raises StampError.
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from .design import ObserverGains
+
+
+class StampError(ValueError):
+    """A sample stamp is not later than the previous one."""
+
+
+@dataclass
+class StepResult:
+    x_hat: np.ndarray
+    r: np.ndarray
+    f_hat: np.ndarray
+    event: str  # "start", "ok", "gap" (integrated over a long dt), "reset"
+
+
+def blend_weights(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """ρ(θ) in the paper's order (same as model.PlantModel.rho), for one θ."""
+    l = lo.size
+    rho = np.ones(1)
+    for j in range(l):
+        w = (theta[j] - lo[j]) / (hi[j] - lo[j])
+        rho = np.outer(rho, (w, 1.0 - w)).ravel()  # bit 0 (upper) first, θ1 most significant
+    return rho
+
+
+class ObserverCore:
+    def __init__(self, gains: ObserverGains, discretization: str = "exact", reset_after: float = 1.0,
+                 vertex_cache_size: int = 16):
+        if discretization not in ("exact", "vertex"):
+            raise ValueError(f"discretization must be 'exact' or 'vertex', not {discretization!r}")
+        self.g = g = gains
+        self.kind = g.kind
+        self.discretization = discretization
+        self.reset_after_ns = int(round(reset_after * 1e9))
+        n, m, p, h = g.n, g.m, g.p, g.h
+        self.n, self.m, self.p, self.h = n, m, p, h
+        self.n_eta = m if g.kind == "apo" else p
+        self.nx = n + self.n_eta
+        self.SC = g.S @ g.C
+        self.Dr = g.S @ (np.eye(m) - g.C @ g.T2)  # r = Dr y - SC z
+        self.init_map = np.linalg.pinv(self.SC) @ self.Dr  # z0 with r0 = 0
+        self.lo, self.hi = g.theta_lo, g.theta_hi
+        self.r_alg = g.CV2.shape[1]  # n - rank E
+        # per-vertex continuous matrices
+        mats = [self._continuous(g.N[i], g.L[i], g.G[i], g.F[i], self._law(i)) for i in range(h)]
+        self.A_v = np.array([mm[0] for mm in mats])
+        self.Bu_v = np.array([mm[1] for mm in mats])
+        self.By_v = np.array([mm[2] for mm in mats])
+        self.Cf_v = np.array([mm[3] for mm in mats])
+        self.Df_v = np.array([mm[4] for mm in mats])
+        # the observer is linear in ρ unless the APO has both F_i and U_i varying
+        self.linear_in_rho = g.kind == "pipo" or _same(g.F) or _same(g.U)
+        self.common_out = _same(self.Cf_v) and _same(self.Df_v)
+        # one flat stack per vertex so that blending is a single (h,) @ (h, K) product
+        parts = [self.A_v, self.Bu_v, self.By_v, g.A21, g.A22]
+        self._flat_shapes = [a.shape[1:] for a in parts]
+        self._flat = np.hstack([a.reshape(h, -1) for a in parts])
+        ends = np.cumsum([int(np.prod(sh)) for sh in self._flat_shapes])
+        self._flat_slices = [slice(a, b) for a, b in zip(np.concatenate([[0], ends[:-1]]), ends)]
+        self._big = np.zeros((self.nx + 1, self.nx + 1))
+        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._cache_size = vertex_cache_size
+        self.reset()
+
+    # -- construction -------------------------------------------------------------------------
+    def _law(self, i):
+        g = self.g
+        return g.U[i] if g.kind == "apo" else g.KI[i]
+
+    def _continuous(self, N, L, G, F, law):
+        """(A, Bu, By, Cf, Df) of the continuous observer for one set of primitives."""
+        g, n, m, p = self.g, self.n, self.m, self.p
+        SC, Dr = self.SC, self.Dr
+        if g.kind == "apo":
+            GU = g.Gamma @ law
+            Cf = np.hstack([-GU @ SC, g.sigma * GU])
+            Df = GU @ Dr
+            A = np.block([[N + F @ Cf[:, :n], F @ Cf[:, n:]], [-SC, np.zeros((m, m))]])
+            By = np.vstack([L + F @ Df, Dr])
+        else:
+            Cf = np.hstack([np.zeros((p, n)), np.eye(p)])
+            Df = np.zeros((p, m))
+            A = np.block([[N, F], [-law @ SC, np.zeros((p, p))]])
+            By = np.vstack([L, law @ Dr])
+        Bu = np.vstack([G, np.zeros((self.n_eta, p))])
+        return A, Bu, By, Cf, Df
+
+    def _c_pi(self, A21, A22):
+        """C Π for one θ: the output motion between samples per unit motion of z."""
+        g = self.g
+        if self.r_alg == 0:
+            return g.CV1 @ g.Zp
+        return (g.CV1 - g.CV2 @ np.linalg.solve(A22, A21)) @ g.Zp
+
+    def _interval(self, A, Bu, By, CPi):
+        """Interval ODE: ξ' = Ā ξ + Bu u + By y - By CΠ z_k (Ā = A + By CΠ J)."""
+        Abar = A.copy()
+        ByCP = By @ CPi
+        Abar[:, : self.n] += ByCP
+        return Abar, ByCP
+
+    def _vertex_step_matrix(self, dt_ns: int) -> np.ndarray:
+        """Stacked [Φ'_i Γu_i Γy_i] of every vertex for this dt, (h * nx, nx + p + m)."""
+        M = self._cache.get(dt_ns)
+        if M is not None:
+            self._cache.move_to_end(dt_ns)
+            return M
+        dt = dt_ns * 1e-9
+        nx, n, p, m = self.nx, self.n, self.p, self.m
+        g = self.g
+        blocks = []
+        for i in range(self.h):
+            Abar, ByCP = self._interval(self.A_v[i], self.Bu_v[i], self.By_v[i], self._c_pi(g.A21[i], g.A22[i]))
+            nb = p + m + n
+            big = np.zeros((nx + nb, nx + nb))
+            big[:nx, :nx] = Abar * dt
+            big[:nx, nx:nx + p] = self.Bu_v[i] * dt
+            big[:nx, nx + p:nx + p + m] = self.By_v[i] * dt
+            big[:nx, nx + p + m:] = -ByCP * dt
+            ex = sla.expm(big)
+            Phi = ex[:nx, :nx].copy()
+            Phi[:, :n] += ex[:nx, nx + p + m:]  # the z_k-input folds into Φ
+            blocks.append(np.hstack([Phi, ex[:nx, nx:nx + p + m]]))
+        M = np.vstack(blocks)
+        self._cache[dt_ns] = M
+        if len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return M
+
+    # -- state --------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self.xi = np.zeros(self.nx)
+        self.t_ns: int | None = None
+        self._u = np.zeros(self.p)
+        self._y = np.zeros(self.m)
+        self._rho = np.zeros(self.h)
+        self._v = np.zeros(self.nx + self.p + self.m)
+
+    def _advance(self, dt_ns: int) -> None:
+        """Propagate ξ over [t_k, t_k + dt] with the held sample k."""
+        rho = self._rho
+        if self.discretization == "vertex":
+            v = self._v
+            v[: self.nx] = self.xi
+            v[self.nx:self.nx + self.p] = self._u
+            v[self.nx + self.p:] = self._y
+            M = self._vertex_step_matrix(dt_ns)
+            self.xi = rho @ (M @ v).reshape(self.h, self.nx)
+            return
+        g, n = self.g, self.n
+        flat = rho @ self._flat
+        A, Bu, By, A21, A22 = (flat[sl].reshape(sh) for sl, sh in zip(self._flat_slices, self._flat_shapes))
+        if not self.linear_in_rho:  # the APO with F_i and U_i both varying: assemble at ρ
+            N, L, G, F, U = (rho @ a.reshape(self.h, -1) for a in (g.N, g.L, g.G, g.F, g.U))
+            A, Bu, By, _, _ = self._continuous(N.reshape(g.N.shape[1:]), L.reshape(g.L.shape[1:]),
+                                               G.reshape(g.G.shape[1:]), F.reshape(g.F.shape[1:]),
+                                               U.reshape(g.U.shape[1:]))
+        Abar, ByCP = self._interval(A, Bu, By, self._c_pi(A21, A22))
+        b = Bu @ self._u + By @ self._y - ByCP @ self.xi[:n]
+        dt = dt_ns * 1e-9
+        nx = self.nx
+        big = self._big
+        big[:nx, :nx] = Abar * dt
+        big[:nx, nx] = b * dt
+        ex = sla.expm(big)
+        self.xi = ex[:nx, :nx] @ self.xi + ex[:nx, nx]
+
+    def _outputs(self, y: np.ndarray, rho: np.ndarray):
+        z = self.xi[: self.n]
+        x_hat = z + self.g.T2 @ y
+        r = self.Dr @ y - self.SC @ z
+        if self.common_out:
+            f_hat = self.Cf_v[0] @ self.xi + self.Df_v[0] @ y
+        elif self.linear_in_rho:
+            f_hat = np.tensordot(rho, self.Cf_v, 1) @ self.xi + np.tensordot(rho, self.Df_v, 1) @ y
+        else:  # APO with U_i and F_i varying: Cf, Df are linear in U(ρ)
+            GU = self.g.Gamma @ np.tensordot(rho, self.g.U, 1)
+            f_hat = GU @ (r + self.g.sigma * self.xi[self.n:])
+        return x_hat, r, f_hat
+
+    def step(self, t_ns: int, u: np.ndarray, y: np.ndarray, theta: np.ndarray) -> StepResult:
+        """One sample: propagate from the previous sample, then output at this one.
+        θ must already be inside its box (the caller clips and reports)."""
+        event = "ok"
+        if self.t_ns is None:
+            event = "start"
+        else:
+            dt_ns = int(t_ns) - self.t_ns
+            if dt_ns <= 0:
+                raise StampError(f"stamp {t_ns} ns is not after the previous one ({self.t_ns} ns)")
+            if dt_ns > self.reset_after_ns:
+                self.reset()
+                event = "reset"
+            else:
+                self._advance(dt_ns)
+        rho = blend_weights(theta, self.lo, self.hi)
+        if self.t_ns is None:  # (re)start: z0 such that r0 = 0, η0 = 0
+            self.xi[:] = 0.0
+            self.xi[: self.n] = self.init_map @ y
+        self.t_ns = int(t_ns)
+        self._u = np.array(u, dtype=float)
+        self._y = np.array(y, dtype=float)
+        self._rho = rho
+        x_hat, r, f_hat = self._outputs(self._y, rho)
+        return StepResult(x_hat, r, f_hat, event)
+
+    def run(self, t_ns: np.ndarray, u: np.ndarray, y: np.ndarray, theta: np.ndarray):
+        """The same step over a whole record; returns (x_hat, r, f_hat) arrays."""
+        N = len(t_ns)
+        X = np.empty((N, self.n))
+        R = np.empty((N, self.m))
+        Fh = np.empty((N, self.p))
+        for k in range(N):
+            res = self.step(int(t_ns[k]), u[k], y[k], theta[k])
+            X[k], R[k], Fh[k] = res.x_hat, res.r, res.f_hat
+        return X, R, Fh
+
+
+def _same(a: np.ndarray | None) -> bool:
+    if a is None:
+        return True
+    return bool(np.allclose(a, a[0], rtol=0, atol=1e-14 * max(1.0, float(np.abs(a).max()))))

@@ -1,0 +1,69 @@
+"""The paper's Figures 2-5 as PNG, observers side by side (matplotlib, Agg backend).
+
+Fig. 2: residual r1, Fig. 3: residual r2, Fig. 4: f1 and f_hat1, Fig. 5: f2 and f_hat2. Shaded
+bands are the true fault windows; the red ticks at the bottom of Figs. 4-5 mark where the
+evaluator flags that actuator.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def paper_figures(out_dir: str | Path, t: np.ndarray, runs: dict[str, dict], f_true: np.ndarray | None,
+                  windows: list[tuple[int, float, float]], title: str = "") -> list[Path]:
+    """``runs``: name -> {"r": (N, m), "f_hat": (N, p), "flags": (N, p) or None}. Returns the files."""
+    plt = _mpl()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(runs)
+    files = []
+    p = next(iter(runs.values()))["f_hat"].shape[1]
+    m = next(iter(runs.values()))["r"].shape[1]
+    specs = []
+    for k in range(min(2, m)):
+        specs.append((f"fig{2 + k}_residual_r{k + 1}.png", f"Fig. {2 + k}: residual r{k + 1}(t)", "r", k))
+    for j in range(min(2, p)):
+        specs.append((f"fig{4 + j}_fault_f{j + 1}.png", f"Fig. {4 + j}: fault f{j + 1}(t) and its estimate", "f", j))
+    for fname, ftitle, what, idx in specs:
+        fig, axes = plt.subplots(1, len(names), figsize=(6.2 * len(names), 3.6), sharey=True, squeeze=False)
+        for ax, name in zip(axes[0], names):
+            run = runs[name]
+            for j, a, b in windows:
+                ax.axvspan(a, b, color="0.9" if j != idx or what == "r" else "#ffe9c9", zorder=0)
+            if what == "r":
+                ax.plot(t, run["r"][:, idx], lw=0.8, color="C0", label=f"r{idx + 1}")
+                ax.set_ylabel(f"r{idx + 1}")
+            else:
+                if f_true is not None:
+                    ax.plot(t, f_true[:, idx], lw=1.4, color="k", label=f"f{idx + 1} (true)")
+                ax.plot(t, run["f_hat"][:, idx], lw=0.9, color="C1", label=f"f_hat{idx + 1}")
+                flags = run.get("flags")
+                if flags is not None and flags[:, idx].any():
+                    lo = ax.get_ylim()[0]
+                    ax.fill_between(t, lo, lo + 0.04 * (ax.get_ylim()[1] - lo), where=flags[:, idx], color="C3",
+                                    step="post", label="flagged", lw=0)
+                ax.set_ylabel(f"f{idx + 1}")
+            ax.set_title(f"{name}")
+            ax.set_xlabel("t [s]")
+            ax.grid(alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8)
+        fig.suptitle(f"{ftitle}{' - ' + title if title else ''}")
+        fig.tight_layout()
+        path = out / fname
+        tmp = path.with_suffix(".tmp.png")
+        fig.savefig(tmp, dpi=110)
+        plt.close(fig)
+        tmp.replace(path)
+        files.append(path)
+    return files

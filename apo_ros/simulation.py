@@ -1,0 +1,83 @@
+"""Offline simulation: plant over a scenario, observers over its samples, thresholds from a
+fault-free run, metrics (no ROS). The ``simulate`` command is a thin wrapper around this."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .design import ObserverGains
+from .evaluator import DetectionSettings, ResidualEvaluator, derive_thresholds
+from .metrics import RunMetrics, compute_metrics
+from .model import PlantModel
+from .observer import ObserverCore
+from .scenario import PlantRecord, Scenario, run_plant
+
+CALIBRATION_SEED_OFFSET = 1000  # the fault-free calibration run never reuses the test noise
+VALIDATION_SEED_OFFSET = 2000  # nor does the fault-free run that counts false alarms
+
+
+@dataclass
+class ObserverRun:
+    name: str
+    x_hat: np.ndarray
+    r: np.ndarray
+    f_hat: np.ndarray
+    flags: np.ndarray
+    detection: DetectionSettings
+    metrics: RunMetrics
+    fault_free: RunMetrics | None = None  # the separate fault-free validation run
+
+
+@dataclass
+class SimulationResult:
+    scenario: Scenario
+    record: PlantRecord
+    runs: dict[str, ObserverRun] = field(default_factory=dict)
+
+
+def calibration_record(model: PlantModel, sc: Scenario, duration: float | None = None) -> PlantRecord:
+    """The fault-free run thresholds are derived from (other seed, same noise level)."""
+    return run_plant(model, sc.without_faults().with_(seed=sc.seed + CALIBRATION_SEED_OFFSET, duration=duration))
+
+
+def calibrate_thresholds(model: PlantModel, gains: ObserverGains, sc: Scenario, discretization: str = "exact",
+                         safety: float = 1.5, floor: float = 0.01, filter_tau: float = 0.005,
+                         settle: float = 2.0, duration: float | None = None,
+                         record: PlantRecord | None = None) -> tuple[float, ...]:
+    """Thresholds from a fault-free run of the scenario: max(safety * peak |eps|, floor)."""
+    ff = record if record is not None else calibration_record(model, sc, duration)
+    _, _, f_hat = ObserverCore(gains, discretization).run(ff.t_ns, ff.u, ff.y, ff.theta)
+    th = derive_thresholds(ff.t_ns, f_hat, settle=settle, safety=safety, filter_tau=filter_tau)
+    return tuple(max(t, floor) for t in th)
+
+
+def run_observer(name: str, gains: ObserverGains, rec: PlantRecord, sc: Scenario, detection: DetectionSettings,
+                 discretization: str = "exact") -> ObserverRun:
+    X, R, Fh = ObserverCore(gains, discretization).run(rec.t_ns, rec.u, rec.y, rec.theta)
+    flags, _ = ResidualEvaluator(detection).run(rec.t_ns, Fh)
+    windows = [(w.actuator, w.start, w.end) for w in sc.faults]
+    labels = list(gains.labels.get("inputs") or [f"f{j + 1}" for j in range(gains.p)])
+    met = compute_metrics(rec.t, rec.f, Fh, windows, flags, rec.x, X, R, [f"f{j + 1} ({lab})" for j, lab in enumerate(labels)])
+    return ObserverRun(name, X, R, Fh, flags, detection, met)
+
+
+def simulate(model: PlantModel, sc: Scenario, observers: dict[str, tuple[ObserverGains, DetectionSettings | None]],
+             discretization: str = "exact", validate: bool = True) -> SimulationResult:
+    """Run the plant once and every observer over the same samples. Observers without detection
+    settings get thresholds calibrated on a fault-free run; with ``validate`` a third, fault-free
+    run (another seed) counts false alarms and measures the fault-free f_hat."""
+    rec = run_plant(model, sc)
+    res = SimulationResult(sc, rec)
+    cal = None
+    val_sc = sc.without_faults().with_(seed=sc.seed + VALIDATION_SEED_OFFSET)
+    val = run_plant(model, val_sc) if validate else None
+    for name, (g, det) in observers.items():
+        if det is None:
+            if cal is None:
+                cal = calibration_record(model, sc)
+            det = DetectionSettings(threshold=calibrate_thresholds(model, g, sc, discretization, record=cal))
+        res.runs[name] = run_observer(name, g, rec, sc, det, discretization)
+        if val is not None:
+            res.runs[name].fault_free = run_observer(name, g, val, val_sc, det, discretization).metrics
+    return res

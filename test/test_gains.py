@@ -1,0 +1,104 @@
+"""Gains file: ROS 2 parameter YAML, float-typed, validated with the parameter named, atomic."""
+import copy
+import numpy as np
+import pytest
+import yaml
+
+from apo_ros.errors import GainsError
+from apo_ros.evaluator import DetectionSettings
+from apo_ros.gains import GainsFile, RuntimeSettings, gains_to_yaml, load_gains, load_gains_text, write_gains
+
+
+@pytest.fixture(params=["apo", "pipo"])
+def gains_file(request, apo_design, pipo_design):
+    res = apo_design if request.param == "apo" else pipo_design
+    return GainsFile(copy.deepcopy(res.gains), DetectionSettings((0.3, 0.25)), RuntimeSettings("vertex", 0.5),
+                     {"model_sha256": "abc", "margins": {"x": 1.0}, "options": {"sigma": 50.0, "gamma": None}})
+
+
+def test_round_trip(tmp_path, gains_file):
+    path = tmp_path / "g.yaml"
+    write_gains(path, gains_file, "a header\nline two")
+    back = load_gains(path)
+    g0, g1 = gains_file.gains, back.gains
+    for name in ("T1", "T2", "S", "C", "K", "N", "L", "G", "F", "Zp", "CV1", "CV2", "A21", "A22"):
+        assert np.array_equal(getattr(g0, name), getattr(g1, name)), name
+    if g0.kind == "apo":
+        assert np.array_equal(g0.U, g1.U) and np.array_equal(g0.Gamma, g1.Gamma) and g0.sigma == g1.sigma
+    else:
+        assert np.array_equal(g0.KI, g1.KI)
+    assert back.detection == gains_file.detection and back.runtime == gains_file.runtime
+    text = path.read_text()
+    assert text.startswith("# a header\n# line two\n/**:\n  ros__parameters:\n")
+
+
+def test_every_array_value_is_a_float_literal(tmp_path, gains_file):
+    text = gains_to_yaml(gains_file)
+    doc = yaml.safe_load(text)["/**"]["ros__parameters"]
+
+    def walk(d, key=""):
+        for k, v in d.items():
+            name = f"{key}.{k}" if key else k
+            if isinstance(v, dict):
+                yield from walk(v, name)
+            else:
+                yield name, v
+
+    n_arrays = 0
+    for name, v in walk(doc):
+        if name.endswith(".data") or name.startswith(("theta.", "detection.threshold")):
+            n_arrays += 1
+            assert isinstance(v, list) and all(type(x) is float for x in v), name
+        if name.endswith(".shape"):
+            assert all(type(x) is int for x in v), name
+    assert n_arrays > 10  # (a YAML 1.1 loader reads 0 as int and 1e-05 as str: both would fail above)
+
+
+def _doc(gf):
+    return yaml.safe_load(gains_to_yaml(gf))
+
+
+def _text(doc):
+    return yaml.safe_dump(doc)
+
+
+@pytest.mark.parametrize("edit, name", [
+    (lambda P: P["T2"].pop("data"), "T2.data"),
+    (lambda P: P["N"].__setitem__("shape", [4, 4]), "N.shape"),
+    (lambda P: P["S"]["data"].__setitem__(2, float("nan")), "S.data"),
+    (lambda P: P["C"].__setitem__("data", [int(x) for x in P["C"]["data"]]), "C.data"),
+    (lambda P: P.__setitem__("observer_type", "kalman"), "observer_type"),
+    (lambda P: P.__setitem__("format", "v0"), "format"),
+    (lambda P: P["dims"].__setitem__("h", 3), "dims.h"),
+    (lambda P: P["theta"].__setitem__("min", [1.0, 2.0]), "theta.min"),
+    (lambda P: P["detection"].__setitem__("threshold", [0.1]), "detection.threshold"),
+    (lambda P: P["observer"].__setitem__("discretization", "euler"), "observer.discretization"),
+    (lambda P: P["N"].__setitem__("data", [x + (50.0 if i % 5 == 0 else 0.0) for i, x in enumerate(P["N"]["data"])]), "N.data"),
+])
+def test_bad_gains_name_the_parameter(apo_design, edit, name):
+    gf = GainsFile(copy.deepcopy(apo_design.gains), DetectionSettings((0.3, 0.3)), RuntimeSettings(), {})
+    doc = _doc(gf)
+    edit(doc["/**"]["ros__parameters"])
+    with pytest.raises(GainsError) as exc:
+        load_gains_text(_text(doc), "g.yaml")
+    assert f"parameter '{name}'" in str(exc.value), str(exc.value)
+
+
+def test_not_a_parameter_file(tmp_path):
+    p = tmp_path / "x.yaml"
+    p.write_text("just: a mapping\n")
+    with pytest.raises(GainsError, match="ros__parameters"):
+        load_gains(p)
+
+
+def test_failed_write_keeps_the_old_file(tmp_path, apo_design):
+    path = tmp_path / "g.yaml"
+    good = GainsFile(copy.deepcopy(apo_design.gains), None, RuntimeSettings(), {})
+    write_gains(path, good)
+    before = path.read_bytes()
+    bad = copy.deepcopy(good)
+    bad.gains.N[0, 0, 0] = np.inf
+    with pytest.raises(GainsError):
+        write_gains(path, bad)
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["g.yaml"]  # no temp file left behind
