@@ -5,6 +5,9 @@ import sys
 COMMANDS = {
     "design": "apo_ros.cli.design",
     "simulate": "apo_ros.cli.simulate",
+    "demo": "apo_ros.cli.demo",
+    "plant": "apo_ros.ros.plant_node",
+    "observer": "apo_ros.ros.observer_node",
 }
 
 
@@ -14,7 +17,7 @@ def main() -> int:
         return 2
     mod = importlib.import_module(COMMANDS[sys.argv[1]])
     sys.argv = [sys.argv[1]] + sys.argv[2:]
-    return mod.entry()
+    return mod.entry() if hasattr(mod, "entry") else mod.main()
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ from .checks import CheckReport, run_checks
 from .decoupling import RANK_RTOL, Decoupling, compute_decoupling
 from .errors import AssumptionError, DesignError
 from .model import PlantModel
+from .observer_gains import ObserverGains, bandwidth, error_dynamics, fault_response  # noqa: F401 (re-exported)
 
 # tolerances of the independent verification (relative to the size of the terms involved)
 EQ_RTOL = 1e-8
@@ -68,55 +69,6 @@ class ApoOptions:
     def Gamma(self, p: int) -> np.ndarray:
         base = np.ones(p) if self.gamma is None else np.asarray(self.gamma, dtype=float)
         return self.gain_scale * np.diag(base)
-
-
-@dataclass
-class ObserverGains:
-    """Everything the observer (9)+(50) or the PIPO needs at run time, per vertex in ρ order."""
-
-    kind: str  # "apo" or "pipo"
-    T1: np.ndarray
-    T2: np.ndarray
-    S: np.ndarray
-    C: np.ndarray
-    K: np.ndarray  # (h, n, m)   K_i of (25)-(26)
-    N: np.ndarray  # (h, n, n)   N_i = T1 A_i + K_i C            (25)
-    L: np.ndarray  # (h, n, m)   L_i = N_i T2 - K_i              (26)
-    G: np.ndarray  # (h, n, p)   G_i = T1 B_i                    (16)
-    F: np.ndarray  # (h, n, p)
-    theta_lo: np.ndarray
-    theta_hi: np.ndarray
-    # APO fault law (50): f_hat = Γ Σ ρ_i U_i (r + σ ∫ r)
-    U: np.ndarray | None = None  # (h, p, m)
-    Gamma: np.ndarray | None = None  # (p, p)
-    sigma: float | None = None
-    # PIPO fault law: d f_hat/dt = Σ ρ_i KI_i r
-    KI: np.ndarray | None = None  # (h, p, m)
-    # intra-sample output model (exact ZOH discretisation): between samples
-    # y(s) - y_k = C Π(θ) (z(s) - z_k), C Π(θ) = (CV1 - CV2 A22(θ)^-1 A21(θ)) Zp
-    Zp: np.ndarray | None = None  # (r, n)
-    CV1: np.ndarray | None = None  # (m, r)
-    CV2: np.ndarray | None = None  # (m, n - r)
-    A21: np.ndarray | None = None  # (h, n - r, r)
-    A22: np.ndarray | None = None  # (h, n - r, n - r)
-    labels: dict = field(default_factory=dict)
-    record: dict = field(default_factory=dict)  # design record: Q, margins, options, provenance
-
-    @property
-    def h(self) -> int:
-        return self.N.shape[0]
-
-    @property
-    def n(self) -> int:
-        return self.N.shape[1]
-
-    @property
-    def m(self) -> int:
-        return self.C.shape[0]
-
-    @property
-    def p(self) -> int:
-        return self.F.shape[2]
 
 
 @dataclass
@@ -229,41 +181,6 @@ def verify_structure(model: PlantModel, g: ObserverGains, ver: Verification) -> 
     for i in range(g.h):
         rk = np.linalg.matrix_rank(g.T1 @ g.F[i], tol=RANK_RTOL * max(1.0, np.linalg.norm(g.F[i], 2)))
         ver.add(f"T1 F_{i + 1} full column rank", rk == g.p, f"rank {rk}, need {g.p}")
-
-
-def error_dynamics(g: ObserverGains, i: int) -> np.ndarray:
-    """Matrix of the (e, e_f) error dynamics at vertex i (f_dot = 0):
-    APO:  e' = N e + F e_f,  e_f' = -Γ U S C (e' + σ e)       (21), (40)
-    PIPO: e' = N e + F e_f,  e_f' = -KI S C e"""
-    N, F, SC = g.N[i], g.F[i], g.S @ g.C
-    n, p = g.n, g.p
-    if g.kind == "apo":
-        GU = g.Gamma @ g.U[i] @ SC
-        low = np.hstack([-GU @ (N + g.sigma * np.eye(n)), -GU @ F])
-    else:
-        low = np.hstack([-g.KI[i] @ SC, np.zeros((p, p))])
-    return np.vstack([np.hstack([N, F]), low])
-
-
-def fault_response(g: ObserverGains, i: int, omega: float) -> np.ndarray:
-    """Frequency response f_hat/f (per actuator, diagonal) at ω rad/s, frozen vertex i."""
-    Ae = error_dynamics(g, i)
-    n, p = g.n, g.p
-    s = 1j * omega
-    Bf = np.vstack([np.zeros((n, p)), np.eye(p)])
-    Ef = np.linalg.solve(s * np.eye(n + p) - Ae, Bf * s)[n:]  # e_f / f
-    return np.diag(np.eye(p) - Ef)
-
-
-def bandwidth(g: ObserverGains, i: int) -> np.ndarray:
-    """-3 dB frequency (rad/s) of f_hat/f per actuator at vertex i (log search)."""
-    w = np.logspace(-3, 5, 400)
-    mags = np.array([np.abs(fault_response(g, i, wi)) for wi in w])
-    out = []
-    for j in range(g.p):
-        below = np.where(mags[:, j] < 1 / np.sqrt(2))[0]
-        out.append(float(w[below[0]]) if below.size else np.inf)
-    return np.array(out)
 
 
 # Clarabel at 1e-7 instead of its 1e-8 default: the optimum of these problems sits on a

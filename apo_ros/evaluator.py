@@ -8,6 +8,8 @@ up with a constant fault, r returns to zero while the fault is still there.
     ε_j  = first-order low-pass of f_hat_j (time constant ``filter_tau``, exact for any dt)
     flag_j rises when |ε_j| > threshold_j, and falls once |ε_j| < release_ratio * threshold_j
     has held for ``hold_time`` seconds (so a sinusoidal fault crossing zero stays flagged).
+    For ``warmup`` seconds after a (re)start no flag rises: the estimate is still converging
+    from its initial condition (an observer started on a running plant).
 
 Thresholds come from a fault-free run: threshold_j = safety * max_t |ε_j(t)| after a settling
 time (``derive_thresholds``).
@@ -25,6 +27,7 @@ class DetectionSettings:
     release_ratio: float = 0.5
     hold_time: float = 0.3  # s
     filter_tau: float = 0.005  # s
+    warmup: float = 1.0  # s after a (re)start during which no flag rises (the estimate converges)
 
     def validate(self, p: int) -> None:
         from .errors import GainsError
@@ -37,6 +40,8 @@ class DetectionSettings:
             raise GainsError(f"must be >= 0, got {self.hold_time}", "detection.hold_time")
         if not (np.isfinite(self.filter_tau) and self.filter_tau >= 0):
             raise GainsError(f"must be >= 0, got {self.filter_tau}", "detection.filter_tau")
+        if not (np.isfinite(self.warmup) and self.warmup >= 0):
+            raise GainsError(f"must be >= 0, got {self.warmup}", "detection.warmup")
 
 
 class ResidualEvaluator:
@@ -45,6 +50,7 @@ class ResidualEvaluator:
         self.on = np.asarray(settings.threshold, dtype=float)
         self.off = self.on * settings.release_ratio
         self.hold_ns = int(round(settings.hold_time * 1e9))
+        self.warmup_ns = int(round(settings.warmup * 1e9))
         self.reset()
 
     def reset(self) -> None:
@@ -53,9 +59,12 @@ class ResidualEvaluator:
         self.flags = np.zeros(p, dtype=bool)
         self.quiet_since = np.full(p, -1, dtype=np.int64)  # stamp since |ε| < off, -1: not quiet
         self.t_ns: int | None = None
+        self.t0_ns: int | None = None
 
     def step(self, t_ns: int, f_hat: np.ndarray) -> np.ndarray:
         """Update with one sample; returns the flags (a view, do not keep)."""
+        if self.t0_ns is None:
+            self.t0_ns = t_ns
         if self.t_ns is None or self.s.filter_tau == 0:
             self.eps[:] = f_hat
         else:
@@ -65,6 +74,8 @@ class ResidualEvaluator:
         self.t_ns = t_ns
         mag = np.abs(self.eps)
         rise = mag > self.on
+        if t_ns - self.t0_ns < self.warmup_ns:
+            rise[:] = False
         quiet = mag < self.off
         self.quiet_since[~quiet] = -1
         newly = quiet & (self.quiet_since < 0)

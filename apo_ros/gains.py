@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .design import ObserverGains
+from .observer_gains import ObserverGains
 from .errors import GainsError
 from .evaluator import DetectionSettings
 from .files import atomic_write_text, load_yaml
@@ -138,7 +138,8 @@ def gains_to_params(gf: GainsFile) -> dict:
     if gf.detection is not None:
         d = gf.detection
         P["detection"] = {"threshold": _floats(d.threshold), "release_ratio": _FloatStr(_float(d.release_ratio)),
-                          "hold_time": _FloatStr(_float(d.hold_time)), "filter_tau": _FloatStr(_float(d.filter_tau))}
+                          "hold_time": _FloatStr(_float(d.hold_time)), "filter_tau": _FloatStr(_float(d.filter_tau)),
+                          "warmup": _FloatStr(_float(d.warmup))}
     P["design"] = _plain(gf.provenance)
     return P
 
@@ -293,7 +294,7 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
     else:
         g.KI = P.matrix("KI", (h, p, m))
     # stability: refuse gains whose error dynamics are not stable at every vertex
-    from .design import error_dynamics
+    from .observer_gains import error_dynamics
 
     for i in range(h):
         if kind == "apo":
@@ -318,6 +319,7 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
             release_ratio=P.real("detection.release_ratio", 0.5, positive=True),
             hold_time=P.real("detection.hold_time", 0.3, nonneg=True),
             filter_tau=P.real("detection.filter_tau", 0.005, nonneg=True),
+            warmup=P.real("detection.warmup", 1.0, nonneg=True),
         )
         try:
             detection.validate(p)

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from .design import ObserverGains
+from .observer_gains import ObserverGains
 
 
 class StampError(ValueError):
@@ -94,6 +94,21 @@ class ObserverCore:
         ends = np.cumsum([int(np.prod(sh)) for sh in self._flat_shapes])
         self._flat_slices = [slice(a, b) for a, b in zip(np.concatenate([[0], ends[:-1]]), ends)]
         self._big = np.zeros((self.nx + 1, self.nx + 1))
+        # common case (e.g. the circuit): the algebraic block does not depend on θ, so C Π is
+        # constant and the interval matrices are linear in ρ: blend them directly
+        self.const_cpi = _same(g.A21) and _same(g.A22)
+        if self.const_cpi and self.linear_in_rho:
+            CPi = self._c_pi(g.A21[0], g.A22[0])
+            fast = []
+            for i in range(h):
+                Abar, ByCP = self._interval(self.A_v[i], self.Bu_v[i], self.By_v[i], CPi)
+                forcing = np.hstack([self.Bu_v[i], self.By_v[i], -ByCP[:, :n]])  # b = forcing @ [u; y; z_k]
+                fast.append(np.hstack([Abar, forcing]).ravel())
+            self._fast = np.array(fast)  # (h, nx * (nx + p + m + n))
+            self._fast_cols = self.nx + p + m + n
+        else:
+            self._fast = None
+        self._uyz = np.zeros(p + m + n)
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
         self._cache_size = vertex_cache_size
         self.reset()
@@ -184,6 +199,20 @@ class ObserverCore:
             self.xi = rho @ (M @ v).reshape(self.h, self.nx)
             return
         g, n = self.g, self.n
+        nx = self.nx
+        big = self._big
+        dt = dt_ns * 1e-9
+        if self._fast is not None:
+            M = (rho @ self._fast).reshape(nx, self._fast_cols)
+            uyz = self._uyz
+            uyz[: self.p] = self._u
+            uyz[self.p:self.p + self.m] = self._y
+            uyz[self.p + self.m:] = self.xi[:n]
+            big[:nx, :nx] = M[:, :nx] * dt
+            big[:nx, nx] = (M[:, nx:] @ uyz) * dt
+            ex = sla.expm(big)
+            self.xi = ex[:nx, :nx] @ self.xi + ex[:nx, nx]
+            return
         flat = rho @ self._flat
         A, Bu, By, A21, A22 = (flat[sl].reshape(sh) for sl, sh in zip(self._flat_slices, self._flat_shapes))
         if not self.linear_in_rho:  # the APO with F_i and U_i both varying: assemble at ρ
@@ -193,9 +222,6 @@ class ObserverCore:
                                                U.reshape(g.U.shape[1:]))
         Abar, ByCP = self._interval(A, Bu, By, self._c_pi(A21, A22))
         b = Bu @ self._u + By @ self._y - ByCP @ self.xi[:n]
-        dt = dt_ns * 1e-9
-        nx = self.nx
-        big = self._big
         big[:nx, :nx] = Abar * dt
         big[:nx, nx] = b * dt
         ex = sla.expm(big)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .design import ObserverGains
+from .observer_gains import ObserverGains
 from .evaluator import DetectionSettings, ResidualEvaluator, derive_thresholds
 from .metrics import RunMetrics, compute_metrics
 from .model import PlantModel

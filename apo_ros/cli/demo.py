@@ -1,0 +1,38 @@
+"""``demo``: the paper scenario live - plant and observer as separate processes on real topics,
+a live status line, and the metrics computed from the topics at the end. Run it through
+tools/netns.sh (it refuses to start DDS on a real network interface)."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..paths import config_file
+from ..ros.demo import DemoOptions, run_demo
+from .common import run_main
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="demo", description=__doc__)
+    ap.add_argument("--gains", default=str(config_file("circuit_apo.yaml")), help="gains file (default: the shipped APO)")
+    ap.add_argument("--scenario", default="", help="scenario file (default: the paper scenario)")
+    ap.add_argument("--namespace", default="/apo")
+    ap.add_argument("--rate", type=float, default=0.0, help="sample rate [Hz] (default: the scenario's, 1 kHz)")
+    ap.add_argument("--duration", type=float, default=0.0, help="[s] (default: the scenario's, 40 s)")
+    ap.add_argument("--noise-std", type=float, default=-1.0, help="sensor noise std (default: the scenario's)")
+    ap.add_argument("--speed", type=float, default=0.0, help="run on sim time (/clock) this many times faster than real time")
+    ap.add_argument("--executor", choices=("events", "single"), default="events")
+    ap.add_argument("--logs", default="out/demo", help="folder for the nodes' logs")
+    a = ap.parse_args(argv)
+    res = run_demo(DemoOptions(gains=a.gains, scenario=a.scenario, namespace=a.namespace, rate=a.rate, duration=a.duration,
+                               noise_std=a.noise_std, speed=a.speed, log_dir=a.logs, executor=a.executor))
+    print(f"{res.samples} of {res.expected} samples estimated on the topics; metrics from the topics:")
+    print(res.table)
+    return 0
+
+
+def entry() -> int:
+    return run_main(main)
+
+
+if __name__ == "__main__":
+    sys.exit(entry())

@@ -1,0 +1,292 @@
+"""The estimation pipeline between messages and the core (no ROS): input checks, pairing of u, y
+and θ by stamp, the observer step, the evaluator, and the health status the node reports.
+
+The live observer node and the offline bag run both feed messages into ``EstimatorPipeline``;
+same messages in, same estimates out.
+
+Pairing: a sample is complete when u, y and θ with the same stamp have arrived, in any order.
+At most ``max_pending`` stamps wait (oldest dropped first). Each topic arrives in order, so when
+a sample completes, older incomplete ones can never complete: they are dropped and counted as
+missing (the core integrates over the true dt). A complete sample older than the last one
+processed means the source restarted or a bag looped: the observer is reset and continues from
+it. A message repeating a stamp on its topic is ignored. A message with a wrong number of
+values, non-finite values or unknown labels is rejected; θ outside its box is clipped.
+"""
+from __future__ import annotations
+
+import time
+from collections import OrderedDict, deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .observer_gains import ObserverGains
+from .evaluator import DetectionSettings, ResidualEvaluator
+from .observer import ObserverCore
+
+TOPICS = ("u", "y", "theta")
+OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+
+
+@dataclass
+class Sample:
+    stamp_ns: int
+    u: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+
+
+@dataclass
+class Output:
+    stamp_ns: int
+    x_hat: np.ndarray
+    r: np.ndarray
+    f_hat: np.ndarray
+    flags: np.ndarray
+    event: str  # core event: start, ok, reset
+
+
+@dataclass
+class Event:
+    level: int
+    kind: str  # rejected, duplicate, missing, gap, backwards, clipped, dropped, error
+    text: str
+    when: float  # monotonic seconds
+
+
+@dataclass
+class Counters:
+    samples: int = 0
+    rejected: int = 0
+    duplicates: int = 0
+    missing: int = 0
+    gaps: int = 0
+    resets: int = 0
+    clipped: int = 0
+    errors: int = 0
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    max_pending: int = 64  # stamps waiting for their other topics
+    event_hold: float = 1.0  # s (monotonic) an anomaly keeps the status at WARN/ERROR
+    stale_after: float = 0.5  # s (monotonic) without a complete sample -> STALE
+    gap_factor: float = 1.5  # dt > gap_factor * nominal period counts as a gap
+
+
+class InputChecker:
+    """Turns one message's values (and optional labels) into a vector, or a reason to reject it."""
+
+    def __init__(self, labels: dict[str, list[str]], sizes: dict[str, int]):
+        self.labels = labels
+        self.sizes = sizes
+        self._perm: dict[tuple, np.ndarray | None] = {}
+
+    def check(self, topic: str, values, names) -> tuple[np.ndarray | None, str]:
+        want = self.sizes[topic]
+        v = np.asarray(values, dtype=float)
+        if v.ndim != 1 or v.size != want:
+            return None, f"{topic}: {v.size} values, expected {want}"
+        if not np.all(np.isfinite(v)):
+            bad = int(np.flatnonzero(~np.isfinite(v))[0])
+            return None, f"{topic}: non-finite value {v[bad]} at index {bad}"
+        if names:
+            key = (topic, tuple(names))
+            perm = self._perm.get(key, False)
+            if perm is False:
+                expect = self.labels[topic]
+                if list(names) == list(expect):
+                    perm = None
+                elif sorted(names) == sorted(expect) and len(set(names)) == len(names):
+                    perm = np.array([list(names).index(lab) for lab in expect])
+                else:
+                    self._perm[key] = "bad"
+                    perm = "bad"
+                if len(self._perm) < 64:
+                    self._perm[key] = perm
+            if isinstance(perm, str):
+                return None, f"{topic}: labels {list(names)} do not match {self.labels[topic]}"
+            if perm is not None:
+                v = v[perm]
+        return v, ""
+
+
+class EstimatorPipeline:
+    def __init__(self, gains: ObserverGains, detection: DetectionSettings | None, discretization: str = "exact",
+                 reset_after: float = 1.0, settings: PipelineSettings = PipelineSettings(), clock=time.monotonic):
+        self.g = gains
+        self.core = ObserverCore(gains, discretization, reset_after)
+        self.detection = detection
+        self.evaluator = ResidualEvaluator(detection) if detection is not None else None
+        self.s = settings
+        self.clock = clock
+        lab = gains.labels
+        self.checker = InputChecker({"u": lab["inputs"], "y": lab["outputs"], "theta": lab["parameters"]},
+                                    {"u": gains.p, "y": gains.m, "theta": gains.theta_lo.size})
+        self.pending: OrderedDict[int, dict] = OrderedDict()
+        self.last_stamp: int | None = None
+        self.nominal_dt: int | None = None
+        self.counters = Counters()
+        self.events: deque[Event] = deque(maxlen=64)
+        self.last_output: Output | None = None
+        self.last_sample_time: float | None = None
+        self._dts: deque[int] = deque(maxlen=16)
+
+    # -- events -------------------------------------------------------------------------------
+    def _event(self, level: int, kind: str, text: str) -> None:
+        self.events.append(Event(level, kind, text, self.clock()))
+
+    # -- input ----------------------------------------------------------------------------------
+    def add(self, topic: str, stamp_ns: int, values, names=()) -> list[Output]:
+        """One message. Returns the outputs of the samples it completed (zero or one)."""
+        try:
+            return self._add(topic, int(stamp_ns), values, names)
+        except Exception as exc:  # never let one message take the node down
+            self.counters.errors += 1
+            self._event(ERROR, "error", f"{topic} @ {stamp_ns}: {type(exc).__name__}: {exc}")
+            return []
+
+    def _add(self, topic: str, stamp_ns: int, values, names) -> list[Output]:
+        vec, why = self.checker.check(topic, values, names)
+        if vec is None:
+            self.counters.rejected += 1
+            self._event(ERROR, "rejected", f"rejected {why} (stamp {stamp_ns * 1e-9:.6f} s)")
+            return []
+        if stamp_ns == self.last_stamp:
+            self.counters.duplicates += 1
+            self._event(WARN, "duplicate", f"{topic}: stamp {stamp_ns * 1e-9:.6f} s repeats the last sample; ignored")
+            return []
+        slot = self.pending.get(stamp_ns)
+        if slot is None:
+            slot = self.pending[stamp_ns] = {}
+            while len(self.pending) > self.s.max_pending:
+                old, parts = self.pending.popitem(last=False)
+                self._missing(old, parts, "pairing buffer full")
+        if topic in slot:
+            self.counters.duplicates += 1
+            self._event(WARN, "duplicate", f"{topic}: second message with stamp {stamp_ns * 1e-9:.6f} s; ignored")
+            return []
+        slot[topic] = vec
+        if len(slot) < len(TOPICS):
+            return []
+        del self.pending[stamp_ns]
+        if self.last_stamp is not None and stamp_ns < self.last_stamp:
+            self.counters.resets += 1
+            self._event(WARN, "backwards", f"stamps went back {(self.last_stamp - stamp_ns) * 1e-9:.3f} s "
+                                           "(source restarted or bag looped): observer reset")
+            self.reset(keep_counters=True)
+        else:
+            for old in [s for s in self.pending if s < stamp_ns]:
+                self._missing(old, self.pending.pop(old), "newer sample complete")
+        return [self._process(Sample(stamp_ns, slot["u"], slot["y"], slot["theta"]))]
+
+    def _missing(self, stamp_ns: int, parts: dict, why: str) -> None:
+        self.counters.missing += 1
+        lacking = [t for t in TOPICS if t not in parts]
+        self._event(WARN, "missing", f"sample {stamp_ns * 1e-9:.6f} s incomplete (no {', '.join(lacking)}; {why}): dropped")
+
+    # -- processing -----------------------------------------------------------------------------
+    def _process(self, s: Sample) -> Output:
+        g = self.g
+        th = s.theta
+        if th.size:
+            clipped = np.clip(th, g.theta_lo, g.theta_hi)
+            tol = 1e-9 * (g.theta_hi - g.theta_lo)
+            if np.any(np.abs(clipped - th) > tol):
+                self.counters.clipped += 1
+                j = int(np.argmax(np.abs(clipped - th)))
+                self._event(WARN, "clipped", f"theta[{j}] = {th[j]:.6g} outside [{g.theta_lo[j]:g}, {g.theta_hi[j]:g}]: clipped")
+            th = clipped
+        if self.last_stamp is not None:
+            dt = s.stamp_ns - self.last_stamp
+            if self.nominal_dt and dt > self.s.gap_factor * self.nominal_dt:
+                self.counters.gaps += 1
+                self._event(WARN, "gap", f"gap of {dt * 1e-6:.3f} ms before {s.stamp_ns * 1e-9:.6f} s "
+                                         f"(nominal {self.nominal_dt * 1e-6:.3f} ms)")
+            self._dts.append(dt)
+            if self.nominal_dt is None or len(self._dts) < 16 or self.counters.samples % 64 == 0:
+                self.nominal_dt = int(np.median(self._dts))
+        res = self.core.step(s.stamp_ns, s.u, s.y, th)
+        if res.event == "reset":
+            self.counters.resets += 1
+            self._event(WARN, "gap", f"gap longer than {self.core.reset_after_ns * 1e-9:g} s: observer restarted")
+            if self.evaluator is not None:
+                self.evaluator.reset()
+        flags = self.evaluator.step(s.stamp_ns, res.f_hat).copy() if self.evaluator is not None else np.zeros(g.p, bool)
+        self.last_stamp = s.stamp_ns
+        self.counters.samples += 1
+        self.last_sample_time = self.clock()
+        out = Output(s.stamp_ns, res.x_hat, res.r, res.f_hat, flags, res.event)
+        self.last_output = out
+        return out
+
+    def reset(self, keep_counters: bool = False) -> None:
+        self.core.reset()
+        if self.evaluator is not None:
+            self.evaluator.reset()
+        self.pending.clear()
+        self.last_stamp = None
+        self.nominal_dt = None
+        self._dts.clear()
+        if not keep_counters:
+            self.counters = Counters()
+
+    # -- health ---------------------------------------------------------------------------------
+    def health(self) -> tuple[int, str]:
+        """(level, message) for /diagnostics: ERROR (a message rejected lately) > STALE (no
+        complete sample lately) > WARN (a fault flagged, or an input anomaly lately) > OK."""
+        now = self.clock()
+        hold = self.s.event_hold
+        errors = warns = None
+        for e in reversed(self.events):
+            if now - e.when > hold:
+                break
+            if e.level == ERROR and errors is None:
+                errors = e
+            elif e.level == WARN and warns is None:
+                warns = e
+        if errors is not None:
+            return ERROR, errors.text
+        if self.last_sample_time is None:
+            return STALE, "waiting for u, y, theta"
+        if now - self.last_sample_time > self.s.stale_after:
+            seen = {t for parts in self.pending.values() for t in parts}
+            silent = [t for t in TOPICS if t not in seen]
+            why = f" (silent: {', '.join(silent)})" if silent and seen else ""
+            return STALE, f"no complete sample for {now - self.last_sample_time:.1f} s{why}"
+        parts = []
+        out = self.last_output
+        if out is not None and out.flags.any():
+            parts.append("fault detected: " + ", ".join(lab for j, lab in enumerate(self.g.labels["inputs"]) if out.flags[j]))
+        if warns is not None:
+            parts.append(warns.text)
+        if parts:
+            return WARN, "; ".join(parts)
+        if self.detection is None:
+            return OK, "estimating (no detection thresholds set)"
+        return OK, "no fault"
+
+    def key_values(self) -> list[tuple[str, str]]:
+        """Residual norm, per-actuator f_hat, threshold and flag, counters, last event."""
+        g = self.g
+        inputs = g.labels["inputs"]
+        kv: list[tuple[str, str]] = []
+        out = self.last_output
+        flags = out.flags if out is not None else np.zeros(g.p, bool)
+        if out is not None:
+            kv.append(("residual_norm", f"{float(np.linalg.norm(out.r)):.6g}"))
+            for j, lab in enumerate(inputs):
+                kv.append((f"f_hat.{lab}", f"{float(out.f_hat[j]):.6g}"))
+        if self.detection is not None:
+            for j, lab in enumerate(inputs):
+                kv.append((f"threshold.{lab}", f"{self.detection.threshold[j]:.6g}"))
+        for j, lab in enumerate(inputs):
+            kv.append((f"fault.{lab}", "true" if flags[j] else "false"))
+        c = self.counters
+        kv += [(k, str(getattr(c, k))) for k in ("samples", "rejected", "duplicates", "missing", "gaps", "resets", "clipped", "errors")]
+        if out is not None:
+            kv.append(("stamp", f"{out.stamp_ns * 1e-9:.9f}"))
+        if self.events:
+            kv.append(("last_event", self.events[-1].text))
+        return kv

@@ -1,0 +1,127 @@
+"""The live demo: plant and observer as separate processes on real topics, a live one-line
+status, and at the end the metrics computed from the topics (f_hat against the true f per fault
+window, detection delays from /diagnostics)."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rclpy.experimental import EventsExecutor
+
+from ..gains import load_gains
+from ..metrics import RunMetrics, compute_metrics, fault_windows_from_truth, metrics_table
+from ..pipeline import LEVEL_NAMES
+from .collector import Collector, flags_from_diagnostics
+from .launch import NodeProcess, require_private_network, ros_env
+
+
+DEMO_TOPICS = ("x", "f", "x_hat", "residual", "f_hat")  # what the metrics need (fewer topics, less load)
+
+
+@dataclass
+class DemoOptions:
+    gains: str
+    scenario: str = ""
+    namespace: str = "/apo"
+    rate: float = 0.0
+    duration: float = 0.0
+    noise_std: float = -1.0
+    speed: float = 0.0  # > 0: sim time (/clock) at this many times real time
+    domain_id: int | None = None
+    log_dir: str = "out/demo"
+    executor: str = "events"
+
+
+@dataclass
+class DemoResult:
+    metrics: RunMetrics
+    samples: int
+    expected: int
+    plant_rc: int
+    observer_rc: int
+    table: str
+
+
+def _status_line(col: Collector, labels) -> str:
+    f = col.latest("f")
+    fh = col.latest("f_hat")
+    if f is None or fh is None:
+        return "waiting for the first samples..."
+    first = min(col.samples["f"])
+    t = (f[0] - first) * 1e-9
+    parts = [f"t={t:7.3f} s"]
+    for j, lab in enumerate(labels):
+        parts.append(f"f_{lab} {f[1][j]:+7.3f} f_hat {fh[1][j]:+7.3f}")
+    d = col.diagnostics[-1] if col.diagnostics else None
+    if d is not None:
+        parts.append(f"{LEVEL_NAMES.get(d.level, d.level)}: {d.message[:60]}")
+    parts.append(f"{col.counts['f_hat']} samples")
+    return " | ".join(parts)
+
+
+def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult:
+    require_private_network()
+    gf = load_gains(o.gains)
+    labels = gf.gains.labels["inputs"]
+    logs = Path(o.log_dir)
+    logs.mkdir(parents=True, exist_ok=True)
+    domain = o.domain_id if o.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    env = ros_env(domain, str(logs / "ros"))
+    sim = o.speed > 0
+    # start once the observer (on y) and this collector (on f) are listening
+    plant_args = ["-r", f"__ns:={o.namespace}", "-p", "wait_for_subscribers:=1", "-p", "wait_topics:=['y', 'f']",
+                  "-p", "wait_timeout:=30.0"]
+    for name, val in (("scenario", o.scenario), ("rate", o.rate), ("duration", o.duration), ("noise_std", o.noise_std)):
+        if (isinstance(val, str) and val) or (not isinstance(val, str) and val > 0 or (name == "noise_std" and val >= 0)):
+            plant_args += ["-p", f"{name}:={float(val) if not isinstance(val, str) else val}"]
+    if sim:
+        plant_args += ["-p", "publish_clock:=true", "-p", f"realtime_factor:={float(o.speed)}"]
+    obs_args = ["--params-file", o.gains, "-r", f"__ns:={o.namespace}", "-p", f"executor:={o.executor}"]
+    if sim:
+        obs_args += ["-p", "use_sim_time:=true"]
+    rclpy.init(domain_id=domain)
+    col = Collector(o.namespace, topics=DEMO_TOPICS)
+    ex = EventsExecutor()
+    ex.add_node(col)
+    observer = NodeProcess("apo_ros.ros.observer_node", obs_args, env, timeout=3600, log=logs / "observer.log")
+    plant = NodeProcess("apo_ros.ros.plant_node", plant_args, env, timeout=3600, log=logs / "plant.log")
+    tty = out.isatty()
+    last_print = 0.0
+    try:
+        while plant.running():
+            ex.spin_once(timeout_sec=0.02)
+            now = time.monotonic()
+            if now - last_print > (0.2 if tty else 5.0):
+                line = _status_line(col, labels)
+                print(("\r" + line[:160].ljust(160)) if tty else line, end="" if tty else "\n", file=out, flush=True)
+                last_print = now
+            if not observer.running():
+                break
+        t_end = time.monotonic() + 2.0  # the last outputs
+        while time.monotonic() < t_end and col.counts["f_hat"] < col.counts["f"]:
+            ex.spin_once(timeout_sec=0.05)
+        if tty:
+            print(file=out)
+    finally:
+        plant_rc = plant.wait(10)
+        observer_rc = observer.stop()
+        ex.shutdown()
+        col.destroy_node()
+        rclpy.shutdown()
+    if plant_rc != 0 or observer_rc != 0:
+        raise RuntimeError(f"plant exited {plant_rc}, observer {observer_rc}; logs in {logs}:\n"
+                           + plant.output()[-2000:] + observer.output()[-2000:])
+    got = col.collected(DEMO_TOPICS)
+    t = (got.t_ns - got.t_ns[0]) * 1e-9
+    f = got.data["f"]
+    flags = flags_from_diagnostics(col.diagnostics, labels, got.t_ns)
+    windows = fault_windows_from_truth(t, f)
+    met = compute_metrics(t, f, got.data["f_hat"], windows, flags, got.data["x"], got.data["x_hat"], got.data["residual"],
+                          [f"f{j + 1} ({lab})" for j, lab in enumerate(labels)])
+    table = metrics_table({"APO (live)" if gf.gains.kind == "apo" else "PIPO (live)": met})
+    return DemoResult(met, len(got.t_ns), col.counts["f"], plant_rc, observer_rc, table)

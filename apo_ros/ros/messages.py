@@ -1,0 +1,78 @@
+"""The topic contract, and the one place where messages become arrays and back.
+
+Every vector topic is ``sensor_msgs/JointState``: a header stamp plus a labelled float vector
+(``name[]`` = labels, ``position[]`` = values; ``velocity`` and ``effort`` stay empty). It is a
+standard type every ROS tool can show and record, it carries the stamp the observer pairs by,
+and its labels say what each entry is. (``std_msgs/Float64MultiArray`` has no header; fixed-size
+geometry types do not fit n, m, p.)
+
+Per plant namespace:          published by     labels
+  u        inputs [model units]   plant        model labels.inputs
+  y        outputs                plant        labels.outputs
+  theta    scheduling parameters  plant        labels.parameters
+  x        true state (evaluation)  plant      labels.states
+  f        true fault (evaluation)  plant      labels.inputs
+  x_hat    state estimate         observer     labels.states
+  residual r = S (y - C x_hat)    observer     r1 .. rm
+  f_hat    fault estimate         observer     labels.inputs
+/diagnostics  diagnostic_msgs/DiagnosticArray   observer
+/clock        rosgraph_msgs/Clock               plant, when it drives sim time
+
+u, y, theta, x and f of one sample share one header stamp; the observer stamps x_hat, residual
+and f_hat with the stamp of the sample they come from.
+QoS: RELIABLE, KEEP_LAST(1000), VOLATILE for the vector topics (no sample is dropped at the
+rates this package runs; equal results live and offline rely on it); /diagnostics RELIABLE,
+KEEP_LAST(10).
+"""
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+VECTOR_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+PLANT_TOPICS = ("u", "y", "theta", "x", "f")
+OBSERVER_TOPICS = ("x_hat", "residual", "f_hat")
+MSG_TYPE = "sensor_msgs/msg/JointState"
+
+
+def stamp_to_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> Time:
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def to_msg(stamp_ns: int, values: np.ndarray, labels, frame_id: str = "") -> JointState:
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.name = list(labels)
+    msg.position = np.asarray(values, dtype=float).tolist()
+    return msg
+
+
+def from_msg(msg: JointState) -> tuple[int, np.ndarray, list[str]]:
+    """(stamp_ns, values, labels) of a vector message."""
+    return stamp_to_ns(msg.header.stamp), np.asarray(msg.position, dtype=float), list(msg.name)
+
+
+class VectorPublisher:
+    """Publishes one labelled vector topic, reusing one message (publish serialises at once)."""
+
+    def __init__(self, node, topic: str, labels, qos=VECTOR_QOS):
+        self.pub = node.create_publisher(JointState, topic, qos)
+        self.msg = JointState()
+        self.msg.name = list(labels)
+        self.stamp = self.msg.header.stamp
+
+    def publish(self, stamp_ns: int, values: np.ndarray) -> None:
+        self.stamp.sec = stamp_ns // 1_000_000_000
+        self.stamp.nanosec = stamp_ns % 1_000_000_000
+        self.msg.position = values.tolist()
+        self.pub.publish(self.msg)

@@ -1,0 +1,174 @@
+"""``observer`` node: u, y, θ in; x_hat, residual, f_hat and /diagnostics out.
+
+    ros2 run apo_ros observer --ros-args --params-file config/circuit_apo.yaml [-r __ns:=/plant1]
+
+The gains come from the parameters (a gains file written by ``design``); they are validated at
+start-up and a bad one ends the process with exit code 2 and the parameter's name. Node
+parameters besides the gains file's (all optional):
+
+  pairing.max_pending   (int, 64)     stamps waiting for their other topics
+  diagnostics.period    (float, 0.5)  s between periodic /diagnostics (also sent on every change)
+  diagnostics.hold      (float, 1.0)  s an input anomaly keeps the status at WARN/ERROR
+  stale_after           (float, 0.5)  s without a complete sample -> STALE
+  executor              (str, events) "events" (EventsExecutor, driven by spin_once in our own
+                        loop so that SIGINT/SIGTERM stop it) or "single" (SingleThreadedExecutor;
+                        measured here: it drops samples above ~500 Hz, the EventsExecutor
+                        keeps 1 kHz with no loss)
+
+Every message is handled inside the pipeline's guard: a bad message is rejected and reported,
+never fatal. Health timers run on the steady clock, so STALE is reported under use_sim_time too.
+"""
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from ..errors import GainsError
+from ..gains import gains_from_flat
+from ..pipeline import LEVEL_NAMES, EstimatorPipeline, PipelineSettings
+from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, from_msg, ns_to_stamp
+
+NODE_PARAMS = {"pairing.max_pending", "diagnostics.period", "diagnostics.hold", "stale_after", "executor", "use_sim_time"}
+
+
+def _param_values(node: Node) -> dict:
+    out = {}
+    for name, p in node.get_parameters_by_prefix("").items():
+        if name in NODE_PARAMS or p.type_ == Parameter.Type.NOT_SET:
+            continue
+        v = p.value
+        if p.type_ in (Parameter.Type.DOUBLE_ARRAY, Parameter.Type.INTEGER_ARRAY, Parameter.Type.STRING_ARRAY,
+                       Parameter.Type.BOOL_ARRAY, Parameter.Type.BYTE_ARRAY):
+            v = list(v)
+        out[name] = v
+    return out
+
+
+class ObserverNode(Node):
+    def __init__(self, **kw):
+        super().__init__("observer", automatically_declare_parameters_from_overrides=True, **kw)
+        gf = gains_from_flat(_param_values(self))
+        self.gains_file = gf
+        g = gf.gains
+        settings = PipelineSettings(
+            max_pending=self._param("pairing.max_pending", 64),
+            event_hold=self._param("diagnostics.hold", 1.0),
+            stale_after=self._param("stale_after", 0.5),
+        )
+        self.pipeline = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, settings)
+        self.labels = g.labels
+        self.residual_labels = [f"r{i + 1}" for i in range(g.m)]
+        self.pub_x = VectorPublisher(self, "x_hat", self.labels["states"])
+        self.pub_r = VectorPublisher(self, "residual", self.residual_labels)
+        self.pub_f = VectorPublisher(self, "f_hat", self.labels["inputs"])
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        for topic in ("u", "y", "theta"):
+            self.create_subscription(JointState, topic, self._callback(topic), VECTOR_QOS)
+        self.status_name = f"apo_ros observer: {self.get_namespace().rstrip('/') or '/'}"
+        self.hardware_id = str(gf.provenance.get("model_name", "plant"))
+        self._last_reported = None
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self._param("diagnostics.period", 0.5), lambda: self.publish_diagnostics(force=True), clock=steady)
+        kind = g.kind.upper()
+        det = "thresholds " + ", ".join(f"{t:.4g}" for t in gf.detection.threshold) if gf.detection else "no thresholds"
+        self.get_logger().info(f"{kind} observer ready: n={g.n} m={g.m} p={g.p} h={g.h}, "
+                               f"{gf.runtime.discretization} discretisation, {det}")
+        self.publish_diagnostics(force=True)
+
+    def _param(self, name: str, default):
+        if not self.has_parameter(name):
+            self.declare_parameter(name, default)
+        value = self.get_parameter(name).value
+        if type(value) is not type(default):
+            raise GainsError(f"must be {type(default).__name__}, got {value!r}", f"parameter '{name}'")
+        return value
+
+    def _callback(self, topic: str):
+        def cb(msg: JointState) -> None:
+            try:
+                stamp, values, names = from_msg(msg)
+            except Exception as exc:  # a message we cannot even read
+                self.pipeline.add(topic, -1, [float("nan")], ())
+                self.get_logger().warn(f"{topic}: unreadable message ({exc})", throttle_duration_sec=1.0)
+                return
+            for out in self.pipeline.add(topic, stamp, values, names):
+                self.pub_x.publish(out.stamp_ns, out.x_hat)
+                self.pub_r.publish(out.stamp_ns, out.r)
+                self.pub_f.publish(out.stamp_ns, out.f_hat)
+            self.publish_diagnostics()
+        return cb
+
+    def publish_diagnostics(self, force: bool = False) -> None:
+        """On every change of level or message, and periodically (force)."""
+        level, message = self.pipeline.health()
+        key = (level, message if level != 3 else "stale")
+        if not force and key == self._last_reported:
+            return
+        self._last_reported = key
+        kv = self.pipeline.key_values()
+        arr = DiagnosticArray()
+        out = self.pipeline.last_output
+        arr.header.stamp = ns_to_stamp(out.stamp_ns) if out is not None else self.get_clock().now().to_msg()
+        st = DiagnosticStatus(level=bytes([level]), name=self.status_name, message=message, hardware_id=self.hardware_id)
+        st.values = [KeyValue(key=k, value=v) for k, v in kv]
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+        if level >= 2 and not force:
+            self.get_logger().warn(f"{LEVEL_NAMES[level]}: {message}", throttle_duration_sec=1.0)
+
+
+def spin(node: Node, executor_name: str) -> None:
+    if executor_name == "events":
+        from rclpy.experimental import EventsExecutor
+
+        ex = EventsExecutor(context=node.context)
+        ex.add_node(node)
+        while rclpy.ok(context=node.context):
+            ex.spin_once(timeout_sec=0.1)
+        ex.shutdown()
+    else:
+        ex = SingleThreadedExecutor(context=node.context)
+        ex.add_node(node)
+        ex.spin()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv if argv is None else argv
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # e.g. a params file that does not parse
+        print(f"error (gains error): cannot start: {exc}", file=sys.stderr)
+        return 2
+    node = None
+    try:
+        node = ObserverNode()
+        executor = node._param("executor", "events")
+        if executor not in ("single", "events"):
+            raise GainsError(f"must be 'single' or 'events', got {executor!r}", "parameter 'executor'")
+        spin(node, executor)
+    except GainsError as exc:
+        print(f"error (gains error): {exc}", file=sys.stderr)
+        return 2
+    except InvalidParameterTypeException as exc:
+        print(f"error (gains error): parameter has the wrong type: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

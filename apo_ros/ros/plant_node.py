@@ -1,0 +1,178 @@
+"""``plant`` node: the plant simulation core on a timer, publishing u, y, θ, x and f.
+
+    ros2 run apo_ros plant [--ros-args -p scenario:=my.yaml -p rate:=1000.0 -p publish_clock:=true]
+
+Parameters (all optional):
+  model                (str)    plant model file (default: the package's config/circuit.yaml)
+  scenario             (str)    scenario file ('' = the paper scenario)
+  rate                 (float)  sample rate [Hz] (0 = the scenario's)
+  duration             (float)  [s] (0 = the scenario's, < 0 = run until stopped)
+  seed                 (int)    (-1 = the scenario's)
+  noise_std            (float)  sensor noise std on y (< 0 = the scenario's)
+  d_amplitude          (float)  amplitude of d (< 0 = the scenario's)
+  publish_clock        (bool)   drive /clock: stamps are sim time from clock_start, and the
+                                whole graph can run on use_sim_time faster than real time
+  clock_start          (float)  [s] first sim-time stamp (default 1.0)
+  realtime_factor      (float)  with publish_clock: samples per wall second = rate * factor
+  wait_for_subscribers (int)    start once each of wait_topics has this many subscribers
+  wait_topics          (str[])  default [u, y, theta]
+  wait_timeout         (float)  [s] give up waiting (exit 1); 0 = wait forever
+  exit_when_done       (bool)   exit after the last sample (default true)
+
+Without /clock the stamps are wall time, evenly spaced: t0 + k / rate. Samples are produced
+against the steady clock (several per timer tick when the timer is late), so the average rate
+is exact whatever the timer jitter.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from ..errors import ApoError
+from ..model import load_model
+from ..paths import config_file
+from ..scenario import ScenarioStream, load_scenario
+from .messages import PLANT_TOPICS, VectorPublisher, ns_to_stamp
+
+BLOCK = 64
+
+
+class PlantNode(Node):
+    def __init__(self, **kw):
+        super().__init__("plant", **kw)
+        p = {name: self.declare_parameter(name, default).value for name, default in dict(
+            model="", scenario="", rate=0.0, duration=0.0, seed=-1, noise_std=-1.0, d_amplitude=-1.0,
+            publish_clock=False, clock_start=1.0, realtime_factor=1.0, wait_for_subscribers=0,
+            wait_timeout=30.0, exit_when_done=True, wait_topics=["u", "y", "theta"]).items()}
+        model_path = p["model"] or str(config_file("circuit.yaml"))
+        self.model = load_model(model_path)
+        sc = load_scenario(p["scenario"] or None, self.model)
+        sc = sc.with_(rate=p["rate"] if p["rate"] > 0 else None, seed=p["seed"] if p["seed"] >= 0 else None,
+                      noise_std=p["noise_std"] if p["noise_std"] >= 0 else None,
+                      d_amplitude=p["d_amplitude"] if p["d_amplitude"] >= 0 else None)
+        self.forever = p["duration"] < 0
+        if p["duration"] > 0:
+            sc = sc.with_(duration=p["duration"])
+        self.sc = sc
+        self.n_total = None if self.forever else sc.n_samples
+        self.publish_clock = bool(p["publish_clock"])
+        self.factor = float(p["realtime_factor"]) if self.publish_clock else 1.0
+        if not self.factor > 0:
+            raise ApoError(f"must be > 0, got {self.factor}", "parameter 'realtime_factor'")
+        self.clock_start_ns = int(round(p["clock_start"] * 1e9))
+        self.wait_for = int(p["wait_for_subscribers"])
+        self.wait_timeout = float(p["wait_timeout"])
+        self.wait_topics = list(p["wait_topics"])
+        self.failed = 0
+        self.exit_when_done = bool(p["exit_when_done"])
+        lab = self.model.labels
+        self.labels = {"u": lab.inputs, "y": lab.outputs, "theta": tuple(q.name for q in self.model.parameters),
+                       "x": lab.states, "f": lab.inputs}
+        self.pub = {t: VectorPublisher(self, t, self.labels[t]) for t in PLANT_TOPICS}
+        if self.publish_clock:
+            qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+            self.clock_pub = self.create_publisher(ClockMsg, "/clock", qos)
+        self.stream = None
+        self.k = 0
+        self.block = None
+        self.started = None
+        self.done = False
+        self.wait_since = time.monotonic()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        period = min(0.001, 1.0 / (sc.rate * self.factor))
+        self.timer = self.create_timer(period, self._tick, clock=steady)
+        self.get_logger().info(
+            f"plant '{self.model.name}', scenario '{sc.name}': {sc.rate:g} Hz, "
+            f"{'forever' if self.forever else f'{sc.duration:g} s'}, noise std {sc.noise_std:g}, seed {sc.seed}"
+            + (f", sim time x{self.factor:g}" if self.publish_clock else ""))
+
+    def _ready(self) -> bool:
+        if self.wait_for <= 0:
+            return True
+        have = min(self.count_subscribers(t) for t in self.wait_topics)
+        if have >= self.wait_for:
+            return True
+        if self.wait_timeout > 0 and time.monotonic() - self.wait_since > self.wait_timeout:
+            self.get_logger().error(f"no {self.wait_for} subscriber(s) on {', '.join(self.wait_topics)} "
+                                    f"after {self.wait_timeout:g} s")
+            self.failed = 1
+        return False
+
+    def _tick(self) -> None:
+        if self.done:
+            return
+        if self.started is None:
+            if not self._ready():
+                return
+            t0 = self.clock_start_ns if self.publish_clock else self.get_clock().now().nanoseconds
+            self.stream = ScenarioStream(self.model, self.sc, t0_ns=t0)
+            self.started = time.monotonic()
+        due = int((time.monotonic() - self.started) * self.sc.rate * self.factor) + 1
+        if self.n_total is not None:
+            due = min(due, self.n_total)
+        for _ in range(min(due - self.k, 1000)):
+            self._publish_one()
+        if self.n_total is not None and self.k >= self.n_total:
+            self.done = True
+            self.get_logger().info(f"done: {self.k} samples")
+
+    def _publish_one(self) -> None:
+        i = self.k % BLOCK
+        if i == 0:
+            self.block = self.stream.next_block(BLOCK)
+        b = self.block
+        stamp = int(b.t_ns[i])
+        if self.publish_clock:
+            self.clock_pub.publish(ClockMsg(clock=ns_to_stamp(stamp)))
+        for topic, values in (("u", b.u), ("y", b.y), ("theta", b.theta), ("x", b.x), ("f", b.f)):
+            self.pub[topic].publish(stamp, values[i])
+        self.k += 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        rclpy.init(args=sys.argv if argv is None else argv)
+    except Exception as exc:  # e.g. a parameter override that does not parse
+        print(f"error (bad argument): cannot start: {exc}", file=sys.stderr)
+        return 2
+    node = None
+    code = 0
+    try:
+        node = PlantNode()
+        ex = EventsExecutor(context=node.context)  # spin_once in our loop: SIGINT/SIGTERM still stop it
+        ex.add_node(node)
+        while rclpy.ok() and not (node.done and node.exit_when_done) and not node.failed:
+            ex.spin_once(timeout_sec=0.1)
+        code = node.failed
+        if node.done:  # let the last samples reach every reliable reader before leaving
+            from rclpy.duration import Duration
+
+            for pub in node.pub.values():
+                pub.pub.wait_for_all_acked(Duration(seconds=2.0))
+    except ApoError as exc:
+        print(f"error ({type(exc).__name__.replace('Error', ' error').lower()}): {exc}", file=sys.stderr)
+        code = 2
+    except InvalidParameterTypeException as exc:
+        print(f"error (bad parameter): {exc} (write floats with a decimal point, e.g. 4.0)", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
