@@ -36,6 +36,9 @@ setup(
         "console_scripts": [
             "design = apo_ros.cli.design:entry",
             "simulate = apo_ros.cli.simulate:entry",
+            "plant = apo_ros.ros.plant_node:main",
+            "observer = apo_ros.ros.observer_node:main",
+            "demo = apo_ros.cli.demo:entry",
         ],
     },
 )

@@ -289,4 +289,8 @@ class EstimatorPipeline:
             kv.append(("stamp", f"{out.stamp_ns * 1e-9:.9f}"))
         if self.events:
             kv.append(("last_event", self.events[-1].text))
+            now = self.clock()
+            recent = [e.text for e in self.events if now - e.when <= self.s.event_hold][-10:]
+            if recent:  # every anomaly of the last event_hold seconds, even under a more severe status
+                kv.append(("recent_events", " || ".join(recent)))
         return kv

@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, path in (("APO", a.apo_gains), ("PIPO", a.pipo_gains)):
         if path:
             gf = load_gains(path)
-            observers[name] = (gf.gains, None)
+            observers[name] = (gf.gains, gf.detection)  # the file's thresholds, if it has them
             print(f"{name}: gains from {path}")
         else:
             apo = ApoOptions(**{k: v for k, v in dict(gain_scale=a.gain_scale, sigma=a.sigma).items() if v is not None})

@@ -1,0 +1,204 @@
+"""Integration over real topics: plant and observer in separate processes, real DDS (loopback in
+a private network namespace). Rates are modest or on sim time: correctness, not speed."""
+import numpy as np
+import pytest
+import yaml
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from apo_ros.gains import load_gains
+from apo_ros.observer import ObserverCore
+from apo_ros.pipeline import OK, STALE, WARN
+from apo_ros.ros.collector import Collector, flags_from_diagnostics
+from apo_ros.ros.messages import VECTOR_QOS, to_msg
+from apo_ros.scenario import load_scenario, run_plant
+from conftest import ROOT
+from rosharness import ros_test
+
+GAINS = ROOT / "config" / "circuit_apo.yaml"
+PAPER_RATE = 200.0  # Hz; sim time at 2x: 40 s of scenario in ~20 s
+
+
+def _levels_at(diags, t_ns):
+    recs = sorted(diags, key=lambda d: d.stamp_ns)
+    stamps = np.array([d.stamp_ns for d in recs])
+    idx = np.searchsorted(stamps, t_ns, side="right") - 1
+    return np.array([recs[i].level if i >= 0 else -1 for i in idx])
+
+
+@pytest.fixture(scope="module")
+def paper_live(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("paper_live")
+    with ros_test(tmp) as rt:
+        col = rt.add(Collector("/circuit", topics=("u", "y", "theta", "f", "f_hat"), context=rt.context))
+        obs = rt.observer(GAINS, "/circuit", ["-p", "use_sim_time:=true"])
+        plant = rt.plant("/circuit", {"rate": PAPER_RATE, "publish_clock": "true", "realtime_factor": 2.0,
+                                      "wait_for_subscribers": 2, "wait_timeout": 60.0})
+        n = int(40 * PAPER_RATE)
+        rt.spin_until(lambda: col.counts["f_hat"] >= n or not plant.running() and col.counts["f_hat"] >= col.counts["f"],
+                      timeout=120, what="all f_hat samples")
+        rt.spin_for(1.0)
+        assert plant.wait(10) == 0, plant.output()
+        assert obs.running(), obs.output()
+        yield col, n
+        assert obs.stop() == 0
+
+
+def test_live_f_hat_equals_offline_core_and_meets_tolerances(paper_live):
+    col, n = paper_live
+    got = col.collected(("u", "y", "theta", "f", "f_hat"))
+    assert len(got.t_ns) == n, f"{len(got.t_ns)} of {n} samples made it through"
+    gf = load_gains(GAINS)
+    _, _, fh = ObserverCore(gf.gains, gf.runtime.discretization).run(got.t_ns, got.data["u"], got.data["y"], got.data["theta"])
+    assert np.abs(fh - got.data["f_hat"]).max() <= 1e-9
+    # the same tolerances as the offline core (issue 2)
+    t = (got.t_ns - got.t_ns[0]) * 1e-9
+    f, f_hat = got.data["f"], got.data["f_hat"]
+    sel = (t >= 21.0) & (t <= 30.0)
+    assert np.abs(f_hat[sel, 1] - f[sel, 1]).max() < 0.02 * 1.25
+    sel = (t >= 9.0) & (t <= 15.0)
+    assert np.sqrt(np.mean((f_hat[sel, 0] - f[sel, 0]) ** 2)) < 0.1 * np.sqrt(np.mean(f[sel, 0] ** 2))
+    for j, end, amp in ((0, 15.0, 4.2), (1, 30.0, 1.25)):
+        after = (t >= end + 1.0) & (t <= end + 5.0)
+        assert np.abs(f_hat[after, j]).max() < 0.05 * amp
+    quiet = (t >= 2.0) & (t < 8.0)
+    assert np.abs(f_hat[quiet]).max() < 0.0125
+
+
+def test_diagnostics_warn_inside_fault_windows_ok_outside(paper_live):
+    col, n = paper_live
+    got = col.collected(("f", "f_hat"))
+    t = (got.t_ns - got.t_ns[0]) * 1e-9
+    levels = _levels_at(col.diagnostics, got.t_ns)
+    flags = flags_from_diagnostics(col.diagnostics, ["e1", "e2"], got.t_ns)
+    for j, (a, b) in enumerate(((8.0, 15.0), (20.0, 30.0))):
+        inside = (t >= a + 0.1) & (t <= b)
+        assert np.all(levels[inside] == WARN)
+        assert np.all(flags[inside, j]) and not np.any(flags[inside, 1 - j])
+    outside = (t >= 2.0) & (t <= 39.0) & ~((t >= 8.0) & (t <= 16.0)) & ~((t >= 20.0) & (t <= 31.0))
+    assert np.all(levels[outside] == OK)
+    warn = [d for d in col.diagnostics if d.level == WARN]
+    assert warn and "fault detected" in warn[0].message
+    kv = warn[0].values
+    assert {"residual_norm", "threshold.e1", "threshold.e2", "fault.e1", "fault.e2"} <= set(kv)
+    # and STALE once the plant stopped
+    assert col.diagnostics[-1].level == STALE
+
+
+class Injector(Node):
+    """Publishes u, y, theta of a recorded plant run, with anomalies at chosen samples."""
+
+    def __init__(self, rec, labels, context):
+        super().__init__("injector", namespace="/bad", context=context)
+        self.rec, self.labels = rec, labels
+        self.pubs = {t: self.create_publisher(JointState, t, VECTOR_QOS) for t in ("u", "y", "theta")}
+        self.k = 0
+        self.done = False
+
+    def send(self, topic, stamp, values, labels=None):
+        self.pubs[topic].publish(to_msg(int(stamp), np.asarray(values, float), self.labels[topic] if labels is None else labels))
+
+    def tick(self):
+        r, k = self.rec, self.k
+        if k >= len(r.t_ns):
+            self.done = True
+            return
+        st = r.t_ns[k]
+        silent_theta = 600 <= k < 800  # theta stops for 1 s
+        if k == 300:
+            self.send("y", st, [np.nan, 1.0, 1.0])  # NaN: rejected, sample 300 incomplete
+        elif k == 350:
+            self.send("y", st, r.y[k][:2], self.labels["y"][:2])  # wrong length
+        else:
+            self.send("y", st, r.y[k])
+        self.send("u", st, r.u[k])
+        if k == 400:
+            self.send("u", st, r.u[k])  # duplicate stamp
+        if not silent_theta:
+            self.send("theta", st, r.theta[k])
+        if k == 450:  # a complete sample 0.5 s in the past: stamps went backwards
+            back = int(st - 500_000_000)
+            self.send("u", back, r.u[k]); self.send("y", back, r.y[k]); self.send("theta", back, r.theta[k])
+        self.k += 1
+
+
+def test_bad_inputs_are_reported_and_the_estimate_recovers(circuit, tmp_path):
+    sc = load_scenario(None, circuit).with_(rate=200.0, duration=28.0)
+    full = run_plant(circuit, sc)
+    sel = full.t >= 18.0  # from 18 s: f2 starts at 20 s, after the anomalies
+    rec = type(full)(*(getattr(full, k)[sel] for k in ("t_ns", "u", "f", "d", "theta", "x", "y")))
+    rec.t_ns[:] = rec.t_ns + 5_000_000_000  # stamps from 23 s
+    with ros_test(tmp_path) as rt:
+        col = rt.add(Collector("/bad", topics=("f_hat",), context=rt.context))
+        obs = rt.observer(GAINS, "/bad")
+        inj = rt.add(Injector(rec, {"u": ["e1", "e2"], "y": ["y1", "y2", "y3"], "theta": ["theta1", "theta2"]}, rt.context))
+        rt.spin_until(lambda: inj.count_subscribers("theta") >= 1 and inj.count_subscribers("y") >= 1, 30, "the observer")
+        rt.spin_for(0.5)
+        inj.create_timer(1.0 / 200.0, inj.tick)
+        rt.spin_until(lambda: inj.done, 120, "the injector")
+        rt.spin_for(1.0)
+        assert obs.running(), "the observer died:\n" + obs.output()
+        # each anomaly is reported: in the status message, or among the recent events while a
+        # more severe status (ERROR) holds the message
+        msgs = " | ".join(f"{d.message} | {d.values.get('recent_events', '')}" for d in col.diagnostics)
+        for needle in ("non-finite", "2 values, expected 3", "stamps went back", "second message with stamp",
+                       "silent: theta", "incomplete"):
+            assert needle in msgs, (needle, msgs[:3000])
+        last = col.diagnostics[-1].values
+        assert int(last["rejected"]) == 2 and int(last["duplicates"]) >= 1 and int(last["resets"]) >= 1
+        assert int(last["missing"]) >= 190
+        # recovered: at the end (f2 = 1.25 active since 20 s) f_hat agrees with an undisturbed run
+        got = col.collected(("f_hat",))
+        gf = load_gains(GAINS)
+        ref = ObserverCore(gf.gains).run(rec.t_ns, rec.u, rec.y, rec.theta)[2]
+        idx = np.searchsorted(rec.t_ns, got.t_ns[-200:])
+        assert np.abs(got.data["f_hat"][-200:] - ref[idx]).max() < 1e-3
+        assert np.abs(got.data["f_hat"][-1] - [0.0, 1.25]).max() < 0.01
+        assert obs.stop() == 0
+
+
+@pytest.mark.parametrize("edit, name", [
+    (lambda P: P["C"].__setitem__("data", [int(x) for x in P["C"]["data"]]), "C.data"),
+    (lambda P: P["T2"].pop("data"), "T2.data"),
+    (lambda P: P["N"].__setitem__("shape", [4, 4]), "N.shape"),
+    (lambda P: P["S"]["data"].__setitem__(0, float("nan")), "S.data"),
+    (lambda P: P.pop("observer_type"), "observer_type"),
+])
+def test_bad_gains_file_exits_nonzero_naming_the_parameter(tmp_path, edit, name):
+    doc = yaml.safe_load(GAINS.read_text())
+    edit(doc["/**"]["ros__parameters"])
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(doc))
+    with ros_test(tmp_path) as rt:
+        obs = rt.observer(bad, timeout=60)
+        code = obs.wait(60)
+        out = obs.output()
+    assert code == 2, out
+    assert f"parameter '{name}'" in out, out
+
+
+def test_two_plants_two_observers_no_crosstalk(circuit, tmp_path):
+    scenarios = {"/p1": dict(seed=1), "/p2": dict(seed=7, noise_std=0.01)}
+    with ros_test(tmp_path) as rt:
+        cols = {ns: rt.add(Collector(ns, topics=("u", "y", "theta", "f_hat"), context=rt.context, name=f"col{ns[-1]}"))
+                for ns in scenarios}
+        for ns in scenarios:
+            rt.observer(GAINS, ns, name=f"observer{ns[-1]}")
+        plants = [rt.plant(ns, {"rate": 200.0, "duration": 10.0, "wait_for_subscribers": 2, **p}, name=f"plant{ns[-1]}")
+                  for ns, p in scenarios.items()]
+        rt.spin_until(lambda: all(not p.running() for p in plants), 90, "both plants")
+        rt.spin_for(1.0)
+        assert all(p.wait(5) == 0 for p in plants)
+        gf = load_gains(GAINS)
+        results = {}
+        for ns, col in cols.items():
+            got = col.collected(("u", "y", "theta", "f_hat"))
+            assert len(got.t_ns) == 2000, (ns, len(got.t_ns))
+            fh = ObserverCore(gf.gains).run(got.t_ns, got.data["u"], got.data["y"], got.data["theta"])[2]
+            assert np.abs(fh - got.data["f_hat"]).max() <= 1e-9, ns
+            results[ns] = got
+        # the two plants really differ (different noise and disturbance), so crosstalk would show
+        assert np.abs(results["/p1"].data["y"] - results["/p2"].data["y"]).max() > 0.01
+        for ns, col in cols.items():  # each collector saw only its own observer's diagnostics
+            assert col.diagnostics and all(d.values.get("samples") is not None for d in col.diagnostics)
+            assert col.diagnostics[-1].values["samples"] == "2000", ns
