@@ -202,3 +202,25 @@ def test_two_plants_two_observers_no_crosstalk(circuit, tmp_path):
         for ns, col in cols.items():  # each collector saw only its own observer's diagnostics
             assert col.diagnostics and all(d.values.get("samples") is not None for d in col.diagnostics)
             assert col.diagnostics[-1].values["samples"] == "2000", ns
+
+
+@pytest.mark.parametrize("executor", ["events", "single"])
+@pytest.mark.parametrize("sig", [2, 15])  # SIGINT, SIGTERM
+def test_clean_shutdown(tmp_path, executor, sig):
+    """The EventsExecutor ignores signals while spinning; our spin_once loop must not."""
+    import time
+
+    with ros_test(tmp_path) as rt:
+        obs = rt.observer(GAINS, args=["-p", f"executor:={executor}"], timeout=60)
+        plant = rt.plant(params={"rate": 200.0, "duration": -1.0}, timeout=60)
+        end = time.monotonic() + 30
+        while "observer ready" not in obs.output() or "plant 'circuit'" not in plant.output():
+            assert time.monotonic() < end and obs.running() and plant.running(), obs.output() + plant.output()
+            time.sleep(0.1)
+        time.sleep(1.0)  # messages flowing
+        for p in (obs, plant):
+            t0 = time.monotonic()
+            p.proc.send_signal(sig)
+            assert p.wait(10) == 0, p.output()
+            assert time.monotonic() - t0 < 5.0
+            assert not p.killed
