@@ -39,6 +39,11 @@ setup(
             "plant = apo_ros.ros.plant_node:main",
             "observer = apo_ros.ros.observer_node:main",
             "demo = apo_ros.cli.demo:entry",
+            "record = apo_ros.ros.recorder:main",
+            "play = apo_ros.ros.player:main",
+            "offline = apo_ros.cli.bags:offline_entry",
+            "report = apo_ros.cli.bags:report_entry",
+            "recover = apo_ros.cli.bags:recover_entry",
         ],
     },
 )

@@ -147,6 +147,11 @@ class EstimatorPipeline:
             self._event(ERROR, "error", f"{topic} @ {stamp_ns}: {type(exc).__name__}: {exc}")
             return []
 
+    def reject(self, topic: str, why: str) -> None:
+        """A message that could not even be decoded: counted and reported like a bad one."""
+        self.counters.rejected += 1
+        self._event(ERROR, "rejected", f"rejected {topic}: {why}")
+
     def _add(self, topic: str, stamp_ns: int, values, names) -> list[Output]:
         vec, why = self.checker.check(topic, values, names)
         if vec is None:

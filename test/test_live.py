@@ -32,6 +32,7 @@ def paper_live(tmp_path_factory):
     with ros_test(tmp) as rt:
         col = rt.add(Collector("/circuit", topics=("u", "y", "theta", "f", "f_hat"), context=rt.context))
         obs = rt.observer(GAINS, "/circuit", ["-p", "use_sim_time:=true"])
+        rt.spin_until(lambda: col.matched(["f_hat"]), 30, "the observer's outputs")
         plant = rt.plant("/circuit", {"rate": PAPER_RATE, "publish_clock": "true", "realtime_factor": 2.0,
                                       "wait_for_subscribers": 2, "wait_timeout": 60.0})
         n = int(40 * PAPER_RATE)
@@ -132,7 +133,8 @@ def test_bad_inputs_are_reported_and_the_estimate_recovers(circuit, tmp_path):
         col = rt.add(Collector("/bad", topics=("f_hat",), context=rt.context))
         obs = rt.observer(GAINS, "/bad")
         inj = rt.add(Injector(rec, {"u": ["e1", "e2"], "y": ["y1", "y2", "y3"], "theta": ["theta1", "theta2"]}, rt.context))
-        rt.spin_until(lambda: inj.count_subscribers("theta") >= 1 and inj.count_subscribers("y") >= 1, 30, "the observer")
+        rt.spin_until(lambda: all(p.get_subscription_count() >= 1 for p in inj.pubs.values()) and col.matched(["f_hat"]),
+                      30, "the observer")
         rt.spin_for(0.5)
         inj.create_timer(1.0 / 200.0, inj.tick)
         rt.spin_until(lambda: inj.done, 120, "the injector")
@@ -184,6 +186,7 @@ def test_two_plants_two_observers_no_crosstalk(circuit, tmp_path):
                 for ns in scenarios}
         for ns in scenarios:
             rt.observer(GAINS, ns, name=f"observer{ns[-1]}")
+        rt.spin_until(lambda: all(c.matched(["f_hat"]) for c in cols.values()), 30, "the observers' outputs")
         plants = [rt.plant(ns, {"rate": 200.0, "duration": 10.0, "wait_for_subscribers": 2, **p}, name=f"plant{ns[-1]}")
                   for ns, p in scenarios.items()]
         rt.spin_until(lambda: all(not p.running() for p in plants), 90, "both plants")

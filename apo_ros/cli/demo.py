@@ -22,9 +22,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed", type=float, default=0.0, help="run on sim time (/clock) this many times faster than real time")
     ap.add_argument("--executor", choices=("events", "single"), default="events")
     ap.add_argument("--logs", default="out/demo", help="folder for the nodes' logs")
+    ap.add_argument("--allow-network", action="store_true",
+                    help="run even outside a private network namespace (DDS then uses your real network)")
     a = ap.parse_args(argv)
     res = run_demo(DemoOptions(gains=a.gains, scenario=a.scenario, namespace=a.namespace, rate=a.rate, duration=a.duration,
-                               noise_std=a.noise_std, speed=a.speed, log_dir=a.logs, executor=a.executor))
+                               noise_std=a.noise_std, speed=a.speed, log_dir=a.logs, executor=a.executor,
+                               allow_network=a.allow_network))
     print(f"{res.samples} of {res.expected} samples estimated on the topics; metrics from the topics:")
     print(res.table)
     return 0

@@ -37,8 +37,7 @@ class Collector(Node):
         self.labels: dict[str, list[str]] = {}
         self.counts = {t: 0 for t in topics}
         self.diagnostics: list[DiagRecord] = []
-        for t in topics:
-            self.create_subscription(JointState, t, self._cb(t), VECTOR_QOS)
+        self.subscriptions_by_topic = {t: self.create_subscription(JointState, t, self._cb(t), VECTOR_QOS) for t in topics}
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, DIAGNOSTICS_QOS)
 
     def _cb(self, topic: str):
@@ -58,6 +57,10 @@ class Collector(Node):
                 continue  # another namespace's observer
             self.diagnostics.append(DiagRecord(stamp_to_ns(msg.header.stamp), st.level[0] if isinstance(st.level, bytes) else int(st.level),
                                                st.message, {kv.key: kv.value for kv in st.values}))
+
+    def matched(self, topics) -> bool:
+        """Every one of ``topics`` has a matched publisher (DDS endpoint matching is done)."""
+        return all(self.subscriptions_by_topic[t].get_publisher_count() >= 1 for t in topics)
 
     def latest(self, topic: str):
         store = self.samples[topic]

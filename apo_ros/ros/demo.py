@@ -35,6 +35,7 @@ class DemoOptions:
     domain_id: int | None = None
     log_dir: str = "out/demo"
     executor: str = "events"
+    allow_network: bool = False  # the demo is meant for tools/netns.sh; this skips the check
 
 
 @dataclass
@@ -65,7 +66,8 @@ def _status_line(col: Collector, labels) -> str:
 
 
 def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult:
-    require_private_network()
+    if not o.allow_network:
+        require_private_network()
     gf = load_gains(o.gains)
     labels = gf.gains.labels["inputs"]
     logs = Path(o.log_dir)
@@ -89,6 +91,9 @@ def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult:
     ex = EventsExecutor()
     ex.add_node(col)
     observer = NodeProcess("apo_ros.ros.observer_node", obs_args, env, timeout=3600, log=logs / "observer.log")
+    end = time.monotonic() + 30.0  # the observer's outputs reach us before the first sample is sent
+    while not col.matched(["f_hat"]) and observer.running() and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
     plant = NodeProcess("apo_ros.ros.plant_node", plant_args, env, timeout=3600, log=logs / "plant.log")
     tty = out.isatty()
     last_print = 0.0

@@ -51,8 +51,8 @@ class NodeProcess:
     """A node in its own process; killed after ``timeout`` seconds whatever happens."""
 
     def __init__(self, module: str, ros_args: list[str], env: dict, timeout: float, log: Path | None = None,
-                 python: str = sys.executable):
-        self.cmd = [python, "-m", module, "--ros-args", *ros_args]
+                 python: str = sys.executable, args: list[str] | None = None):
+        self.cmd = [python, "-m", module, *(args or []), *(["--ros-args", *ros_args] if ros_args else [])]
         self.log_path = log
         out = open(log, "w") if log else subprocess.DEVNULL
         self.proc = subprocess.Popen(self.cmd, env=env, stdout=out, stderr=subprocess.STDOUT if log else subprocess.DEVNULL)

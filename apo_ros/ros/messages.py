@@ -76,3 +76,44 @@ class VectorPublisher:
         self.stamp.nanosec = stamp_ns % 1_000_000_000
         self.msg.position = values.tolist()
         self.pub.publish(self.msg)
+
+
+# ----------------------------------------------------------------------------------------------
+# QoS <-> the rosbag2 (metadata version 9) dictionaries
+
+_INFINITE_NS = 9223372036854775807
+
+
+def _dur(d) -> dict:
+    ns = d.nanoseconds if hasattr(d, "nanoseconds") else int(d)
+    if ns >= _INFINITE_NS or ns <= 0 and ns != 0:
+        return {"sec": 9223372036, "nsec": 854775807}
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def qos_to_dict(q: QoSProfile) -> dict:
+    def name(e) -> str:
+        return e.name.lower().replace("rmw_qos_policy_", "") if hasattr(e, "name") else str(e)
+
+    return {
+        "history": name(q.history), "depth": int(q.depth), "reliability": name(q.reliability),
+        "durability": name(q.durability), "deadline": _dur(q.deadline), "lifespan": _dur(q.lifespan),
+        "liveliness": name(q.liveliness), "liveliness_lease_duration": _dur(q.liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions),
+    }
+
+
+def qos_from_dicts(profiles: list, default: QoSProfile = VECTOR_QOS) -> QoSProfile:
+    """The QoS to publish a recorded topic with: the first offered profile (reliability,
+    durability, history, depth); anything unreadable falls back to ``default``."""
+    if not profiles or not isinstance(profiles[0], dict):
+        return default
+    d = profiles[0]
+    try:
+        rel = ReliabilityPolicy.BEST_EFFORT if str(d.get("reliability", "")).lower() in ("best_effort", "2") else ReliabilityPolicy.RELIABLE
+        dur = DurabilityPolicy.TRANSIENT_LOCAL if str(d.get("durability", "")).lower() in ("transient_local", "1") else DurabilityPolicy.VOLATILE
+        hist = HistoryPolicy.KEEP_ALL if str(d.get("history", "")).lower() in ("keep_all", "2") else HistoryPolicy.KEEP_LAST
+        depth = int(d.get("depth", default.depth)) or default.depth
+        return QoSProfile(depth=max(1, min(depth, 100000)), history=hist, reliability=rel, durability=dur)
+    except (TypeError, ValueError):
+        return default

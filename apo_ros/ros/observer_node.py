@@ -96,8 +96,8 @@ class ObserverNode(Node):
             try:
                 stamp, values, names = from_msg(msg)
             except Exception as exc:  # a message we cannot even read
-                self.pipeline.add(topic, -1, [float("nan")], ())
-                self.get_logger().warn(f"{topic}: unreadable message ({exc})", throttle_duration_sec=1.0)
+                self.pipeline.reject(topic, f"unreadable message ({exc})")
+                self.publish_diagnostics()
                 return
             for out in self.pipeline.add(topic, stamp, values, names):
                 self.pub_x.publish(out.stamp_ns, out.x_hat)

@@ -98,7 +98,10 @@ class PlantNode(Node):
     def _ready(self) -> bool:
         if self.wait_for <= 0:
             return True
-        have = min(self.count_subscribers(t) for t in self.wait_topics)
+        # matched subscriptions of our own publishers (DDS endpoint matching), not the graph
+        # view: a reader the graph already lists may not be matched yet and would miss samples
+        have = min(self.pub[t].pub.get_subscription_count() if t in self.pub else self.count_subscribers(t)
+                   for t in self.wait_topics)
         if have >= self.wait_for:
             return True
         if self.wait_timeout > 0 and time.monotonic() - self.wait_since > self.wait_timeout:

@@ -1,0 +1,115 @@
+"""CDR (XCDR1, little endian) of the vector message, ``sensor_msgs/msg/JointState``, for bags.
+
+Why not rclpy.serialization: ``serialize_message`` leaves alignment padding unzeroed and
+over-reports the length of a JointState by 4-8 bytes, which strict readers (rosbags) reject.
+The encoder below produces the same bytes as a live publisher puts on the wire (a test compares
+them with raw-subscription bytes), so recorded and offline-written bags are alike. Only the
+fields this package uses are written: header (stamp, frame_id), name[], position[]; velocity[]
+and effort[] are empty. The decoder reads any JointState (velocity and effort are skipped).
+"""
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+_CDR_LE = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+class CdrError(ValueError):
+    """Bytes that are not a well-formed JointState."""
+
+
+def _pad(buf: bytearray, align: int) -> None:
+    buf += b"\x00" * ((-(len(buf) - 4)) % align)
+
+
+def _string(buf: bytearray, text: str) -> None:
+    _pad(buf, 4)
+    raw = text.encode("utf-8") + b"\x00"
+    buf += _U32.pack(len(raw))
+    buf += raw
+
+
+def encode_joint_state(stamp_ns: int, values, labels, frame_id: str = "") -> bytes:
+    buf = bytearray(_CDR_LE)
+    buf += _STAMP.pack(int(stamp_ns // 1_000_000_000), int(stamp_ns % 1_000_000_000))
+    _string(buf, frame_id)
+    _pad(buf, 4)
+    buf += _U32.pack(len(labels))
+    for lab in labels:
+        _string(buf, lab)
+    vals = np.ascontiguousarray(values, dtype="<f8")
+    _pad(buf, 4)
+    buf += _U32.pack(vals.size)
+    if vals.size:
+        _pad(buf, 8)
+        buf += vals.tobytes()
+    buf += b"\x00\x00\x00\x00\x00\x00\x00\x00"  # velocity[], effort[]: empty sequences
+    return bytes(buf)
+
+
+class _Cursor:
+    __slots__ = ("data", "pos")
+
+    def __init__(self, data: bytes):
+        self.data = data
+        self.pos = 4
+
+    def align(self, a: int) -> None:
+        self.pos += (-(self.pos - 4)) % a
+
+    def u32(self) -> int:
+        self.align(4)
+        if self.pos + 4 > len(self.data):
+            raise CdrError("truncated")
+        (v,) = _U32.unpack_from(self.data, self.pos)
+        self.pos += 4
+        return v
+
+    def string(self) -> str:
+        n = self.u32()
+        end = self.pos + n
+        if n == 0 or end > len(self.data) or self.data[end - 1] != 0:
+            raise CdrError("bad string")
+        s = self.data[self.pos:end - 1].decode("utf-8", "replace")
+        self.pos = end
+        return s
+
+    def doubles(self) -> np.ndarray:
+        n = self.u32()
+        if n == 0:
+            return np.zeros(0)
+        self.align(8)
+        end = self.pos + 8 * n
+        if end > len(self.data):
+            raise CdrError("truncated")
+        out = np.frombuffer(self.data, dtype="<f8", count=n, offset=self.pos).astype(float)
+        self.pos = end
+        return out
+
+
+def decode_joint_state(data: bytes) -> tuple[int, np.ndarray, list[str]]:
+    """(stamp_ns, position, name) of a CDR JointState."""
+    if len(data) < 12 or data[:2] != b"\x00\x01":
+        raise CdrError("not little-endian CDR" if len(data) >= 4 else "too short")
+    sec, nsec = _STAMP.unpack_from(data, 4)
+    c = _Cursor(data)
+    c.pos = 12
+    c.string()  # frame_id
+    count = c.u32()
+    if count > 100_000:
+        raise CdrError("implausible name count")
+    names = [c.string() for _ in range(count)]
+    pos = c.doubles()
+    return sec * 1_000_000_000 + nsec, pos, names
+
+
+def header_stamp_ns(data: bytes) -> int | None:
+    """The header stamp of any message that starts with a std_msgs/Header (or a Clock)."""
+    if len(data) < 12:
+        return None
+    sec, nsec = _STAMP.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec

@@ -1,0 +1,66 @@
+"""Bag commands without ROS: ``offline`` (the observer over a bag, into a new bag), ``report``
+(Figures 2-5 and metrics from a bag), ``recover`` (make a cut-short bag complete)."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..bag import recover
+from ..offline import run_offline, text_progress
+from ..paths import config_file
+from ..report import make_report
+from .common import run_main
+
+
+def offline_main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="offline", description="the observer over a bag's u, y, theta, as fast as "
+                                 "possible, writing x_hat, residual and f_hat into a new bag")
+    ap.add_argument("bag")
+    ap.add_argument("-o", "--output", required=True, help="new bag folder")
+    ap.add_argument("--gains", default=str(config_file("circuit_apo.yaml")))
+    ap.add_argument("--namespace", help="whose u, y, theta (default: the only namespace that has them)")
+    ap.add_argument("--outputs-only", action="store_true", help="do not copy the input messages")
+    ap.add_argument("--compression", choices=("none", "zstd", "lz4"), default="none")
+    a = ap.parse_args(argv)
+    res = run_offline(a.bag, a.output, a.gains, a.namespace, a.outputs_only, a.compression, text_progress())
+    c = res.counters
+    print(f"{res.samples} samples from {res.messages_in} messages in {res.seconds:.2f} s "
+          f"({res.samples / max(res.seconds, 1e-9):,.0f} samples/s) -> {a.output}")
+    print(f"rejected {c.rejected}, missing {c.missing}, gaps {c.gaps}, resets {c.resets}, clipped {c.clipped}")
+    if res.damage:
+        print(f"warning: {res.damage}; what was intact was used", file=sys.stderr)
+    return 0
+
+
+def report_main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="report", description="Figures 2-5 (PNG) and, with the true f, the metrics")
+    ap.add_argument("bag")
+    ap.add_argument("--out", default="out/report", help="folder for the PNG files")
+    ap.add_argument("--namespace", nargs="+", help="observer namespaces (default: every one with f_hat)")
+    a = ap.parse_args(argv)
+    rep = make_report(a.bag, a.out, a.namespace)
+    print(rep.table)
+    print("figures: " + " ".join(str(f) for f in rep.files))
+    if rep.damage:
+        print(f"warning: {rep.damage}; what was intact was used", file=sys.stderr)
+    return 0
+
+
+def recover_main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="recover", description=recover.__doc__)
+    ap.add_argument("bag")
+    a = ap.parse_args(argv)
+    print(recover(a.bag))
+    return 0
+
+
+def offline_entry() -> int:
+    return run_main(offline_main)
+
+
+def report_entry() -> int:
+    return run_main(report_main)
+
+
+def recover_entry() -> int:
+    return run_main(recover_main)

@@ -1,0 +1,133 @@
+"""``play``: publish a bag with its original timing (the recorded log times).
+
+    python -m apo_ros play bags/paper_circuit [--rate 2.0] [--loop] [--start-offset 5.0]
+        [--topics /circuit/u /circuit/y /circuit/theta] [--clock] [--wait-for-subscribers 1]
+
+Each topic is published with the QoS recorded in metadata.yaml, as the exact recorded CDR bytes.
+``--rate`` scales time (2.0 = twice as fast), ``--start-offset`` skips the first seconds,
+``--loop`` starts again at the end (the stamps then go back: an observer resets), ``--clock``
+publishes /clock with the bag time for nodes on use_sim_time, ``--wait-for-subscribers N``
+starts once every played topic has N subscribers.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from ..bag import BagReader
+from ..errors import ApoError
+from .messages import ns_to_stamp, qos_from_dicts
+from .recorder import msg_class
+
+
+class Player(Node):
+    def __init__(self, reader: BagReader, topics: list[str] | None = None, clock: bool = False, **kw):
+        super().__init__("player", **kw)
+        self.reader = reader
+        names = [t for t in reader.topics if topics is None or t in topics]
+        missing = [t for t in (topics or []) if t not in reader.topics]
+        if missing:
+            raise ApoError(f"not in the bag (it has {sorted(reader.topics)})", f"topic {missing[0]}")
+        self.pubs = {}
+        for name in names:
+            info = reader.topics[name]
+            self.pubs[name] = self.create_publisher(msg_class(info.type), name, qos_from_dicts(info.qos))
+        self.clock_pub = None
+        if clock:
+            self.clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(
+                depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE))
+        self.published = 0
+
+    def wait_for(self, n: int, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if all(p.get_subscription_count() >= n for p in self.pubs.values()):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def play_once(self, rate: float, start_offset: float) -> bool:
+        """One pass; False if interrupted."""
+        t0 = None
+        wall0 = None
+        last_clock = None
+        for m in self.reader.messages(list(self.pubs)):
+            if not rclpy.ok(context=self.context):
+                return False
+            if t0 is None:
+                t0 = m.log_time + int(start_offset * 1e9)
+            if m.log_time < t0:
+                continue
+            if wall0 is None:
+                wall0 = time.monotonic()
+            due = wall0 + (m.log_time - t0) * 1e-9 / rate
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if self.clock_pub is not None and m.log_time != last_clock:
+                self.clock_pub.publish(Clock(clock=ns_to_stamp(m.log_time)))
+                last_clock = m.log_time
+            self.pubs[m.topic].publish(m.data)
+            self.published += 1
+        return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="play", description=__doc__.split("\n\n")[0])
+    ap.add_argument("bag", help="bag folder")
+    ap.add_argument("--rate", type=float, default=1.0)
+    ap.add_argument("--loop", action="store_true")
+    ap.add_argument("--start-offset", type=float, default=0.0, help="[s] skip this much of the start")
+    ap.add_argument("--topics", nargs="+", help="only these topics")
+    ap.add_argument("--clock", action="store_true", help="publish /clock with the bag time")
+    ap.add_argument("--wait-for-subscribers", type=int, default=0)
+    ap.add_argument("--wait-timeout", type=float, default=30.0)
+    args, ros_args = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+    if not args.rate > 0:
+        print("error: --rate must be > 0", file=sys.stderr)
+        return 2
+    try:
+        reader = BagReader(args.bag)
+    except ApoError as exc:
+        print(f"error (bag error): {exc}", file=sys.stderr)
+        return 2
+    rclpy.init(args=["play", *ros_args])
+    code = 0
+    node = None
+    try:
+        node = Player(reader, args.topics, args.clock)
+        if args.wait_for_subscribers and not node.wait_for(args.wait_for_subscribers, args.wait_timeout):
+            print(f"error: not every topic had {args.wait_for_subscribers} subscriber(s) after {args.wait_timeout:g} s",
+                  file=sys.stderr)
+            code = 1
+        else:
+            while node.play_once(args.rate, args.start_offset) and args.loop:
+                pass
+            from rclpy.duration import Duration
+
+            for p in node.pubs.values():  # let reliable readers get the last messages
+                p.wait_for_all_acked(Duration(seconds=2.0))
+        if reader.damage:
+            print(f"warning: {reader.damage} (played what is intact)", file=sys.stderr)
+    except ApoError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        code = 2
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if node is not None:
+            print(f"published {node.published} messages", file=sys.stderr)
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

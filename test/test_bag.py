@@ -1,0 +1,231 @@
+"""Bags without ROS: the rosbag2/MCAP layout, read back by rosbags and by mcap's reader with the
+same values; the reference recording; damaged bags; offline runs and reports."""
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.typesys import Stores, get_typestore
+
+from apo_ros.bag import BagReader, BagWriter, message_definition, recover, type_hash
+from apo_ros.cdr import decode_joint_state, encode_joint_state
+from apo_ros.errors import BagError
+from apo_ros.offline import run_offline
+from apo_ros.report import make_report
+from conftest import ROOT
+
+REFERENCE = ROOT / "bags" / "paper_circuit"
+GAINS = ROOT / "config" / "circuit_apo.yaml"
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+JS = "sensor_msgs/msg/JointState"
+QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
+        "deadline": {"sec": 9223372036, "nsec": 854775807}, "lifespan": {"sec": 9223372036, "nsec": 854775807},
+        "liveliness": "automatic", "liveliness_lease_duration": {"sec": 9223372036, "nsec": 854775807},
+        "avoid_ros_namespace_conventions": False}]
+
+
+def read_rosbags(folder):
+    """{topic: [(log_time, stamp_ns, values)]} through rosbags (an independent implementation)."""
+    out = {}
+    with RosbagsReader(folder) as r:
+        for conn, t, raw in r.messages():
+            m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+            if conn.msgtype == JS:
+                out.setdefault(conn.topic, []).append(
+                    (t, m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, np.array(m.position)))
+            else:
+                out.setdefault(conn.topic, []).append((t, None, None))
+    return out
+
+
+def read_mcap(folder):
+    """The same through mcap's own reader and our CDR decoder."""
+    out = {}
+    files = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["relative_file_paths"]
+    for f in files:
+        with open(folder / f, "rb") as fh:
+            for schema, channel, msg in make_reader(fh).iter_messages(log_time_order=True):
+                if schema.name == JS:
+                    stamp, values, _ = decode_joint_state(msg.data)
+                    out.setdefault(channel.topic, []).append((msg.log_time, stamp, values))
+                else:
+                    out.setdefault(channel.topic, []).append((msg.log_time, None, None))
+    return out
+
+
+def assert_same(a, b):
+    assert set(a) == set(b)
+    for topic in a:
+        assert len(a[topic]) == len(b[topic]), topic
+        for (t1, s1, v1), (t2, s2, v2) in zip(a[topic], b[topic]):
+            assert t1 == t2 and s1 == s2, topic
+            assert (v1 is None and v2 is None) or np.array_equal(v1, v2), topic
+
+
+def check_layout(folder):
+    meta = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap" and meta["ros_distro"] == "jazzy"
+    assert meta["relative_file_paths"] == [f"{folder.name}_0.mcap"] == [f["path"] for f in meta["files"]]
+    assert meta["message_count"] == sum(t["message_count"] for t in meta["topics_with_message_count"])
+    for t in meta["topics_with_message_count"]:
+        tm = t["topic_metadata"]
+        assert tm["serialization_format"] == "cdr" and tm["type_description_hash"].startswith("RIHS01_")
+        assert isinstance(tm["offered_qos_profiles"], list) and tm["offered_qos_profiles"]
+        assert {"history", "depth", "reliability", "durability", "deadline"} <= set(tm["offered_qos_profiles"][0])
+    with open(folder / meta["relative_file_paths"][0], "rb") as fh:
+        reader = make_reader(fh)
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == meta["message_count"]
+        for ch in summary.channels.values():
+            assert ch.message_encoding == "cdr"
+            assert {"offered_qos_profiles", "topic_type_hash"} <= set(ch.metadata)
+            assert ch.metadata["topic_type_hash"].startswith("RIHS01_")
+            sc = summary.schemas[ch.schema_id]
+            assert sc.encoding == "ros2msg"
+            assert sc.data.decode() == message_definition(sc.name)
+    return meta
+
+
+def test_message_definition_has_the_full_dependency_text():
+    text = message_definition(JS)
+    assert text.startswith("# This is a message that holds data")
+    parts = text.split("\n" + "=" * 80 + "\n")
+    assert [p.splitlines()[0] for p in parts[1:]] == ["MSG: std_msgs/Header", "MSG: builtin_interfaces/Time"]
+    assert type_hash(JS) == "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"
+    # rosbags parses our definitions
+    from rosbags.typesys import get_types_from_msg
+    assert "sensor_msgs/msg/JointState" in get_types_from_msg(parts[0], JS)
+
+
+def _write_bag(folder, n=500, compression="none"):
+    with BagWriter(folder, compression=compression) as w:
+        w.add_topic("/a/u", JS, QOS)
+        w.add_topic("/a/y", JS, QOS)
+        for k in range(n):
+            st = 1_000_000_000 + k * 1_000_000
+            w.write("/a/u", encode_joint_state(st, [k * 0.5, -k], ["e1", "e2"]), st + 10, st)
+            w.write("/a/y", encode_joint_state(st, [np.pi * k, 1e-300, -0.0], ["y1", "y2", "y3"]), st + 20, st)
+    return folder
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_written_bag_reads_back_identically_with_rosbags_and_mcap(tmp_path, compression):
+    folder = _write_bag(tmp_path / "b", compression=compression)
+    meta = check_layout(folder)
+    assert meta["message_count"] == 1000
+    a, b = read_rosbags(folder), read_mcap(folder)
+    assert_same(a, b)
+    assert a["/a/y"][3][2][0] == np.pi * 3
+    ours = {}
+    for m in BagReader(folder).messages():
+        stamp, values, _ = decode_joint_state(m.data)
+        ours.setdefault(m.topic, []).append((m.log_time, stamp, values))
+    assert_same(a, ours)
+
+
+def test_reference_recording_reads_identically():
+    assert REFERENCE.is_dir() and sum(f.stat().st_size for f in REFERENCE.iterdir()) < 5_000_000
+    meta = check_layout(REFERENCE)
+    topics = {t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]}
+    assert {f"/circuit/{t}" for t in ("u", "y", "theta", "x", "f", "x_hat", "residual", "f_hat")} | {"/diagnostics"} <= topics
+    a, b = read_rosbags(REFERENCE), read_mcap(REFERENCE)
+    assert_same(a, b)
+    assert len(a["/circuit/f_hat"]) == 8000
+
+
+def test_offline_run_reproduces_the_recorded_live_f_hat(tmp_path):
+    out = tmp_path / "offline"
+    res = run_offline(REFERENCE, out, GAINS)
+    assert res.samples == 8000 and res.counters.missing == 0 and res.counters.rejected == 0
+    check_layout(out)
+    live = {s: v for _, s, v in read_rosbags(REFERENCE)["/circuit/f_hat"]}
+    offline = read_rosbags(out)
+    assert len(offline["/circuit/f_hat"]) == 8000
+    for _, s, v in offline["/circuit/f_hat"]:
+        assert np.abs(v - live[s]).max() <= 1e-9
+    assert len(offline["/circuit/u"]) == 8000  # the input topics are copied
+
+
+def test_report_from_the_reference_bag(tmp_path):
+    rep = make_report(REFERENCE, tmp_path)
+    assert sorted(f.name for f in rep.files) == ["fig2_residual_r1.png", "fig3_residual_r2.png",
+                                                 "fig4_fault_f1.png", "fig5_fault_f2.png"]
+    met = rep.metrics["/circuit"]
+    f1, f2 = met.faults
+    assert f1.rmse < 0.1 * f1.f_rms and f2.max_err < 0.02 * 1.25
+    assert f1.detection_delay is not None and f1.detection_delay < 0.05  # flags from the recorded diagnostics
+    assert "detection delay" in rep.table
+
+
+def test_cut_short_recording_reads_everything_written_and_recovers(tmp_path):
+    """What a SIGKILL leaves: an unchunked file without footer, and a metadata.yaml from the
+    last refresh. Every message written so far is readable, and `recover` completes the bag."""
+    w = BagWriter(tmp_path / "live", metadata_every=0.0)
+    w.add_topic("/a/u", JS, QOS)
+    for k in range(1234):
+        st = 1_000_000_000 + k * 1_000_000
+        w.write("/a/u", encode_joint_state(st, [float(k), 0.0], ["e1", "e2"]), st, st)
+    folder = tmp_path / "killed"
+    shutil.copytree(tmp_path / "live", folder)  # the files as the kill left them (writer never closed)
+    (folder / "live_0.mcap").rename(folder / "killed_0.mcap")
+    meta = (folder / "metadata.yaml").read_text().replace("live_0.mcap", "killed_0.mcap")
+    (folder / "metadata.yaml").write_text(meta)
+    r = BagReader(folder)
+    got = [decode_joint_state(m.data)[1][0] for m in r.messages()]
+    assert "cut short after 1234 messages" in r.damage and got == [float(k) for k in range(1234)]
+    assert "rewrote the 1234 intact messages" in recover(folder)
+    assert len(read_rosbags(folder)["/a/u"]) == 1234
+    check_layout(folder)
+    w.close()
+
+
+@pytest.mark.parametrize("cut", [0.3, 0.75, 0.999])
+def test_truncated_finished_bag_reads_the_intact_chunks_and_recovers(tmp_path, cut):
+    folder = _write_bag(tmp_path / "cut", n=12000)
+    path = folder / "cut_0.mcap"
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * cut)])
+    r = BagReader(folder)
+    got = list(r.messages())  # no exception
+    assert r.damage and 0 < len(got) <= 24000  # a cut in the summary section loses no message
+    assert len(got) > 24000 * cut - 2 * 256 * 1024 / 60  # at most about a chunk lost
+    report = recover(folder)
+    assert "rewrote" in report and (folder / "cut_0.mcap.damaged").exists()
+    back = read_rosbags(folder)  # a complete bag again, for an independent reader
+    assert sum(len(v) for v in back.values()) == len(got)
+    check_layout(folder)
+
+
+def test_corrupted_bags_give_clear_errors(tmp_path):
+    folder = _write_bag(tmp_path / "c", n=100)
+    (folder / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9, storage_identifier: sqlite3}\n")
+    with pytest.raises(BagError, match="storage_identifier"):
+        BagReader(folder)
+    (folder / "metadata.yaml").write_text(": : not yaml [\n")
+    with pytest.raises(BagError, match="not valid YAML"):
+        BagReader(folder)
+    (folder / "metadata.yaml").unlink()
+    with pytest.raises(BagError, match="no metadata.yaml"):
+        BagReader(folder)
+    with pytest.raises(BagError, match="no such directory"):
+        BagReader(tmp_path / "nope")
+    # garbage in the middle of the file: what comes before it is still read
+    folder = _write_bag(tmp_path / "g", n=1000)
+    path = folder / "g_0.mcap"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2: len(data) // 2 + 64] = b"\xff" * 64
+    path.write_bytes(bytes(data))
+    r = BagReader(folder)
+    got = list(r.messages())
+    assert r.damage and len(got) < 2000
+
+
+def test_writer_refuses_to_overwrite_a_recording(tmp_path):
+    folder = _write_bag(tmp_path / "keep", n=10)
+    before = {f.name: f.read_bytes() for f in folder.iterdir()}
+    with pytest.raises(BagError, match="refusing to overwrite"):
+        BagWriter(folder)
+    assert {f.name: f.read_bytes() for f in folder.iterdir()} == before

@@ -1,0 +1,153 @@
+"""record and play over real topics: complete bags on SIGINT, ≤ 0.1 % lost on SIGKILL, and a
+bag played into a live observer reproduces the recorded f_hat."""
+import signal
+import time
+
+import numpy as np
+import pytest
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from apo_ros.bag import BagReader
+from apo_ros.cdr import decode_joint_state, encode_joint_state
+from apo_ros.ros.collector import Collector
+from apo_ros.ros.launch import NodeProcess
+from apo_ros.ros.messages import VECTOR_QOS, to_msg
+from conftest import ROOT
+from rosharness import ros_test
+from test_bag import REFERENCE, check_layout, read_mcap, read_rosbags
+
+GAINS = ROOT / "config" / "circuit_apo.yaml"
+
+
+def _bag_values(folder, topic):
+    return {decode_joint_state(m.data)[0]: decode_joint_state(m.data)[1] for m in BagReader(folder).messages([topic])}
+
+
+def test_cdr_encoder_matches_the_wire(tmp_path):
+    with ros_test(tmp_path) as rt:
+        node = rt.add(Node("wire", context=rt.context))
+        got = []
+        node.create_subscription(JointState, "w", lambda m: got.append(m), VECTOR_QOS, raw=True)
+        pub = node.create_publisher(JointState, "w", VECTOR_QOS)
+        rt.spin_until(lambda: pub.get_subscription_count() >= 1, 10, "matching")
+        cases = [(123_456_789_012, [], []), (5, [1.5], ["e1"]), (10**18 + 7, [1.0, -2.0, 3.25], ["y1", "y2", "y3"]),
+                 (1, np.linspace(-1, 1, 4), ["i1", "i2", "i3", "i4"])]
+        for stamp, values, labels in cases:
+            pub.publish(to_msg(stamp, np.asarray(values, float), labels))
+        rt.spin_until(lambda: len(got) == len(cases), 10, "messages")
+        for raw, (stamp, values, labels) in zip(got, cases):
+            assert raw == encode_joint_state(stamp, values, labels)
+            s, v, n = decode_joint_state(raw)
+            assert s == stamp and np.array_equal(v, values) and n == labels
+
+
+def _record(rt, out, *extra):
+    p = NodeProcess("apo_ros.ros.recorder", [], rt.env, 120, rt.tmp / f"record_{out.name}.log",
+                    args=["-o", str(out), *extra])
+    rt.procs.append(p)
+    return p
+
+
+def test_sigint_finishes_a_complete_bag(tmp_path):
+    with ros_test(tmp_path) as rt:
+        col = rt.add(Collector("/r", topics=("u", "y", "theta", "f"), context=rt.context))
+        rec = _record(rt, tmp_path / "run", "--namespace", "/r")
+        rt.spin_for(1.0)
+        plant = rt.plant("/r", {"rate": 200.0, "duration": 3.0, "wait_for_subscribers": 2})
+        rt.spin_until(lambda: not plant.running(), 60, "the plant")
+        rt.spin_for(1.0)
+        rec.proc.send_signal(signal.SIGINT)
+        assert rec.wait(30) == 0, rec.output()
+    meta = check_layout(tmp_path / "run")
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    for t in ("u", "y", "theta", "f", "x"):
+        assert counts[f"/r/{t}"] == 600
+    a, b = read_rosbags(tmp_path / "run"), read_mcap(tmp_path / "run")
+    for topic in a:
+        assert [x[1] for x in a[topic]] == [x[1] for x in b[topic]]
+    # log time = receive time, publish time = the source timestamp: a little earlier
+    for m in BagReader(tmp_path / "run").messages(["/r/u"]):
+        assert 0 <= m.log_time - m.publish_time < 500_000_000
+    # what the recorder got is what a subscriber got
+    assert sorted(_bag_values(tmp_path / "run", "/r/f")) == sorted(col.samples["f"])
+
+
+def test_sigkill_loses_at_most_a_tenth_of_a_percent(tmp_path):
+    with ros_test(tmp_path) as rt:
+        col = rt.add(Collector("/k", topics=("u", "y", "theta", "x", "f"), context=rt.context))
+        rec = _record(rt, tmp_path / "killed", "--namespace", "/k")
+        rt.spin_for(1.0)
+        plant = rt.plant("/k", {"rate": 500.0, "duration": -1.0, "wait_for_subscribers": 2})
+        rt.spin_until(lambda: col.counts["u"] > 2500, 60, "5 s of samples")
+        rec.proc.kill()
+        rec.proc.wait()
+        kill_ns = time.time_ns()
+        rt.spin_for(0.5)
+        plant.stop()
+    folder = tmp_path / "killed"
+    sent = {t: {s for s in col.samples[t] if s < kill_ns - 50_000_000} for t in ("u", "y", "theta", "x", "f")}
+    total = sum(len(v) for v in sent.values())
+    direct = BagReader(folder)
+    got = {}
+    for m in direct.messages():
+        got.setdefault(m.topic.rsplit("/", 1)[-1], set()).add(decode_joint_state(m.data)[0] if m.type.endswith("JointState") else None)
+    assert "cut short" in direct.damage
+    lost = sum(len(sent[t] - got.get(t, set())) for t in sent)
+    assert total > 10000 and lost <= 0.001 * total, (lost, total)
+    # after `recover`, an independent reader sees the same
+    from apo_ros.bag import recover
+
+    recover(folder)
+    back = read_rosbags(folder)
+    lost2 = sum(len(sent[t] - {s for _, s, _ in back.get(f"/k/{t}", [])}) for t in sent)
+    assert lost2 == lost
+
+
+def _play(rt, *args, name="play"):
+    p = NodeProcess("apo_ros.ros.player", [], rt.env, 180, rt.tmp / f"{name}.log", args=[str(a) for a in args])
+    rt.procs.append(p)
+    return p
+
+
+def test_play_into_a_live_observer_reproduces_the_recorded_f_hat(tmp_path):
+    recorded = _bag_values(REFERENCE, "/circuit/f_hat")
+    with ros_test(tmp_path) as rt:
+        col = rt.add(Collector("/circuit", topics=("f_hat",), context=rt.context))
+        obs = rt.observer(GAINS, "/circuit")
+        rt.spin_until(lambda: col.matched(["f_hat"]), 30, "the observer's outputs")
+        play = _play(rt, REFERENCE, "--topics", "/circuit/u", "/circuit/y", "/circuit/theta", "--rate", "2.0",
+                     "--wait-for-subscribers", "1")
+        rt.spin_until(lambda: play.proc.poll() is not None, 120, "the player")
+        rt.spin_for(1.0)
+        assert play.proc.returncode == 0, play.output()
+        assert obs.running()
+    live = col.samples["f_hat"]
+    assert len(live) == len(recorded) == 8000
+    assert max(np.abs(live[s] - recorded[s]).max() for s in recorded) <= 1e-9
+
+
+def test_play_loop_offset_filter_and_clock(tmp_path):
+    with ros_test(tmp_path) as rt:
+        node = rt.add(Node("watch", context=rt.context))
+        clocks = []
+        node.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
+                                 QoSProfile(depth=100))
+        col = rt.add(Collector("/circuit", topics=("u", "f_hat", "x"), context=rt.context))
+        rt.observer(GAINS, "/circuit")
+        play = _play(rt, REFERENCE, "--topics", "/circuit/u", "/circuit/y", "/circuit/theta", "--start-offset", "37.0",
+                     "--loop", "--clock", "--wait-for-subscribers", "1")
+        rt.spin_until(lambda: col.counts["f_hat"] >= 1500, 60, "two passes")
+        play.proc.send_signal(signal.SIGINT)
+        assert play.wait(20) == 0, play.output()
+        rt.spin_for(0.5)
+    assert col.counts["x"] == 0  # filtered out
+    first = min(col.samples["u"])
+    bag_u = sorted(_bag_values(REFERENCE, "/circuit/u"))
+    assert first >= bag_u[0] + 37_000_000_000 - 10_000_000  # started 37 s in
+    diag = " | ".join(f"{d.message} {d.values.get('recent_events', '')}" for d in col.diagnostics)
+    assert "stamps went back" in diag  # the loop restarted: the observer reset
+    log_times = [m.log_time for m in BagReader(REFERENCE).messages(["/circuit/u", "/circuit/y", "/circuit/theta"])]
+    assert clocks and min(clocks) >= min(log_times) + 37_000_000_000 and max(clocks) <= max(log_times)
