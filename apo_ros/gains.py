@@ -27,7 +27,7 @@ GAINS_FORMAT = "apo_ros/gains/1"
 
 @dataclass(frozen=True)
 class RuntimeSettings:
-    discretization: str = "exact"  # or "vertex"
+    discretization: str = "vertex"  # or "exact"
     reset_after: float = 1.0  # s: a longer gap between samples restarts the observer
 
 
@@ -308,7 +308,7 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
     for i in range(h):
         if inter["A22"].size and np.linalg.matrix_rank(inter["A22"][i]) < n - r:
             raise P.err(f"A22 of vertex {i + 1} is singular (the plant would not be index 1)", "intersample.A22.data")
-    disc = P.string("observer.discretization", "exact")
+    disc = P.string("observer.discretization", "vertex")
     if disc not in ("exact", "vertex"):
         raise P.err(f"must be 'exact' or 'vertex', got {disc!r}", "observer.discretization")
     runtime = RuntimeSettings(disc, P.real("observer.reset_after", 1.0, positive=True))

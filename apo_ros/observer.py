@@ -16,11 +16,14 @@ whatever the amplitude of d. While e ≠ 0 (transients, faults) the per-interval
 C Π (e(s) - e_k) = O(dt |ė|), and it vanishes with e.
 
 Two schemes:
+* ``vertex`` (default): the exact discretisation of every vertex, cached per dt, blended with
+  ρ_k. Error per step ||Σ ρ_i e^{A_i dt} - e^{A(ρ) dt}|| <= (dt²/2) max_i,j ||A_i - A_j||
+  max_i ||A_i|| + O(dt³): it shrinks with dt² per step (dt once the errors settle); measured on
+  the circuit, fault-free |f_hat| <= 4.4e-5 at 1 kHz and 4.4e-6 at 10 kHz, the same for d = 0 and
+  d in [-1, 1]. Cheap: one matrix-vector product per sample, and batchable (``run_batch``).
 * ``exact``: the interval's matrices at the sample's θ, one matrix exponential per sample
-  (size nξ + 1): no blending error.
-* ``vertex``: the exact discretisation of every vertex, cached per dt, blended with ρ_k. Error
-  per step ||Σ ρ_i e^{A_i dt} - e^{A(ρ) dt}|| <= (dt²/2) max_i,j ||A_i - A_j|| max_i ||A_i|| + O(dt³):
-  it shrinks with dt² per step (dt after the errors settle). Cheap: one matrix-vector product.
+  (size nξ + 1): no blending error, fault-free residual at rounding level for any d; about four
+  times the cost per sample.
 
 dt is taken from consecutive sample stamps (integer nanoseconds). A gap longer than
 ``reset_after`` seconds restarts the observer from the new sample; shorter gaps are integrated
@@ -60,7 +63,7 @@ def blend_weights(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarr
 
 
 class ObserverCore:
-    def __init__(self, gains: ObserverGains, discretization: str = "exact", reset_after: float = 1.0,
+    def __init__(self, gains: ObserverGains, discretization: str = "vertex", reset_after: float = 1.0,
                  vertex_cache_size: int = 16):
         if discretization not in ("exact", "vertex"):
             raise ValueError(f"discretization must be 'exact' or 'vertex', not {discretization!r}")
@@ -266,6 +269,63 @@ class ObserverCore:
         x_hat, r, f_hat = self._outputs(self._y, rho)
         return StepResult(x_hat, r, f_hat, event)
 
+    def run_batch(self, t_ns: np.ndarray, u: np.ndarray, y: np.ndarray, theta: np.ndarray):
+        """``run`` for a whole record at once, for the ``vertex`` scheme: the per-sample maps
+        ξ_{k+1} = A_k ξ_k + b_k (A_k, b_k blended for every sample in one product) are built
+        vectorised and only the recursion itself is a loop; outputs are vectorised again. Same
+        result as ``run`` (to rounding), several times faster. Starts from a reset core."""
+        if self.discretization != "vertex":
+            return self.run(t_ns, u, y, theta)
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        N = len(t_ns)
+        n, p, m, nx, h = self.n, self.p, self.m, self.nx, self.h
+        g = self.g
+        if N == 0:
+            return np.empty((0, n)), np.empty((0, m)), np.empty((0, p))
+        dt = np.diff(t_ns)
+        if np.any(dt <= 0):
+            k = int(np.flatnonzero(dt <= 0)[0]) + 1
+            raise StampError(f"stamp {t_ns[k]} ns is not after the previous one ({t_ns[k - 1]} ns)")
+        u, y, theta = (np.asarray(a, dtype=float) for a in (u, y, theta))
+        rho = _blend_weights_many(theta, self.lo, self.hi)  # (N, h)
+        v = np.hstack([u, y])  # (N, p + m)
+        A = np.empty((N - 1, nx, nx))
+        b = np.empty((N - 1, nx))
+        for d in np.unique(dt):  # usually one value
+            sel = np.flatnonzero(dt == d)
+            if d > self.reset_after_ns:
+                continue
+            M = self._vertex_step_matrix(int(d)).reshape(h, nx, nx + p + m)
+            A[sel] = np.einsum("ki,irc->krc", rho[sel], M[:, :, :nx])
+            b[sel] = np.einsum("ki,irc,kc->kr", rho[sel], M[:, :, nx:], v[sel])
+        restart = np.concatenate([[True], dt > self.reset_after_ns])
+        xi = np.empty((N, nx))
+        init = v[:, p:] @ self.init_map.T  # z0 with r0 = 0 at every possible restart
+        cur = np.zeros(nx)
+        for k in range(N):
+            if restart[k]:
+                cur = np.zeros(nx)
+                cur[:n] = init[k]
+            xi[k] = cur
+            if k < N - 1:
+                cur = A[k] @ cur + b[k]
+        z = xi[:, :n]
+        x_hat = z + y @ g.T2.T
+        r = y @ self.Dr.T - z @ self.SC.T
+        if self.common_out:
+            f_hat = xi @ self.Cf_v[0].T + y @ self.Df_v[0].T
+        elif self.linear_in_rho:
+            f_hat = np.einsum("ki,ipc,kc->kp", rho, self.Cf_v, xi) + np.einsum("ki,ipc,kc->kp", rho, self.Df_v, y)
+        else:
+            GU = np.einsum("pq,ki,iqm->kpm", g.Gamma, rho, g.U)
+            f_hat = np.einsum("kpm,km->kp", GU, r + g.sigma * xi[:, n:])
+        # leave the core as ``run`` would: at the last sample, ready to continue
+        self.reset()
+        self.xi = xi[-1].copy()
+        self.t_ns = int(t_ns[-1])
+        self._u, self._y, self._rho = u[-1].copy(), y[-1].copy(), rho[-1].copy()
+        return x_hat, r, f_hat
+
     def run(self, t_ns: np.ndarray, u: np.ndarray, y: np.ndarray, theta: np.ndarray):
         """The same step over a whole record; returns (x_hat, r, f_hat) arrays."""
         N = len(t_ns)
@@ -282,3 +342,13 @@ def _same(a: np.ndarray | None) -> bool:
     if a is None:
         return True
     return bool(np.allclose(a, a[0], rtol=0, atol=1e-14 * max(1.0, float(np.abs(a).max()))))
+
+
+def _blend_weights_many(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``blend_weights`` for an (N, l) array of θ: (N, h)."""
+    N, l = theta.shape[0], lo.size
+    rho = np.ones((N, 1))
+    for j in range(l):
+        w = ((theta[:, j] - lo[j]) / (hi[j] - lo[j]))[:, None]
+        rho = np.stack([rho * w, rho * (1.0 - w)], axis=2).reshape(N, -1)
+    return rho

@@ -3,7 +3,10 @@ ROS needed: bag.py reads and writes the MCAP, cdr.py the messages).
 
 The messages go, in the bag's log-time order, through the same ``EstimatorPipeline`` the live
 observer node uses (pairing, checks, core step, evaluator), so the f_hat written here equals
-the live one on the same input. The new bag holds x_hat, residual and f_hat (JointState, stamped
+the live one on the same input. When every input message is well formed and u, y, θ carry the
+same increasing stamps (the normal case) and the gains use the ``vertex`` scheme, the pipeline
+would pair them one to one with no event: the batch core (``ObserverCore.run_batch``) then
+computes the same numbers several times faster. The new bag holds x_hat, residual and f_hat (JointState, stamped
 with their samples' stamps, logged at the log time of the message that completed the sample)
 and, unless ``outputs_only``, a copy of every other message of the input bag.
 """
@@ -13,6 +16,8 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from .bag import BagReader, BagWriter
 from .cdr import CdrError, decode_joint_state, encode_joint_state
@@ -32,15 +37,54 @@ OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable",
 class OfflineResult:
     samples: int
     messages_in: int
-    seconds: float
+    seconds: float  # end to end: read, decode, estimate, encode, write
     counters: object
     damage: str
+    estimate_seconds: float = 0.0  # read, decode and estimate (no writing)
+    batch: bool = False  # the clean-input batch path was used
 
 
 def namespaces_in(reader: BagReader) -> list[str]:
     """Namespaces that have u, y and theta."""
     ns = {t.rsplit("/", 1)[0] for t in reader.topics}
     return sorted(n for n in ns if all(f"{n}/{t}" in reader.topics for t in ("u", "y", "theta")))
+
+
+def _clean_inputs(msgs, inputs: dict, g) -> tuple | None:
+    """(t_ns, u, y, theta, log_ns) when every input message is well formed and the three topics
+    carry the same strictly increasing stamps: then the pipeline would pair them one to one with
+    no event, and the batch core gives the same result. None otherwise."""
+    expect = {"u": g.labels["inputs"], "y": g.labels["outputs"], "theta": g.labels["parameters"]}
+    size = {"u": g.p, "y": g.m, "theta": g.theta_lo.size}
+    cols: dict[str, list] = {"u": [], "y": [], "theta": []}
+    stamps: dict[str, list] = {"u": [], "y": [], "theta": []}
+    logs: dict[str, list] = {"u": [], "y": [], "theta": []}
+    for m in msgs:
+        topic = inputs.get(m.topic)
+        if topic is None:
+            continue
+        try:
+            stamp, values, names = decode_joint_state(m.data)
+        except CdrError:
+            return None
+        if values.size != size[topic] or (names and names != list(expect[topic])):
+            return None
+        cols[topic].append(values)
+        stamps[topic].append(stamp)
+        logs[topic].append(m.log_time)
+    t = np.array(stamps["u"], dtype=np.int64)
+    if t.size == 0 or any(not np.array_equal(t, np.array(stamps[k], dtype=np.int64)) for k in ("y", "theta")):
+        return None
+    if np.any(np.diff(t) <= 0):
+        return None
+    u, y, th = (np.array(cols[k], dtype=float).reshape(len(t), size[k]) for k in ("u", "y", "theta"))
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y)) and np.all(np.isfinite(th))):
+        return None
+    if th.size and (np.any(th < g.theta_lo - 1e-9 * (g.theta_hi - g.theta_lo)) or
+                    np.any(th > g.theta_hi + 1e-9 * (g.theta_hi - g.theta_lo))):
+        return None
+    log = np.max(np.array([logs["u"], logs["y"], logs["theta"]], dtype=np.int64), axis=0)
+    return t, u, y, np.clip(th, g.theta_lo, g.theta_hi), log
 
 
 def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namespace: str | None = None,
@@ -60,42 +104,56 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     inputs = {f"{namespace}/{t}": t for t in ("u", "y", "theta")}
     out_topics = {t: f"{namespace}/{t}" for t in OUTPUTS}
     labels = {"x_hat": g.labels["states"], "residual": [f"r{i + 1}" for i in range(g.m)], "f_hat": g.labels["inputs"]}
-    writer = BagWriter(out, compression=compression, metadata_every=0, flush_every_message=False)
     t0 = time.perf_counter()
-    n_in = 0
-    total = sum(reader.topics[t].count for t in reader.topics) or 1
-    try:
-        for t in out_topics.values():
-            writer.add_topic(t, JOINT_STATE, OUTPUT_QOS)
-        for m in reader.messages():
-            n_in += 1
-            if progress is not None and n_in % 20000 == 0:
-                progress(n_in, total)
+    total = 2 * max(1, sum(t.count for t in reader.topics.values()))  # read every message, then write
+    msgs = []
+    for m in reader.messages():
+        msgs.append(m)
+        if progress is not None and len(msgs) % 20000 == 0:
+            progress(len(msgs), total)
+    outputs: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []  # (log, stamp, x_hat, r, f_hat)
+    clean = _clean_inputs(msgs, inputs, g) if gf.runtime.discretization == "vertex" else None
+    if clean is not None:  # the batch core: same numbers, several times faster
+        t, u, y, th, log = clean
+        X, R, F = pipe.core.run_batch(t, u, y, th)
+        pipe.counters.samples = len(t)
+        outputs = list(zip(log.tolist(), t.tolist(), X, R, F))
+    else:  # message by message through the live node's pipeline
+        for m in msgs:
             topic = inputs.get(m.topic)
             if topic is None:
-                if not outputs_only and m.topic not in out_topics.values():
-                    info = reader.topics.get(m.topic)
-                    if info is not None:
-                        writer.add_topic(m.topic, info.type, info.qos)
-                        writer.write(m.topic, m.data, m.log_time, m.publish_time)
                 continue
-            if not outputs_only:
-                info = reader.topics[m.topic]
-                writer.add_topic(m.topic, info.type, info.qos)
-                writer.write(m.topic, m.data, m.log_time, m.publish_time)
             try:
                 stamp, values, names_ = decode_joint_state(m.data)
             except CdrError as exc:
                 pipe.reject(m.topic, f"undecodable message ({exc})")
                 continue
             for o in pipe.add(topic, stamp, values, names_):
-                for name, vec in (("x_hat", o.x_hat), ("residual", o.r), ("f_hat", o.f_hat)):
-                    writer.write(out_topics[name], encode_joint_state(o.stamp_ns, vec, labels[name]), m.log_time, m.log_time)
+                outputs.append((m.log_time, o.stamp_ns, o.x_hat, o.r, o.f_hat))
+    core_seconds = time.perf_counter() - t0
+    writer = BagWriter(out, compression=compression, metadata_every=0, flush_every_message=False)
+    try:
+        for tname in out_topics.values():
+            writer.add_topic(tname, JOINT_STATE, OUTPUT_QOS)
+        if not outputs_only:
+            for m in msgs:
+                if m.topic in out_topics.values():
+                    continue  # the old estimates are replaced by the new ones
+                info = reader.topics.get(m.topic)
+                if info is not None:
+                    writer.add_topic(m.topic, info.type, info.qos)
+                    writer.write(m.topic, m.data, m.log_time, m.publish_time)
+        for j, (log, stamp, x, r, f) in enumerate(outputs):
+            for name, vec in (("x_hat", x), ("residual", r), ("f_hat", f)):
+                writer.write(out_topics[name], encode_joint_state(stamp, vec, labels[name]), log, log)
+            if progress is not None and j % 10000 == 0:
+                progress(len(msgs) + (total - len(msgs)) * j // max(1, len(outputs)), total)
     finally:
         writer.close()
     if progress is not None:
         progress(total, total)
-    return OfflineResult(pipe.counters.samples, n_in, time.perf_counter() - t0, pipe.counters, reader.damage)
+    return OfflineResult(pipe.counters.samples, len(msgs), time.perf_counter() - t0, pipe.counters, reader.damage,
+                         core_seconds, clean is not None)
 
 
 def text_progress(stream=sys.stderr):

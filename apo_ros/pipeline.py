@@ -113,7 +113,7 @@ class InputChecker:
 
 
 class EstimatorPipeline:
-    def __init__(self, gains: ObserverGains, detection: DetectionSettings | None, discretization: str = "exact",
+    def __init__(self, gains: ObserverGains, detection: DetectionSettings | None, discretization: str = "vertex",
                  reset_after: float = 1.0, settings: PipelineSettings = PipelineSettings(), clock=time.monotonic):
         self.g = gains
         self.core = ObserverCore(gains, discretization, reset_after)

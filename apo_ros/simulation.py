@@ -41,7 +41,7 @@ def calibration_record(model: PlantModel, sc: Scenario, duration: float | None =
     return run_plant(model, sc.without_faults().with_(seed=sc.seed + CALIBRATION_SEED_OFFSET, duration=duration))
 
 
-def calibrate_thresholds(model: PlantModel, gains: ObserverGains, sc: Scenario, discretization: str = "exact",
+def calibrate_thresholds(model: PlantModel, gains: ObserverGains, sc: Scenario, discretization: str = "vertex",
                          safety: float = 1.5, floor: float = 0.01, filter_tau: float = 0.005,
                          settle: float = 2.0, duration: float | None = None,
                          record: PlantRecord | None = None) -> tuple[float, ...]:
@@ -53,7 +53,7 @@ def calibrate_thresholds(model: PlantModel, gains: ObserverGains, sc: Scenario, 
 
 
 def run_observer(name: str, gains: ObserverGains, rec: PlantRecord, sc: Scenario, detection: DetectionSettings,
-                 discretization: str = "exact") -> ObserverRun:
+                 discretization: str = "vertex") -> ObserverRun:
     X, R, Fh = ObserverCore(gains, discretization).run(rec.t_ns, rec.u, rec.y, rec.theta)
     flags, _ = ResidualEvaluator(detection).run(rec.t_ns, Fh)
     windows = [(w.actuator, w.start, w.end) for w in sc.faults]
@@ -63,7 +63,7 @@ def run_observer(name: str, gains: ObserverGains, rec: PlantRecord, sc: Scenario
 
 
 def simulate(model: PlantModel, sc: Scenario, observers: dict[str, tuple[ObserverGains, DetectionSettings | None]],
-             discretization: str = "exact", validate: bool = True) -> SimulationResult:
+             discretization: str = "vertex", validate: bool = True) -> SimulationResult:
     """Run the plant once and every observer over the same samples. Observers without detection
     settings get thresholds calibrated on a fault-free run; with ``validate`` a third, fault-free
     run (another seed) counts false alarms and measures the fault-free f_hat."""

@@ -1,5 +1,5 @@
 # apo_ros observer gains (APO) for model 'circuit'.
-# Written by apo_ros 0.1.0 on 2026-12-14T22:01:40+00:00; regenerate with:
+# Written by apo_ros 0.1.0 on 2026-12-14T22:47:30+00:00; regenerate with:
 #   design config/circuit.yaml --calibrate -o config/circuit_apo.yaml
 # Model file config/circuit.yaml sha256 36c8ec21d859e955bcf27643fa518cab20e3357105862b2ae6977774b07e7587.
 # Matrices: {shape: [...], data: [...] row-major}; vertex-indexed ones are (h, rows, cols) in rho order.
@@ -120,10 +120,10 @@
         data: [-25.0, 0.0, 0.0, -20.0, -25.0, 0.0, 0.0, -20.0, -25.0, 0.0, 0.0, -20.0, -25.0, 0.0, 0.0,
           -20.0]
     observer:
-      discretization: exact
+      discretization: vertex
       reset_after: 1.0
     detection:
-      threshold: [0.2857088835453458, 0.31254911014076997]
+      threshold: [0.28574672138916846, 0.3125464985207378]
       release_ratio: 0.5
       hold_time: 0.3
       filter_tau: 0.005
@@ -131,7 +131,7 @@
     design:
       tool: apo_ros 0.1.0
       command: design config/circuit.yaml --calibrate -o config/circuit_apo.yaml
-      date: '2026-12-14T22:01:40+00:00'
+      date: '2026-12-14T22:47:30+00:00'
       python: 3.11.7
       model_file: config/circuit.yaml
       model_sha256: 36c8ec21d859e955bcf27643fa518cab20e3357105862b2ae6977774b07e7587
@@ -140,7 +140,7 @@
       solver:
         name: CLARABEL
         status: optimal
-        seconds: 0.05515565499990771
+        seconds: 0.09696102399993833
         cvxpy: 1.9.3
       options:
         sigma: 50.0

@@ -1,5 +1,5 @@
 # apo_ros observer gains (PIPO) for model 'circuit'.
-# Written by apo_ros 0.1.0 on 2026-12-14T22:01:47+00:00; regenerate with:
+# Written by apo_ros 0.1.0 on 2026-12-14T22:47:36+00:00; regenerate with:
 #   design config/circuit.yaml --observer pipo --calibrate -o config/circuit_pipo.yaml
 # Model file config/circuit.yaml sha256 36c8ec21d859e955bcf27643fa518cab20e3357105862b2ae6977774b07e7587.
 # Matrices: {shape: [...], data: [...] row-major}; vertex-indexed ones are (h, rows, cols) in rho order.
@@ -115,10 +115,10 @@
         data: [-25.0, 0.0, 0.0, -20.0, -25.0, 0.0, 0.0, -20.0, -25.0, 0.0, 0.0, -20.0, -25.0, 0.0, 0.0,
           -20.0]
     observer:
-      discretization: exact
+      discretization: vertex
       reset_after: 1.0
     detection:
-      threshold: [0.2236816078434623, 0.23153066802247244]
+      threshold: [0.2236035140163456, 0.23150304803270164]
       release_ratio: 0.5
       hold_time: 0.3
       filter_tau: 0.005
@@ -126,7 +126,7 @@
     design:
       tool: apo_ros 0.1.0
       command: design config/circuit.yaml --observer pipo --calibrate -o config/circuit_pipo.yaml
-      date: '2026-12-14T22:01:47+00:00'
+      date: '2026-12-14T22:47:36+00:00'
       python: 3.11.7
       model_file: config/circuit.yaml
       model_sha256: 36c8ec21d859e955bcf27643fa518cab20e3357105862b2ae6977774b07e7587
@@ -135,7 +135,7 @@
       solver:
         name: CLARABEL
         status: optimal
-        seconds: 0.035336058999746456
+        seconds: 0.028576344000612153
         cvxpy: 1.9.3
       options:
         decay_rate: 20.0

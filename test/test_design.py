@@ -81,7 +81,7 @@ def test_printed_order_R_breaks_decoupling(circuit):
     out = {}
     for name, model in (("right", circuit), ("printed", wrong)):
         g = design_apo(model, ApoOptions()).gains
-        _, R, _ = ObserverCore(g).run(rec.t_ns, rec.u, rec.y, rec.theta)
+        _, R, _ = ObserverCore(g, "exact").run(rec.t_ns, rec.u, rec.y, rec.theta)
         out[name] = np.abs(R[sel]).max()
     assert out["right"] < 1e-12
     assert out["printed"] > 1e-3

@@ -44,6 +44,22 @@ def test_vertex_scheme_error_shrinks_with_the_period_not_with_d(apo_design, faul
     assert peaks[10000.0, 1.0][1] < 1.2 * peaks[10000.0, 0.0][1]
 
 
+def test_batch_equals_step_by_step(circuit, apo_design, pipo_design):
+    """run_batch (vectorised maps, one loop) gives what step gives, with gaps and a restart."""
+    rec = run_plant(circuit, load_scenario(None, circuit).with_(duration=12.0, noise_std=0.01))
+    keep = np.ones(len(rec.t_ns), bool)
+    keep[3000:3003] = False  # a gap of 4 dt
+    keep[5000:6200] = False  # a gap longer than reset_after: a restart
+    t, u, y, th = rec.t_ns[keep], rec.u[keep], rec.y[keep], rec.theta[keep]
+    for g in (apo_design.gains, pipo_design.gains):
+        a = ObserverCore(g, "vertex").run(t, u, y, th)
+        b = ObserverCore(g, "vertex").run_batch(t, u, y, th)
+        for x1, x2 in zip(a, b):
+            assert np.abs(x1 - x2).max() <= 1e-9 * max(1.0, np.abs(x1).max())
+    with pytest.raises(StampError):
+        ObserverCore(apo_design.gains, "vertex").run_batch(t[::-1], u, y, th)
+
+
 def test_schemes_agree_and_run_equals_step(circuit, apo_design):
     sc = load_scenario(None, circuit).with_(duration=10.0)
     rec = run_plant(circuit, sc)
@@ -102,5 +118,7 @@ def test_start_has_zero_residual(apo_design, circuit):
 
 def test_pipo_core_runs(pipo_design, circuit):
     rec = run_plant(circuit, load_scenario(None, circuit).without_faults().with_(duration=2.0))
-    _, R, F = ObserverCore(pipo_design.gains).run(rec.t_ns, rec.u, rec.y, rec.theta)
+    _, R, F = ObserverCore(pipo_design.gains, "exact").run(rec.t_ns, rec.u, rec.y, rec.theta)
     assert np.abs(R[rec.t > 1]).max() < 1e-11 and np.abs(F[rec.t > 1]).max() < 1e-10
+    _, R, F = ObserverCore(pipo_design.gains, "vertex").run(rec.t_ns, rec.u, rec.y, rec.theta)
+    assert np.abs(F[rec.t > 1]).max() < 0.01 * 1.25

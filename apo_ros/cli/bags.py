@@ -25,7 +25,8 @@ def offline_main(argv: list[str] | None = None) -> int:
     res = run_offline(a.bag, a.output, a.gains, a.namespace, a.outputs_only, a.compression, text_progress())
     c = res.counters
     print(f"{res.samples} samples from {res.messages_in} messages in {res.seconds:.2f} s "
-          f"({res.samples / max(res.seconds, 1e-9):,.0f} samples/s) -> {a.output}")
+          f"({res.samples / max(res.seconds, 1e-9):,.0f} samples/s end to end; reading and estimating "
+          f"{res.estimate_seconds:.2f} s, {'batch' if res.batch else 'message by message'}) -> {a.output}")
     print(f"rejected {c.rejected}, missing {c.missing}, gaps {c.gaps}, resets {c.resets}, clipped {c.clipped}")
     if res.damage:
         print(f"warning: {res.damage}; what was intact was used", file=sys.stderr)

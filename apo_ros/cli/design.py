@@ -43,8 +43,8 @@ def parser() -> argparse.ArgumentParser:
     gc.add_argument("--calibration-scenario", help="scenario file for it (default: the paper scenario)")
     gc.add_argument("--noise-std", type=float, default=0.01, help="sensor noise std of that run (default 0.01)")
     gc.add_argument("--calibration-duration", type=float, default=40.0)
-    ap.add_argument("--discretization", choices=("exact", "vertex"), default="exact",
-                    help="observer discretisation written into the file (default exact)")
+    ap.add_argument("--discretization", choices=("vertex", "exact"), default="vertex",
+                    help="observer discretisation written into the file (default vertex)")
     ap.add_argument("--omega", type=float, default=2.5, help="frequency [rad/s] at which to report f_hat/f")
     return ap
 

@@ -33,7 +33,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--rate", type=float, help="sample rate [Hz] (overrides the scenario)")
     ap.add_argument("--duration", type=float, help="duration [s] (overrides the scenario)")
     ap.add_argument("--seed", type=int, help="random seed (overrides the scenario)")
-    ap.add_argument("--discretization", choices=("exact", "vertex"), default="exact")
+    ap.add_argument("--discretization", choices=("vertex", "exact"), default="vertex")
     ap.add_argument("--out", default="out/simulate", help="folder for the PNG figures (default out/simulate)")
     ap.add_argument("--no-plots", action="store_true")
     return ap

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 46000015204
+    nanoseconds: 45999842143
   starting_time:
-    nanoseconds_since_epoch: 1797286775547171966
+    nanoseconds_since_epoch: 1797288465798178246
   message_count: 64098
   topics_with_message_count:
   - topic_metadata:
@@ -212,9 +212,9 @@ rosbag2_bagfile_information:
   files:
   - path: paper_circuit_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797286775547171966
+      nanoseconds_since_epoch: 1797288465798178246
     duration:
-      nanoseconds: 46000015204
+      nanoseconds: 45999842143
     message_count: 64098
   custom_data:
     writer: apo_ros 0.1.0
