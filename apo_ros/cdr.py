@@ -51,6 +51,32 @@ def encode_joint_state(stamp_ns: int, values, labels, frame_id: str = "") -> byt
     return bytes(buf)
 
 
+class JointStateEncoder:
+    """``encode_joint_state`` for fixed labels and size, with everything but the stamp and the
+    values encoded once (the per-sample path of the observer node)."""
+
+    def __init__(self, labels, size: int, frame_id: str = ""):
+        whole = encode_joint_state(0, np.zeros(size), labels, frame_id)
+        self.size = size
+        self.middle = whole[12: len(whole) - 8 - 8 * size]  # frame_id, names, count, padding
+        self.tail = whole[len(whole) - 8:]
+
+    def decode(self, data: bytes) -> tuple[int, np.ndarray] | None:
+        """(stamp_ns, values) of a message laid out exactly as this encoder writes it (same
+        labels, size and frame_id); None for anything else (use ``decode_joint_state``)."""
+        n = len(self.middle)
+        if len(data) != 12 + n + 8 * self.size + 8 or data[:4] != _CDR_LE or data[12:12 + n] != self.middle:
+            return None
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        return sec * 1_000_000_000 + nsec, np.frombuffer(data, "<f8", self.size, 12 + n).astype(float)
+
+    def encode(self, stamp_ns: int, values: np.ndarray) -> bytes:
+        if values.size != self.size:
+            raise CdrError(f"{values.size} values, the encoder was made for {self.size}")
+        return b"".join((_CDR_LE, _STAMP.pack(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000), self.middle,
+                         values.astype("<f8", copy=False).tobytes(), self.tail))
+
+
 class _Cursor:
     __slots__ = ("data", "pos")
 

@@ -55,10 +55,17 @@ class StepResult:
 def blend_weights(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """ρ(θ) in the paper's order (same as model.PlantModel.rho), for one θ."""
     l = lo.size
+    if l <= 4:  # plain floats: a few microseconds less per sample than numpy for h <= 16
+        rho = [1.0]
+        for j in range(l):
+            w = (float(theta[j]) - float(lo[j])) / (float(hi[j]) - float(lo[j]))
+            wl = 1.0 - w
+            rho = [x for r in rho for x in (r * w, r * wl)]  # bit 0 (upper) first, θ1 most significant
+        return np.array(rho)
     rho = np.ones(1)
     for j in range(l):
         w = (theta[j] - lo[j]) / (hi[j] - lo[j])
-        rho = np.outer(rho, (w, 1.0 - w)).ravel()  # bit 0 (upper) first, θ1 most significant
+        rho = np.outer(rho, (w, 1.0 - w)).ravel()
     return rho
 
 
@@ -90,6 +97,14 @@ class ObserverCore:
         # the observer is linear in ρ unless the APO has both F_i and U_i varying
         self.linear_in_rho = g.kind == "pipo" or _same(g.F) or _same(g.U)
         self.common_out = _same(self.Cf_v) and _same(self.Df_v)
+        if self.common_out:  # [x_hat; r; f_hat] = O @ [ξ; y] in one product
+            I_n = np.hstack([np.eye(n), np.zeros((n, self.n_eta))])
+            self._out_map = np.vstack([
+                np.hstack([I_n, g.T2]),
+                np.hstack([-self.SC, np.zeros((m, self.n_eta)), self.Dr]),
+                np.hstack([self.Cf_v[0], self.Df_v[0]]),
+            ])
+            self._xy = np.zeros(self.nx + m)
         # one flat stack per vertex so that blending is a single (h,) @ (h, K) product
         parts = [self.A_v, self.Bu_v, self.By_v, g.A21, g.A22]
         self._flat_shapes = [a.shape[1:] for a in parts]
@@ -231,12 +246,17 @@ class ObserverCore:
         self.xi = ex[:nx, :nx] @ self.xi + ex[:nx, nx]
 
     def _outputs(self, y: np.ndarray, rho: np.ndarray):
+        if self.common_out:
+            xy = self._xy
+            xy[: self.nx] = self.xi
+            xy[self.nx:] = y
+            o = self._out_map @ xy
+            n, m = self.n, self.m
+            return o[:n], o[n:n + m], o[n + m:]
         z = self.xi[: self.n]
         x_hat = z + self.g.T2 @ y
         r = self.Dr @ y - self.SC @ z
-        if self.common_out:
-            f_hat = self.Cf_v[0] @ self.xi + self.Df_v[0] @ y
-        elif self.linear_in_rho:
+        if self.linear_in_rho:
             f_hat = np.tensordot(rho, self.Cf_v, 1) @ self.xi + np.tensordot(rho, self.Df_v, 1) @ y
         else:  # APO with U_i and F_i varying: Cf, Df are linear in U(ρ)
             GU = self.g.Gamma @ np.tensordot(rho, self.g.U, 1)

@@ -129,6 +129,8 @@ class EstimatorPipeline:
         self.nominal_dt: int | None = None
         self.counters = Counters()
         self.events: deque[Event] = deque(maxlen=64)
+        self.event_count = 0  # events so far (the deque keeps the last 64)
+        self._no_flags = np.zeros(gains.p, bool)
         self.last_output: Output | None = None
         self.last_sample_time: float | None = None
         self._dts: deque[int] = deque(maxlen=16)
@@ -136,12 +138,15 @@ class EstimatorPipeline:
     # -- events -------------------------------------------------------------------------------
     def _event(self, level: int, kind: str, text: str) -> None:
         self.events.append(Event(level, kind, text, self.clock()))
+        self.event_count += 1
 
     # -- input ----------------------------------------------------------------------------------
-    def add(self, topic: str, stamp_ns: int, values, names=()) -> list[Output]:
-        """One message. Returns the outputs of the samples it completed (zero or one)."""
+    def add(self, topic: str, stamp_ns: int, values, names=(), evaluate: bool = True) -> list[Output]:
+        """One message. Returns the outputs of the samples it completed (zero or one). With
+        ``evaluate=False`` the fault flags are left for ``evaluate(out)`` (the node publishes
+        the estimate first)."""
         try:
-            return self._add(topic, int(stamp_ns), values, names)
+            return self._add(topic, int(stamp_ns), values, names, evaluate)
         except Exception as exc:  # never let one message take the node down
             self.counters.errors += 1
             self._event(ERROR, "error", f"{topic} @ {stamp_ns}: {type(exc).__name__}: {exc}")
@@ -152,7 +157,7 @@ class EstimatorPipeline:
         self.counters.rejected += 1
         self._event(ERROR, "rejected", f"rejected {topic}: {why}")
 
-    def _add(self, topic: str, stamp_ns: int, values, names) -> list[Output]:
+    def _add(self, topic: str, stamp_ns: int, values, names, evaluate: bool) -> list[Output]:
         vec, why = self.checker.check(topic, values, names)
         if vec is None:
             self.counters.rejected += 1
@@ -184,7 +189,7 @@ class EstimatorPipeline:
         else:
             for old in [s for s in self.pending if s < stamp_ns]:
                 self._missing(old, self.pending.pop(old), "newer sample complete")
-        return [self._process(Sample(stamp_ns, slot["u"], slot["y"], slot["theta"]))]
+        return [self._process(Sample(stamp_ns, slot["u"], slot["y"], slot["theta"]), evaluate)]
 
     def _missing(self, stamp_ns: int, parts: dict, why: str) -> None:
         self.counters.missing += 1
@@ -192,10 +197,10 @@ class EstimatorPipeline:
         self._event(WARN, "missing", f"sample {stamp_ns * 1e-9:.6f} s incomplete (no {', '.join(lacking)}; {why}): dropped")
 
     # -- processing -----------------------------------------------------------------------------
-    def _process(self, s: Sample) -> Output:
+    def _process(self, s: Sample, evaluate: bool = True) -> Output:
         g = self.g
         th = s.theta
-        if th.size:
+        if th.size and ((th < g.theta_lo).any() or (th > g.theta_hi).any()):
             clipped = np.clip(th, g.theta_lo, g.theta_hi)
             tol = 1e-9 * (g.theta_hi - g.theta_lo)
             if np.any(np.abs(clipped - th) > tol):
@@ -218,13 +223,20 @@ class EstimatorPipeline:
             self._event(WARN, "gap", f"gap longer than {self.core.reset_after_ns * 1e-9:g} s: observer restarted")
             if self.evaluator is not None:
                 self.evaluator.reset()
-        flags = self.evaluator.step(s.stamp_ns, res.f_hat).copy() if self.evaluator is not None else np.zeros(g.p, bool)
         self.last_stamp = s.stamp_ns
         self.counters.samples += 1
         self.last_sample_time = self.clock()
-        out = Output(s.stamp_ns, res.x_hat, res.r, res.f_hat, flags, res.event)
+        out = Output(s.stamp_ns, res.x_hat, res.r, res.f_hat, self._no_flags, res.event)
         self.last_output = out
+        if evaluate:
+            self.evaluate(out)
         return out
+
+    def evaluate(self, out: Output) -> np.ndarray:
+        """The fault flags of one output (in order: call it for every output)."""
+        if self.evaluator is not None:
+            out.flags = self.evaluator.step(out.stamp_ns, out.f_hat).copy()
+        return out.flags
 
     def reset(self, keep_counters: bool = False) -> None:
         self.core.reset()

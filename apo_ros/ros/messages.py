@@ -19,7 +19,9 @@ Per plant namespace:          published by     labels
 /clock        rosgraph_msgs/Clock               plant, when it drives sim time
 
 u, y, theta, x and f of one sample share one header stamp; the observer stamps x_hat, residual
-and f_hat with the stamp of the sample they come from.
+and f_hat with the stamp of the sample they come from. The nodes' per-sample path reads and
+writes the CDR bytes directly (apo_ros/cdr.py, byte-identical to rclpy's messages - a test
+compares them with what a live publisher sends): a third of the cost of message objects.
 QoS: RELIABLE, KEEP_LAST(1000), VOLATILE for the vector topics (no sample is dropped at the
 rates this package runs; equal results live and offline rely on it); /diagnostics RELIABLE,
 KEEP_LAST(10).
@@ -30,6 +32,8 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+
+from ..cdr import JointStateEncoder
 
 VECTOR_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
@@ -63,19 +67,15 @@ def from_msg(msg: JointState) -> tuple[int, np.ndarray, list[str]]:
 
 
 class VectorPublisher:
-    """Publishes one labelled vector topic, reusing one message (publish serialises at once)."""
+    """Publishes one labelled vector topic of fixed size as CDR bytes encoded by apo_ros.cdr
+    (byte-identical to what rclpy would send; skips building a message object per sample)."""
 
     def __init__(self, node, topic: str, labels, qos=VECTOR_QOS):
         self.pub = node.create_publisher(JointState, topic, qos)
-        self.msg = JointState()
-        self.msg.name = list(labels)
-        self.stamp = self.msg.header.stamp
+        self.encoder = JointStateEncoder(list(labels), len(labels))
 
     def publish(self, stamp_ns: int, values: np.ndarray) -> None:
-        self.stamp.sec = stamp_ns // 1_000_000_000
-        self.stamp.nanosec = stamp_ns % 1_000_000_000
-        self.msg.position = values.tolist()
-        self.pub.publish(self.msg)
+        self.pub.publish(self.encoder.encode(int(stamp_ns), values))
 
 
 # ----------------------------------------------------------------------------------------------

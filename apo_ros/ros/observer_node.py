@@ -34,7 +34,8 @@ from sensor_msgs.msg import JointState
 from ..errors import GainsError
 from ..gains import gains_from_flat
 from ..pipeline import LEVEL_NAMES, EstimatorPipeline, PipelineSettings
-from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, from_msg, ns_to_stamp
+from ..cdr import JointStateEncoder, decode_joint_state
+from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
 
 NODE_PARAMS = {"pairing.max_pending", "diagnostics.period", "diagnostics.hold", "stale_after", "executor", "use_sim_time"}
 
@@ -71,7 +72,9 @@ class ObserverNode(Node):
         self.pub_f = VectorPublisher(self, "f_hat", self.labels["inputs"])
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         for topic in ("u", "y", "theta"):
-            self.create_subscription(JointState, topic, self._callback(topic), VECTOR_QOS)
+            self.create_subscription(JointState, topic, self._callback(topic), VECTOR_QOS, raw=True)
+        self._seen_events = 0
+        self._last_flags = None
         self.status_name = f"apo_ros observer: {self.get_namespace().rstrip('/') or '/'}"
         self.hardware_id = str(gf.provenance.get("model_name", "plant"))
         self._last_reported = None
@@ -92,18 +95,34 @@ class ObserverNode(Node):
         return value
 
     def _callback(self, topic: str):
-        def cb(msg: JointState) -> None:
+        pipeline = self.pipeline
+        g = self.gains_file.gains
+        labels = {"u": g.labels["inputs"], "y": g.labels["outputs"], "theta": g.labels["parameters"]}[topic]
+        layout = JointStateEncoder(labels, len(labels))  # the layout the plant sends: decoded in place
+
+        def cb(data: bytes) -> None:
             try:
-                stamp, values, names = from_msg(msg)
+                fast = layout.decode(data)
+                if fast is not None:
+                    stamp, values = fast
+                    names = ()  # the labels were the expected ones, byte for byte
+                else:
+                    stamp, values, names = decode_joint_state(data)
             except Exception as exc:  # a message we cannot even read
-                self.pipeline.reject(topic, f"unreadable message ({exc})")
+                pipeline.reject(topic, f"unreadable message ({exc})")
                 self.publish_diagnostics()
                 return
-            for out in self.pipeline.add(topic, stamp, values, names):
-                self.pub_x.publish(out.stamp_ns, out.x_hat)
+            for out in pipeline.add(topic, stamp, values, names, evaluate=False):
+                self.pub_f.publish(out.stamp_ns, out.f_hat)  # the estimate first: it is what users wait for
                 self.pub_r.publish(out.stamp_ns, out.r)
-                self.pub_f.publish(out.stamp_ns, out.f_hat)
-            self.publish_diagnostics()
+                self.pub_x.publish(out.stamp_ns, out.x_hat)
+                flags = pipeline.evaluate(out).tobytes()
+                if flags != self._last_flags:
+                    self._last_flags = flags
+                    self.publish_diagnostics()
+            if pipeline.event_count != self._seen_events:  # something to report
+                self._seen_events = pipeline.event_count
+                self.publish_diagnostics()
         return cb
 
     def publish_diagnostics(self, force: bool = False) -> None:

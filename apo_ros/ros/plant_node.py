@@ -137,7 +137,7 @@ class PlantNode(Node):
         if self.publish_clock:
             self.clock_pub.publish(ClockMsg(clock=ns_to_stamp(stamp)))
         for topic, values in (("u", b.u), ("y", b.y), ("theta", b.theta), ("x", b.x), ("f", b.f)):
-            self.pub[topic].publish(stamp, values[i])
+            self.pub[topic].publish(stamp, values[i])  # u, y, theta first: the observer waits for them
         self.k += 1
 
 

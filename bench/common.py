@@ -1,0 +1,87 @@
+"""Shared by the benchmarks: processes under the network rule, CPU time from /proc, latency
+capture with the middleware's message info, and result files (bench/results/)."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from apo_ros.ros.launch import NodeProcess, require_private_network, ros_env  # noqa: E402
+
+RESULTS = ROOT / "bench" / "results"
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (all threads) so far."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+def rss_kib(pid: int) -> int:
+    with open(f"/proc/{pid}/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    return 0
+
+
+def pct(a, q) -> float:
+    return float(np.percentile(np.asarray(a, float), q)) if len(a) else float("nan")
+
+
+def save(name: str, result: dict, table: str) -> None:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    result = dict(result, date=time.strftime("%Y-%m-%d %H:%M:%S"), machine=os.uname().machine, cores=os.cpu_count())
+    (RESULTS / f"{name}.json").write_text(json.dumps(result, indent=2, default=float))
+    (RESULTS / f"{name}.md").write_text(table + "\n")
+    print(table)
+
+
+class Tap:
+    """Subscribes to topics in this process and records, per message, the middleware's source
+    and receive timestamps (a wait set drained with take_message, as the recorder does)."""
+
+    def __init__(self, node, topics: dict[str, type], qos):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        self._rclpy = _rclpy
+        self.node = node
+        self.subs = {t: node.create_subscription(cls, t, lambda m: None, qos, raw=True) for t, cls in topics.items()}
+        self.records: dict[str, list[tuple[int, int, int]]] = {t: [] for t in topics}  # (stamp, source, received)
+
+    def matched(self) -> bool:
+        return all(s.get_publisher_count() >= 1 for s in self.subs.values())
+
+    def spin(self, seconds: float) -> None:
+        from apo_ros.cdr import header_stamp_ns
+
+        end = time.monotonic() + seconds
+        subs = list(self.subs.items())
+        while time.monotonic() < end:
+            ws = self._rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.node.context.handle)
+            for _, s in subs:
+                ws.add_subscription(s.handle)
+            ws.wait(20_000_000)
+            ready = ws.get_ready_entities("subscription")
+            for topic, s in subs:
+                if s.handle.pointer not in ready:
+                    continue
+                while True:
+                    with s.handle:
+                        got = s.handle.take_message(s.msg_type, True)
+                    if got is None:
+                        break
+                    data, info = got
+                    self.records[topic].append((header_stamp_ns(data), info["source_timestamp"], info["received_timestamp"]))
+
+
+__all__ = ["NodeProcess", "require_private_network", "ros_env", "cpu_seconds", "rss_kib", "pct", "save", "Tap", "ROOT"]

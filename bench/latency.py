@@ -1,0 +1,91 @@
+"""Benchmark 1 - live latency: y published by the plant -> f_hat received by a subscriber, against
+a bare relay node (same subscriptions, one message out per completed sample, no math), both on
+the same samples in the same run. p50 / p99 / max over >= 10 000 samples at 1 kHz; CPU share of
+one core for the observer and the relay. Target: observer/relay p50 <= 1.15.
+
+    tools/netns.sh .venv/bin/python bench/latency.py [--rate 1000] [--seconds 12] [--executor events]
+"""
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from common import ROOT, NodeProcess, Tap, cpu_seconds, pct, require_private_network, ros_env, save
+from apo_ros.ros.messages import VECTOR_QOS
+
+
+def run(rate: float, seconds: float, executor: str, discretization: str, domain: int) -> dict:
+    tmp = Path(tempfile.mkdtemp(prefix="apo_bench_lat_"))
+    env = ros_env(domain, str(tmp / "roslog"))
+    ns = "/lat"
+    rclpy.init(domain_id=domain)
+    node = Node("latency_tap")
+    tap = Tap(node, {f"{ns}/y": JointState, f"{ns}/f_hat": JointState, f"{ns}/relay": JointState}, VECTOR_QOS)
+    obs = NodeProcess("apo_ros.ros.observer_node", ["--params-file", str(ROOT / "config/circuit_apo.yaml"), "-r", f"__ns:={ns}",
+                      "-p", f"executor:={executor}", "-p", f"observer.discretization:={discretization}"], env, 600, tmp / "observer.log")
+    relay = NodeProcess("bench.relay_node", ["-r", f"__ns:={ns}"], env, 600, tmp / "relay.log")
+    end = time.monotonic() + 30
+    outs = [tap.subs[f"{ns}/f_hat"], tap.subs[f"{ns}/relay"]]
+    while not all(s.get_publisher_count() >= 1 for s in outs):
+        tap.spin(0.1)
+        if time.monotonic() > end or not (obs.running() and relay.running()):
+            raise SystemExit("observer/relay did not come up:\n" + obs.output() + relay.output())
+    plant = NodeProcess("apo_ros.ros.plant_node", ["-r", f"__ns:={ns}", "-p", f"rate:={float(rate)}", "-p",
+                        f"duration:={float(seconds)}", "-p", "wait_for_subscribers:=3", "-p", "wait_topics:=['y']"], env, 600, tmp / "plant.log")
+    tap.spin(1.0)  # let it start; the CPU window is the steady part
+    c_obs, c_rel, t_c = cpu_seconds(obs.proc.pid), cpu_seconds(relay.proc.pid), time.monotonic()
+    tap.spin(max(1.0, seconds - 2.0))
+    d_obs, d_rel, d_t = cpu_seconds(obs.proc.pid) - c_obs, cpu_seconds(relay.proc.pid) - c_rel, time.monotonic() - t_c
+    while plant.running():
+        tap.spin(0.2)
+    tap.spin(1.0)
+    for p in (obs, relay):
+        p.stop()
+    node.destroy_node()
+    rclpy.shutdown()
+    src = {s: so for s, so, _ in tap.records[f"{ns}/y"]}
+    first = min(src) if src else 0
+    warm = first + 1_000_000_000  # skip the first second
+
+    def lat(topic):
+        return [(rc - src[s]) * 1e-6 for s, _, rc in tap.records[topic] if s in src and s >= warm]
+
+    lo, lr = lat(f"{ns}/f_hat"), lat(f"{ns}/relay")
+    sent = len(src)
+    return dict(rate=rate, seconds=seconds, executor=executor, discretization=discretization, samples_sent=sent,
+                observer_received=len(tap.records[f"{ns}/f_hat"]), relay_received=len(tap.records[f"{ns}/relay"]),
+                observer_ms=dict(p50=pct(lo, 50), p99=pct(lo, 99), max=max(lo) if lo else float("nan"), n=len(lo)),
+                relay_ms=dict(p50=pct(lr, 50), p99=pct(lr, 99), max=max(lr) if lr else float("nan"), n=len(lr)),
+                ratio_p50=pct(lo, 50) / pct(lr, 50) if lr else float("nan"),
+                observer_cpu_share=d_obs / d_t, relay_cpu_share=d_rel / d_t)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--seconds", type=float, default=12.0)
+    ap.add_argument("--executor", nargs="+", default=["events"], choices=["events", "single"])
+    ap.add_argument("--discretization", nargs="+", default=["vertex"], choices=["vertex", "exact"])
+    ap.add_argument("--domain", type=int, default=61)
+    a = ap.parse_args()
+    require_private_network()
+    results = []
+    for ex in a.executor:
+        for disc in a.discretization:
+            results.append(run(a.rate, a.seconds, ex, disc, a.domain))
+    rows = ["| executor | scheme | samples | observer p50 / p99 / max [ms] | relay p50 / p99 / max [ms] | p50 ratio | CPU observer / relay |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in results:
+        o, l = r["observer_ms"], r["relay_ms"]
+        rows.append(f"| {r['executor']} | {r['discretization']} | {o['n']} of {r['samples_sent']} | "
+                    f"{o['p50']:.3f} / {o['p99']:.3f} / {o['max']:.2f} | {l['p50']:.3f} / {l['p99']:.3f} / {l['max']:.2f} | "
+                    f"{r['ratio_p50']:.2f} | {r['observer_cpu_share']:.0%} / {r['relay_cpu_share']:.0%} |")
+    save("latency", {"runs": results}, f"Live latency, y published -> f_hat received, {a.rate:g} Hz (target p50 ratio <= 1.15)\n\n" + "\n".join(rows))
+
+
+if __name__ == "__main__":
+    main()
