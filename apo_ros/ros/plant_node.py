@@ -17,6 +17,9 @@ Parameters (all optional):
   wait_for_subscribers (int)    start once each of wait_topics has this many subscribers
   wait_topics          (str[])  default [u, y, theta]
   wait_timeout         (float)  [s] give up waiting (exit 1); 0 = wait forever
+  start_delay          (float)  [s] after the subscribers are matched, before the first sample
+                                (default 0.5: matching completes on the readers' side a little
+                                after the writers see them; samples sent before are lost)
   exit_when_done       (bool)   exit after the last sample (default true)
 
 Without /clock the stamps are wall time, evenly spaced: t0 + k / rate. Samples are produced
@@ -52,7 +55,7 @@ class PlantNode(Node):
         p = {name: self.declare_parameter(name, default).value for name, default in dict(
             model="", scenario="", rate=0.0, duration=0.0, seed=-1, noise_std=-1.0, d_amplitude=-1.0,
             publish_clock=False, clock_start=1.0, realtime_factor=1.0, wait_for_subscribers=0,
-            wait_timeout=30.0, exit_when_done=True, wait_topics=["u", "y", "theta"]).items()}
+            wait_timeout=30.0, exit_when_done=True, wait_topics=["u", "y", "theta"], start_delay=0.5).items()}
         model_path = p["model"] or str(config_file("circuit.yaml"))
         self.model = load_model(model_path)
         sc = load_scenario(p["scenario"] or None, self.model)
@@ -72,6 +75,8 @@ class PlantNode(Node):
         self.wait_for = int(p["wait_for_subscribers"])
         self.wait_timeout = float(p["wait_timeout"])
         self.wait_topics = list(p["wait_topics"])
+        self.start_delay = float(p["start_delay"])
+        self._matched_at = None
         self.failed = 0
         self.exit_when_done = bool(p["exit_when_done"])
         lab = self.model.labels
@@ -103,7 +108,9 @@ class PlantNode(Node):
         have = min(self.pub[t].pub.get_subscription_count() if t in self.pub else self.count_subscribers(t)
                    for t in self.wait_topics)
         if have >= self.wait_for:
-            return True
+            if self._matched_at is None:
+                self._matched_at = time.monotonic()
+            return time.monotonic() - self._matched_at >= self.start_delay
         if self.wait_timeout > 0 and time.monotonic() - self.wait_since > self.wait_timeout:
             self.get_logger().error(f"no {self.wait_for} subscriber(s) on {', '.join(self.wait_topics)} "
                                     f"after {self.wait_timeout:g} s")
