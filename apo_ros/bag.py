@@ -169,7 +169,7 @@ _COMPRESSION = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD, "lz4
 
 class BagWriter:
     def __init__(self, folder: str | Path, compression: str = "none", metadata_every: float = 1.0,
-                 flush_every_message: bool = True):
+                 crash_safe: bool = True):
         self.folder = Path(folder)
         if compression not in ("none", "zstd", "lz4"):
             raise BagError(f"compression must be none, zstd or lz4, got {compression!r}", "compression")
@@ -179,8 +179,12 @@ class BagWriter:
         self.compression = compression
         self.file_name = f"{self.folder.name}_0.mcap"
         self.path = self.folder / self.file_name
+        self.crash_safe = crash_safe
         self.fh = open(self.path, "wb")
-        self.writer = Writer(self.fh, use_chunking=False, compression=CompressionType.NONE)
+        if crash_safe:  # unchunked, every message flushed to the OS; rewritten indexed at close
+            self.writer = Writer(self.fh, use_chunking=False, compression=CompressionType.NONE)
+        else:  # chunked and indexed straight away (offline outputs: nothing to lose in a crash)
+            self.writer = Writer(self.fh, use_chunking=True, compression=_COMPRESSION[compression], chunk_size=CHUNK_SIZE)
         self.writer.start(profile="ros2", library=f"apo_ros {__version__}")
         self.topics: dict[str, TopicInfo] = {}
         self._channels: dict[str, int] = {}
@@ -189,7 +193,6 @@ class BagWriter:
         self.start_ns: int | None = None
         self.end_ns = 0
         self.metadata_every = metadata_every
-        self.flush_every_message = flush_every_message
         self._last_meta = 0.0
         self.closed = False
         self._write_metadata()
@@ -215,7 +218,7 @@ class BagWriter:
         self.writer.add_message(self._channels[topic], log_time=int(log_time_ns), data=data,
                                 publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
                                 sequence=info.count & 0xFFFFFFFF)
-        if self.flush_every_message:
+        if self.crash_safe:
             self.fh.flush()  # to the OS: a SIGKILL loses nothing written so far
         info.count += 1
         self.count += 1
@@ -240,7 +243,8 @@ class BagWriter:
         self.fh.close()
         # the crash-safe file is unchunked and in arrival order; the finished one is chunked and
         # indexed (what rosbag2 writes; indexed readers need no time order), compressed if asked
-        _rewrite(self.path, self.path, _COMPRESSION[self.compression])
+        if self.crash_safe:
+            _rewrite(self.path, self.path, _COMPRESSION[self.compression])
         self._write_metadata()
 
     def __enter__(self):

@@ -48,6 +48,7 @@ class ApoOptions:
     equalities: str = "exact"  # or "relaxed" (Remark 1, corrected)
     t1_method: str = "fault-preserving"  # or "pinv" (the paper's (28))
     solver: str = "CLARABEL"
+    formulation: str = "joint"  # or "eliminated": W~_i removed by the projection lemma (large models)
 
     def validate(self, p: int) -> None:
         for name in ("sigma", "mu", "gain_scale", "margin", "p_min"):
@@ -59,6 +60,10 @@ class ApoOptions:
         if self.gamma is not None:
             if len(self.gamma) != p or not all(np.isfinite(g) and g > 0 for g in self.gamma):
                 raise DesignError(f"needs {p} positive entries, got {list(self.gamma)}", "option gamma")
+        if self.formulation not in ("joint", "eliminated"):
+            raise DesignError(f"must be 'joint' or 'eliminated', got {self.formulation!r}", "option formulation")
+        if self.formulation == "eliminated" and self.equalities != "exact":
+            raise DesignError("the eliminated formulation needs equalities='exact'", "option formulation")
         if self.equalities not in ("exact", "relaxed"):
             raise DesignError(f"must be 'exact' or 'relaxed', got {self.equalities!r}", "option equalities")
         if self.t1_method not in ("fault-preserving", "pinv"):
@@ -186,7 +191,9 @@ def verify_structure(model: PlantModel, g: ObserverGains, ver: Verification) -> 
 # Clarabel at 1e-7 instead of its 1e-8 default: the optimum of these problems sits on a
 # degenerate face where the last digit of the dual residual stalls ("almost solved"); every
 # result is verified independently afterwards, with our own tolerances.
-SOLVER_SETTINGS = {"CLARABEL": dict(tol_feas=1e-7, tol_gap_abs=1e-7, tol_gap_rel=1e-7)}
+# faer (supernodal, multithreaded) instead of qdldl for the KKT systems: measured on a random
+# n = 32, h = 4 model, 89 s -> 10 s; the same on the circuit.
+SOLVER_SETTINGS = {"CLARABEL": dict(tol_feas=1e-7, tol_gap_abs=1e-7, tol_gap_rel=1e-7, direct_solve_method="faer")}
 
 
 def _solve(prob: cp.Problem, solver: str) -> tuple[str, float]:
@@ -295,18 +302,41 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
             for Fg, _ in groups:
                 cons.append(Fg.T @ Q @ Z == 0)
         objective = cp.trace(Q) + options.w_reg * sum(cp.sum_squares(w) for w in Wt)
-    for i in range(h):
+    rs = np.sqrt(sig)
+
+    def xi_balanced(i, Wi):
+        """Ξ_i balanced by the congruence diag(I, sqrt(σ) I): same sign, better conditioned."""
         TA = T1 @ poly.A[i]
         F = poly.F[i]
-        Psi = TA.T @ Q + Q @ TA + P1 / mu + C.T @ W[i].T + W[i] @ C
-        X21 = -(1 / sig) * F.T @ (Q @ TA + W[i] @ C)
+        Psi = TA.T @ Q + Q @ TA + P1 / mu + C.T @ Wi.T + Wi @ C
+        X21 = -(1 / sig) * F.T @ (Q @ TA + Wi @ C)
         X22 = -(2 / sig) * F.T @ Q @ F + P23 / (sig * mu)
-        # balanced by the congruence diag(I, sqrt(σ) I): same sign as Ξ_i, better conditioned
-        rs = np.sqrt(sig)
         Xi = cp.bmat([[Psi, rs * X21.T], [rs * X21, sig * X22]])
-        cons.append((Xi + Xi.T) / 2 << -options.margin * np.eye(n + p))
+        return (Xi + Xi.T) / 2
+
+    eliminated = options.formulation == "eliminated"
+    if eliminated:
+        # Ξ~_i = Ξ~_i(Q, W~=0) + sym(G_i W~_i P) with G_i = [I; -F_i^T / sqrt(σ)], P = [V^T C, 0]:
+        # by the projection lemma a W~_i exists iff both projections are negative definite, so
+        # the LMIs are in Q alone (W~_i is found afterwards, vertex by vertex)
+        Pm = np.hstack([V.T @ C, np.zeros((V.shape[1], p))])
+        NP = sla.null_space(Pm, rcond=RANK_RTOL)
+        W0 = [(-Q @ (T1 @ poly.R[i] @ Hp) if model.q else np.zeros((n, m))) for i in range(h)]
+        objective = cp.trace(Q)
+        for i in range(h):
+            G = np.vstack([np.eye(n), -poly.F[i].T / rs])
+            NG = sla.null_space(G.T, rcond=RANK_RTOL)
+            X0 = xi_balanced(i, W0[i])
+            for N_ in (NG, NP):
+                if N_.shape[1]:
+                    blk = N_.T @ X0 @ N_
+                    cons.append((blk + blk.T) / 2 << -options.margin * np.eye(N_.shape[1]))
+    else:
+        for i in range(h):
+            cons.append(xi_balanced(i, W[i]) << -options.margin * np.eye(n + p))
     prob = cp.Problem(cp.Minimize(objective), cons)
     status, seconds = _solve(prob, options.solver)
+    seconds_acc = [seconds]
     if status not in ("optimal", "optimal_inaccurate"):
         raise DesignError(
             f"Theorem 1 LMIs (33)-(35) are {status} with sigma={sig}, mu={mu}, margin={options.margin} "
@@ -321,7 +351,11 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
         Uvals = np.array([u.value for u in Uv])
     else:
         Qv = _project_onto_35(Qv, [Fg for Fg, _ in groups], Z)
-        Wv = np.array([(-Qv @ T1 @ poly.R[i] @ Hp if model.q else 0) + Wt[i].value @ V.T for i in range(h)])
+        if eliminated:
+            Wt_vals = [_recover_wt(model, options, T1, Qv, V, Hp, i, seconds_acc) for i in range(h)]
+        else:
+            Wt_vals = [w.value for w in Wt]
+        Wv = np.array([(-Qv @ T1 @ poly.R[i] @ Hp if model.q else 0) + Wt_vals[i] @ V.T for i in range(h)])
         Uvals = np.array([poly.F[i].T @ Qv @ SCp for i in range(h)])  # (35), U_i in row space of SC
     K = np.linalg.solve(Qv, Wv)  # K_i = Q^-1 W_i
     g = base_gains(model, dec, K, "apo")
@@ -337,8 +371,30 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
         eta=float(eta.value) if relaxed else 0.0,
     )
     g.record = dict(Q=Qv, margins=margins)
-    solver = dict(name=options.solver.upper(), status=status, seconds=seconds, cvxpy=cp.__version__)
+    solver = dict(name=options.solver.upper(), status=status, seconds=seconds_acc[0], cvxpy=cp.__version__)
     return DesignResult(gains=g, checks=rep, verification=ver, solver=solver, options=asdict(options), decoupling=dec)
+
+
+def _recover_wt(model: PlantModel, o: ApoOptions, T1, Q, V, Hp, i: int, seconds_acc: list) -> np.ndarray:
+    """W~_i for a fixed Q (eliminated formulation): the smallest one with Ξ_i <= -margin/2 I."""
+    poly = model.polytope()
+    n, m, p = model.n, model.m, model.p
+    C, sig, mu = model.C, o.sigma, o.mu
+    rs = np.sqrt(sig)
+    Wt = cp.Variable((n, V.shape[1]))
+    W = (-Q @ T1 @ poly.R[i] @ Hp if model.q else np.zeros((n, m))) + Wt @ V.T
+    TA = T1 @ poly.A[i]
+    F = poly.F[i]
+    Psi = TA.T @ Q + Q @ TA + o.p_min * np.eye(n) / mu + C.T @ W.T + W @ C
+    X21 = -(1 / sig) * F.T @ (Q @ TA + W @ C)
+    X22 = -(2 / sig) * F.T @ Q @ F + 2 * o.p_min * np.eye(p) / (sig * mu)
+    Xi = cp.bmat([[Psi, rs * X21.T], [rs * X21, sig * X22]])
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(Wt)), [(Xi + Xi.T) / 2 << -0.5 * o.margin * np.eye(n + p)])
+    status, secs = _solve(prob, o.solver)
+    seconds_acc[0] += secs
+    if status not in ("optimal", "optimal_inaccurate") or Wt.value is None:
+        raise DesignError(f"no K_{i + 1} for the Q found (status {status}): the projection-lemma step failed", "LMI")
+    return Wt.value
 
 
 def _xi(model: PlantModel, g: ObserverGains, Q, W, i, o: ApoOptions) -> np.ndarray:

@@ -131,7 +131,7 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
             for o in pipe.add(topic, stamp, values, names_):
                 outputs.append((m.log_time, o.stamp_ns, o.x_hat, o.r, o.f_hat))
     core_seconds = time.perf_counter() - t0
-    writer = BagWriter(out, compression=compression, metadata_every=0, flush_every_message=False)
+    writer = BagWriter(out, compression=compression, metadata_every=0, crash_safe=False)
     try:
         for tname in out_topics.values():
             writer.add_topic(tname, JOINT_STATE, OUTPUT_QOS)

@@ -34,6 +34,9 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--t1", choices=("fault-preserving", "pinv"), default=d.t1_method,
                    help="T1 with T1 F = F (default) or the paper's pseudo-inverse (28), which is fault-blind here")
     g.add_argument("--solver", default=d.solver, help="cvxpy solver (default CLARABEL)")
+    g.add_argument("--formulation", choices=("joint", "eliminated"), default=d.formulation,
+                   help="joint LMI in (Q, W~_i) (default), or W~_i eliminated by the projection lemma: LMIs in Q "
+                        "alone, then W~_i per vertex - much faster for large models")
     g.add_argument("--check-paper-gains", action="store_true",
                    help="verify the paper's printed K_i and U instead of designing (they fail)")
     gp = ap.add_argument_group("PIPO")
@@ -63,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     apo = ApoOptions(sigma=args.sigma, mu=args.mu, gamma=tuple(args.gamma) if args.gamma else None,
                      gain_scale=args.gain_scale, margin=args.margin, p_min=args.p_min, equalities=args.equalities,
-                     t1_method=args.t1, solver=args.solver)
+                     t1_method=args.t1, solver=args.solver, formulation=args.formulation)
     pipo = PipoOptions(decay_rate=args.decay_rate, t1_method=args.t1, solver=args.solver)
     cal = Calibration(args.calibration_scenario, args.noise_std, args.calibration_duration) if args.calibrate else None
     command = "design " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
