@@ -318,7 +318,7 @@ class _Scan:
             self.damage = f"{self.path.name}: cut short after {self.messages} messages (no footer)"
             return
         except Exception as exc:  # whatever the parser trips over in a damaged file (OverflowError, ...)
-            self.damage = (f"{self.path.name}: damaged after {self.messages} messages "
+            self.damage = (f"{self.path.name}: cut short or damaged after {self.messages} messages "
                            f"({type(exc).__name__}: {str(exc)[:120]})")
             return
         if not footer:

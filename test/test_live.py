@@ -227,3 +227,41 @@ def test_clean_shutdown(tmp_path, executor, sig):
             assert p.wait(10) == 0, p.output()
             assert time.monotonic() - t0 < 5.0
             assert not p.killed
+
+
+def test_observer_killed_and_restarted_recovers_within_2_s(tmp_path):
+    """SIGKILL the observer mid-run while a fault is active, start a new one: its f_hat is back
+    within tolerance within 2 s of its first output."""
+    import time
+
+    from apo_ros.ros.launch import shm_clean
+
+    sc = tmp_path / "fault.yaml"
+    sc.write_text(yaml.safe_dump({
+        "duration": 14.0, "rate": 200.0, "seed": 3,
+        "inputs": {"e1": [{"sine": {"amplitude": 12.0, "omega": 2.5}}], "e2": [{"constant": 5.0}]},
+        "faults": {"e2": [{"start": 3.0, "end": 100.0, "gain": 0.25}]},
+        "theta": {"theta1": [{"sine": {"amplitude": 0.5, "omega": 0.7}}], "theta2": [{"constant": 0.3}]},
+        "disturbance": {"amplitude": 1.0}}))
+    with ros_test(tmp_path) as rt:
+        col = rt.add(Collector("/kill", topics=("f", "f_hat"), context=rt.context))
+        first = rt.observer(GAINS, "/kill", name="observer_a")
+        rt.spin_until(lambda: col.matched(["f_hat"]), 30, "the first observer")
+        plant = rt.plant("/kill", {"scenario": str(sc), "wait_for_subscribers": 1, "wait_topics": "['y', 'f']"})
+        rt.spin_until(lambda: col.counts["f_hat"] >= 1200, 60, "6 s of estimates")  # f2 active since 3 s
+        first.proc.kill()
+        first.proc.wait()
+        shm_clean()
+        killed_at = max(col.samples["f_hat"])
+        second = rt.observer(GAINS, "/kill", name="observer_b")
+        rt.spin_until(lambda: not plant.running(), 60, "the plant")
+        rt.spin_for(0.5)
+        assert second.running(), second.output()
+    after = sorted(s for s in col.samples["f_hat"] if s > killed_at)
+    assert after, "the restarted observer published nothing"
+    restart = after[0]
+    settled = [s for s in after if s >= restart + 2_000_000_000]
+    assert len(settled) > 400  # > 2 s of estimates after settling
+    err = max(abs(col.samples["f_hat"][s][1] - 1.25) for s in settled)
+    assert err < 0.02 * 1.25, err
+    assert max(abs(col.samples["f_hat"][s][0]) for s in settled) < 0.05 * 4.2

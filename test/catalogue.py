@@ -1,0 +1,359 @@
+"""The reliability catalogue: every bad input we guard against, one line each.
+
+Each case builds the bad input, feeds it to the part of apo_ros that meets it in use, and says
+what must come out: the project's own error naming the field/parameter/file (``error``) or a
+counted, reported event while the component keeps running (``event``). ``test_reliability.py``
+runs them all; ``python test/catalogue.py`` prints the README's table (a test keeps the README
+in step).
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+CIRCUIT = ROOT / "config" / "circuit.yaml"
+GAINS = ROOT / "config" / "circuit_apo.yaml"
+REFERENCE = ROOT / "bags" / "paper_circuit"
+
+
+@dataclass(frozen=True)
+class Case:
+    id: str
+    area: str  # model, gains, scenario, message, stamp, bag
+    what: str
+    run: Callable  # run(tmp_path) -> (kind, text) with kind "error" / "event"; raises if it crashed
+    expect: str  # a substring of the error text / event text
+
+
+# ---------------------------------------------------------------------------------------------
+# model files: through the design workflow (what `design` runs), with a good gains file in place
+
+
+def _model_case(edit):
+    def run(tmp):
+        from apo_ros.errors import ApoError
+        from apo_ros.workflow import run_design, write_design
+
+        doc = yaml.safe_load(CIRCUIT.read_text())
+        text = edit(doc)
+        bad = tmp / "bad.yaml"
+        bad.write_text(text if isinstance(text, str) else yaml.safe_dump(text))
+        out = tmp / "gains.yaml"
+        out.write_bytes(GAINS.read_bytes())
+        try:
+            write_design(run_design(bad), out)
+        except ApoError as exc:
+            assert out.read_bytes() == GAINS.read_bytes(), "a good gains file was touched"
+            return "error", str(exc)
+        raise AssertionError("accepted a bad model")
+    return run
+
+
+def _set(**kw):
+    def edit(doc):
+        doc.update(kw)
+        return doc
+    return edit
+
+
+def _drop(key):
+    def edit(doc):
+        doc.pop(key)
+        return doc
+    return edit
+
+
+SMALL = dict(E=[[1.0, 0.0], [0.0, 1.0]], A=[[-1.0, 0.5], [0.0, -2.0]], B=[[1.0], [0.0]],
+             C=[[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], H=[[0.0], [0.0], [1.0]], R=[[0.0], [1.0]])
+
+
+def _small(**kw):
+    return lambda doc: dict(SMALL, **kw)
+
+
+# ---------------------------------------------------------------------------------------------
+# gains files: through the loader the observer node and the offline run use
+
+
+def _gains_case(edit):
+    def run(tmp):
+        from apo_ros.errors import GainsError
+        from apo_ros.gains import load_gains_text
+
+        doc = yaml.safe_load(GAINS.read_text())
+        res = edit(doc["/**"]["ros__parameters"])
+        text = res if isinstance(res, str) else yaml.safe_dump(doc)
+        try:
+            load_gains_text(text, "bad.yaml")
+        except GainsError as exc:
+            return "error", str(exc)
+        raise AssertionError("accepted bad gains")
+    return run
+
+
+def _unstable(P):
+    P["N"]["data"] = [x + (50.0 if i % 5 == 0 else 0.0) for i, x in enumerate(P["N"]["data"])]
+
+
+def _gamma_not_spd(P):
+    P["Gamma"]["data"] = [1.0, 0.0, 0.0, -1.0]
+
+
+# ---------------------------------------------------------------------------------------------
+# scenario files
+
+
+def _scenario_case(doc):
+    def run(tmp):
+        from apo_ros.errors import ScenarioError
+        from apo_ros.model import load_model
+        from apo_ros.scenario import scenario_from_dict
+
+        try:
+            scenario_from_dict(doc, load_model(CIRCUIT))
+        except ScenarioError as exc:
+            return "error", str(exc)
+        raise AssertionError("accepted a bad scenario")
+    return run
+
+
+# ---------------------------------------------------------------------------------------------
+# messages and stamps: through the pipeline the observer node runs for every message
+
+
+def _pipeline():
+    from apo_ros.gains import load_gains
+    from apo_ros.pipeline import EstimatorPipeline
+
+    gf = load_gains(GAINS)
+    return EstimatorPipeline(gf.gains, gf.detection, gf.runtime.discretization, gf.runtime.reset_after)
+
+
+def _good(k):
+    return 1_000_000_000 + k * 1_000_000, {"u": np.array([1.0, 5.0]), "y": np.array([0.1, 0.2, 0.3]),
+                                           "theta": np.array([0.0, 0.0])}
+
+
+def _feed(p, k, skip=()):
+    st, v = _good(k)
+    out = []
+    for t in ("u", "y", "theta"):
+        if t not in skip:
+            out += p.add(t, st, v[t])
+    return out
+
+
+def _message_case(inject, kind_expected="event"):
+    """Feed 20 good samples, the injection, then 20 good ones: the pipeline reports the case
+    and keeps estimating (40 good samples out, estimates finite)."""
+    def run(tmp):
+        p = _pipeline()
+        outs = []
+        for k in range(20):
+            outs += _feed(p, k)
+        inject(p)
+        for k in range(100, 120):
+            outs += _feed(p, k)
+        assert len(outs) >= 39 and all(np.all(np.isfinite(o.f_hat)) for o in outs)
+        texts = " | ".join(e.text for e in p.events)
+        return "event", texts
+    return run
+
+
+def _raw(topic, data):
+    def inject(p):
+        from apo_ros.cdr import CdrError, decode_joint_state
+
+        try:
+            stamp, values, names = decode_joint_state(data)
+        except CdrError as exc:
+            p.reject(topic, f"undecodable message ({exc})")
+            return
+        p.add(topic, stamp, values, names)
+    return inject
+
+
+def _add(topic, stamp, values, names=()):
+    return lambda p: p.add(topic, stamp, np.asarray(values, float), names)
+
+
+def _sample(k, **override):
+    def inject(p):
+        st, v = _good(k)
+        v.update({t: np.asarray(x, float) for t, x in override.items()})
+        for t in ("u", "y", "theta"):
+            p.add(t, st, v[t])
+    return inject
+
+
+def _silent_theta(p):
+    for k in range(20, 100):
+        _feed(p, k, skip=("theta",))
+
+
+def _stamp_back(p):
+    _sample(5)(p)
+
+
+def _dup_topic(p):
+    st, v = _good(50)
+    p.add("u", st, v["u"])
+    p.add("u", st, v["u"])
+
+
+# ---------------------------------------------------------------------------------------------
+# bags: through the reader every bag tool uses
+
+
+def _bag_case(damage, must_read=False):
+    def run(tmp):
+        import shutil
+
+        from apo_ros.bag import BagReader
+        from apo_ros.errors import BagError
+
+        folder = tmp / "bag"
+        shutil.copytree(REFERENCE, folder)
+        (folder / "paper_circuit_0.mcap").rename(folder / "bag_0.mcap")
+        meta = folder / "metadata.yaml"
+        meta.write_text(meta.read_text().replace("paper_circuit_0.mcap", "bag_0.mcap"))
+        target = damage(folder)
+        try:
+            r = BagReader(target)
+            n = sum(1 for _ in r.messages())
+        except BagError as exc:
+            assert not must_read, f"should have read what is intact: {exc}"
+            return "error", str(exc)
+        assert r.damage, "damage went unreported"
+        return "event", f"{r.damage} ({n} messages read)"
+    return run
+
+
+def _cut(frac):
+    def damage(folder):
+        f = folder / "bag_0.mcap"
+        data = f.read_bytes()
+        f.write_bytes(data[: int(len(data) * frac)])
+        return folder
+    return damage
+
+
+def _garbage(folder):
+    f = folder / "bag_0.mcap"
+    data = bytearray(f.read_bytes())
+    mid = len(data) // 3
+    data[mid:mid + 4096] = np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes()
+    f.write_bytes(bytes(data))
+    return folder
+
+
+def _meta(text):
+    def damage(folder):
+        (folder / "metadata.yaml").write_text(text)
+        return folder
+    return damage
+
+
+def _meta_edit(fn):
+    def damage(folder):
+        doc = yaml.safe_load((folder / "metadata.yaml").read_text())
+        fn(doc["rosbag2_bagfile_information"])
+        (folder / "metadata.yaml").write_text(yaml.safe_dump(doc))
+        return folder
+    return damage
+
+
+def _overwrite(tmp):
+    import shutil
+
+    from apo_ros.bag import BagWriter
+    from apo_ros.errors import BagError
+
+    folder = tmp / "keep"
+    shutil.copytree(REFERENCE, folder)
+    before = {f.name: f.read_bytes() for f in folder.iterdir()}
+    try:
+        BagWriter(folder)
+    except BagError as exc:
+        assert {f.name: f.read_bytes() for f in folder.iterdir()} == before
+        return "error", str(exc)
+    raise AssertionError("overwrote a recording")
+
+
+CASES = [
+    # model files
+    Case("model-shape", "model", "a matrix of the wrong shape (H 2x1 for m = 3)", _model_case(_set(H=[[2.0], [1.0]])), "H: wrong shape"),
+    Case("model-nan", "model", "NaN in a matrix", _model_case(_set(C=[[1.0, 0.0, 0.0, float("nan")], [0.0, 1.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])), "C[0][3]"),
+    Case("model-inf", "model", "an expression that divides by zero", _model_case(_set(constants={"L1": "1/0"})), "division by zero"),
+    Case("model-unknown-field", "model", "an unknown top-level field", _model_case(_set(Bee=[[1.0]])), "Bee"),
+    Case("model-missing-E", "model", "E missing", _model_case(_drop("E")), "E: missing"),
+    Case("model-code", "model", "an expression that tries to call code", _model_case(_set(constants={"L1": "__import__('os').system('true')"})), "constants.L1"),
+    Case("model-unsafe-yaml", "model", "a YAML python/object tag", _model_case(lambda d: "!!python/object/apply:os.system ['true']\n"), "not valid YAML"),
+    Case("model-not-mapping", "model", "a YAML list instead of a mapping", _model_case(lambda d: "- 1\n- 2\n"), "must be a YAML mapping"),
+    Case("model-box", "model", "a parameter box with min >= max", _model_case(_set(parameters=[{"name": "theta1", "min": 1.0, "max": -1.0}, {"name": "theta2", "min": -1.0, "max": 1.0}])), "min (1.0) must be below max"),
+    Case("model-singular-pencil", "model", "a singular pencil", _model_case(_small(E=[[1.0, 0.0], [0.0, 0.0]], A=[[-1.0, 0.0], [0.0, 0.0]])), "singular"),
+    Case("model-index2", "model", "an index-2 pencil", _model_case(_small(E=[[0.0, 1.0], [0.0, 0.0]], A=[[1.0, 0.0], [0.0, 1.0]])), "index >= 2"),
+    Case("model-A1", "model", "A1 violated (F = 0)", _model_case(_small(B=[[0.0], [0.0]])), "A1"),
+    Case("model-A2-7", "model", "A2 (7) violated (unobservable mode)", _model_case(_small(A=[[-1.0, 0.0], [0.0, -2.0]], C=[[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])), "A2 (7)"),
+    Case("model-A4", "model", "A4 violated (p + q > m)", _model_case(_small(C=[[1.0, 0.0], [0.0, 1.0]], H=[[1.0, 0.0], [0.0, 1.0]], R=[[0.0, 0.0], [1.0, 0.0]])), "A4"),
+    Case("model-A5", "model", "A5 violated", _model_case(_small(E=[[1.0, 0.0], [0.0, 0.0]], A=[[-1.0, 1.0], [0.0, -1.0]], C=[[0.0, 1.0], [0.0, 1.0], [1.0, 0.0]], H=[[1.0], [1.0], [0.0]])), "A5"),
+    Case("model-infeasible", "model", "an infeasible LMI (unstable mode seen only through the disturbance output)", _model_case(_small(A=[[-1.0, 0.0], [0.0, 1.0]], C=[[1.0, 0.0], [0.0, 1.0]], H=[[0.0], [1.0]], R=[[0.0], [0.0]])), "LMI"),
+    # gains files
+    Case("gains-missing", "gains", "a matrix's data missing", _gains_case(lambda P: P["T2"].pop("data")), "parameter 'T2.data'"),
+    Case("gains-shape", "gains", "a matrix with the wrong shape", _gains_case(lambda P: P["N"].__setitem__("shape", [4, 4])), "parameter 'N.shape'"),
+    Case("gains-nan", "gains", "a non-finite value", _gains_case(lambda P: P["S"]["data"].__setitem__(0, float("inf"))), "parameter 'S.data'"),
+    Case("gains-int", "gains", "integers where floats belong (0 instead of 0.0)", _gains_case(lambda P: P["C"].__setitem__("data", [int(x) for x in P["C"]["data"]])), "write 0.0"),
+    Case("gains-unstable", "gains", "gains with an unstable N_i", _gains_case(_unstable), "not Hurwitz"),
+    Case("gains-gamma", "gains", "Gamma not positive definite", _gains_case(_gamma_not_spd), "parameter 'Gamma.data'"),
+    Case("gains-type", "gains", "an unknown observer_type", _gains_case(lambda P: P.__setitem__("observer_type", "kalman")), "parameter 'observer_type'"),
+    Case("gains-threshold", "gains", "a threshold list of the wrong length", _gains_case(lambda P: P["detection"].__setitem__("threshold", [0.1])), "parameter 'detection.threshold'"),
+    Case("gains-not-params", "gains", "a YAML file that is not a parameter file", _gains_case(lambda P: "just: a mapping\n"), "ros__parameters"),
+    Case("gains-unsafe-yaml", "gains", "a YAML python/object tag", _gains_case(lambda P: "!!python/object/apply:os.system ['true']\n"), "not valid YAML"),
+    # scenario files
+    Case("scenario-field", "scenario", "a sine without omega", _scenario_case({"inputs": {"e1": [{"sine": {"amplitude": 1.0}}]}}), "inputs.e1[0].sine"),
+    Case("scenario-box", "scenario", "a theta signal that leaves its box", _scenario_case({"theta": {"theta1": [{"constant": 2.0}]}}), "theta.theta1"),
+    # messages
+    Case("msg-nan", "message", "NaN in y", _message_case(_sample(20, y=[np.nan, 0.2, 0.3])), "non-finite value nan"),
+    Case("msg-inf", "message", "+Inf in u", _message_case(_sample(20, u=[np.inf, 5.0])), "non-finite value inf"),
+    Case("msg-length", "message", "y with 2 values instead of 3", _message_case(_sample(20, y=[0.1, 0.2])), "2 values, expected 3"),
+    Case("msg-labels", "message", "u with labels that are not the model's", _message_case(_add("u", 1_020_000_000, [1.0, 5.0], ["a", "b"])), "do not match"),
+    Case("msg-garbage", "message", "bytes that are not a JointState", _message_case(_raw("y", b"\x00\x01\x00\x00" + b"\xff" * 40)), "undecodable message"),
+    Case("msg-truncated", "message", "a JointState cut short", _message_case(_raw("y", b"\x00\x01\x00\x00\x05\x00\x00\x00\x00\x00\x00\x00\x01\x00")), "undecodable message"),
+    Case("msg-theta-box", "message", "theta outside its box", _message_case(_sample(20, theta=[0.9, -3.0])), "clipped"),
+    Case("msg-silent", "message", "theta falls silent for 80 samples", _message_case(_silent_theta), "no theta"),
+    # stamps
+    Case("stamp-backwards", "stamp", "a complete sample older than the last one (looping bag)", _message_case(_stamp_back), "stamps went back"),
+    Case("stamp-duplicate", "stamp", "a second u with the same stamp", _message_case(_dup_topic), "second message with stamp"),
+    Case("stamp-repeat", "stamp", "a message repeating the last processed stamp", _message_case(_add("u", 1_019_000_000, [1.0, 5.0])), "repeats the last sample"),
+    Case("stamp-gap", "stamp", "80 samples missing (integrated over the true dt)", _message_case(lambda p: None), "gap of"),
+    # bags
+    Case("bag-cut", "bag", "an MCAP file cut in half", _bag_case(_cut(0.5), must_read=True), "cut short"),
+    Case("bag-cut-end", "bag", "an MCAP file missing its summary and footer", _bag_case(_cut(0.97), must_read=True), "cut short"),
+    Case("bag-garbage", "bag", "4 KiB of garbage inside the MCAP file", _bag_case(_garbage, must_read=True), "damaged after"),
+    Case("bag-empty", "bag", "a zero-length MCAP file", _bag_case(_cut(0.0), must_read=True), "cut short after 0 messages"),
+    Case("bag-no-meta", "bag", "metadata.yaml missing", _bag_case(lambda f: ((f / "metadata.yaml").unlink(), f)[1]), "no metadata.yaml"),
+    Case("bag-bad-meta", "bag", "metadata.yaml not YAML", _bag_case(_meta(": : [\n")), "not valid YAML"),
+    Case("bag-storage", "bag", "a sqlite3 bag", _bag_case(_meta_edit(lambda m: m.__setitem__("storage_identifier", "sqlite3"))), "storage_identifier"),
+    Case("bag-missing-file", "bag", "a listed .mcap file missing", _bag_case(lambda f: ((f / "bag_0.mcap").unlink(), f)[1]), "is missing"),
+    Case("bag-traversal", "bag", "a file path that leaves the bag folder", _bag_case(_meta_edit(lambda m: m.__setitem__("relative_file_paths", ["../x.mcap"]))), "bad file path"),
+    Case("bag-version", "bag", "an unknown metadata version", _bag_case(_meta_edit(lambda m: m.__setitem__("version", 99))), "unsupported version"),
+    Case("bag-not-folder", "bag", "a path that is not a folder", _bag_case(lambda f: f / "bag_0.mcap"), "not a bag folder"),
+    Case("bag-overwrite", "bag", "recording into an existing bag", _overwrite, "refusing to overwrite"),
+]
+
+
+def markdown() -> str:
+    lines = ["| id | area | bad input | outcome |", "| --- | --- | --- | --- |"]
+    for c in CASES:
+        lines.append(f"| `{c.id}` | {c.area} | {c.what} | reported: \"{c.expect}\" |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(markdown())
