@@ -48,40 +48,22 @@ def save(name: str, result: dict, table: str) -> None:
 
 class Tap:
     """Subscribes to topics in this process and records, per message, the middleware's source
-    and receive timestamps (a wait set drained with take_message, as the recorder does)."""
+    and receive timestamps (drained from a wait set like the recorder: apo_ros.ros.take)."""
 
     def __init__(self, node, topics: dict[str, type], qos):
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-        self._rclpy = _rclpy
         self.node = node
         self.subs = {t: node.create_subscription(cls, t, lambda m: None, qos, raw=True) for t, cls in topics.items()}
         self.records: dict[str, list[tuple[int, int, int]]] = {t: [] for t in topics}  # (stamp, source, received)
 
-    def matched(self) -> bool:
-        return all(s.get_publisher_count() >= 1 for s in self.subs.values())
-
     def spin(self, seconds: float) -> None:
         from apo_ros.cdr import header_stamp_ns
+        from apo_ros.ros.take import drain
 
         end = time.monotonic() + seconds
-        subs = list(self.subs.items())
+        subs = list(self.subs.values())
         while time.monotonic() < end:
-            ws = self._rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.node.context.handle)
-            for _, s in subs:
-                ws.add_subscription(s.handle)
-            ws.wait(20_000_000)
-            ready = ws.get_ready_entities("subscription")
-            for topic, s in subs:
-                if s.handle.pointer not in ready:
-                    continue
-                while True:
-                    with s.handle:
-                        got = s.handle.take_message(s.msg_type, True)
-                    if got is None:
-                        break
-                    data, info = got
-                    self.records[topic].append((header_stamp_ns(data), info["source_timestamp"], info["received_timestamp"]))
+            for s, data, info in drain(self.node, subs, 20_000_000):
+                self.records[s.topic_name].append((header_stamp_ns(data), info["source_timestamp"], info["received_timestamp"]))
 
 
 __all__ = ["NodeProcess", "require_private_network", "ros_env", "cpu_seconds", "rss_kib", "pct", "save", "Tap", "ROOT"]

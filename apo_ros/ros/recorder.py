@@ -9,12 +9,9 @@ timestamp (both from the middleware's message info). Topics are discovered as th
 (every 0.5 s); each is subscribed with the reliability and durability its publishers offer, and
 their offered QoS profiles go into metadata.yaml and the MCAP channel.
 
-Why not an executor: the EventsExecutor cannot hand message info to a callback (a two-argument
-callback fails inside it), and the SingleThreadedExecutor drops samples at the rates we record
-(measured: 8 topics at 1 kHz). So the recorder waits on a wait set of its subscriptions and
-drains each ready one with ``take_message`` - the same calls rclpy's executors make - which
-kept 8000 messages/s with no loss here. SIGINT or SIGTERM finishes the file; see bag.py for
-what a SIGKILL leaves and how ``recover`` mends it.
+No executor: the messages and their info are drained from a wait set (see take.py for why).
+SIGINT or SIGTERM finishes the file; see bag.py for what a SIGKILL leaves and how ``recover``
+mends it.
 """
 from __future__ import annotations
 
@@ -28,6 +25,7 @@ from rclpy.qos import QoSProfile
 
 from ..bag import BagWriter
 from .messages import DIAGNOSTICS_QOS, OBSERVER_TOPICS, PLANT_TOPICS, qos_to_dict
+from .take import drain
 
 APO_NAMES = set(PLANT_TOPICS + OBSERVER_TOPICS)
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -46,12 +44,6 @@ class Recorder(Node):
         self.namespace = namespace.rstrip("/")
         self.subs: dict[str, object] = {}
         self.received = 0
-        try:  # the middleware calls rclpy's own executors use
-            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-            self._rclpy = _rclpy
-        except ImportError:  # pragma: no cover - other rclpy versions
-            self._rclpy = None
 
     def wanted(self, name: str, types: list[str]) -> bool:
         if self.explicit:
@@ -82,55 +74,25 @@ class Recorder(Node):
                 self.subs[name] = None
                 continue
             self.writer.add_topic(name, type_name, [qos_to_dict(q) for q in offered])
-            sub = self.create_subscription(cls, name, self._fallback(name), qos, raw=True)
+            sub = self.create_subscription(cls, name, lambda m: None, qos, raw=True)  # drained, never called
             self.subs[name] = sub
             self.get_logger().info(f"recording {name} ({type_name})")
-
-    def _fallback(self, topic: str):
-        def cb(data, info=None):  # only used when the wait-set loop is not available
-            now = time.time_ns()
-            rec = info["received_timestamp"] if info else now
-            src = info["source_timestamp"] if info else now
-            self.writer.write(topic, data, rec, src)
-            self.received += 1
-        return cb
 
     def run(self, duration: float = 0.0, discover_every: float = 0.5) -> None:
         """Record until SIGINT/SIGTERM (or ``duration`` seconds, if > 0)."""
         end = time.monotonic() + duration if duration > 0 else None
         next_scan = 0.0
-        if self._rclpy is None:
-            from rclpy.executors import SingleThreadedExecutor
-
-            ex = SingleThreadedExecutor(context=self.context)
-            ex.add_node(self)
         while rclpy.ok(context=self.context) and (end is None or time.monotonic() < end):
             if time.monotonic() >= next_scan:
                 self.discover()
                 next_scan = time.monotonic() + discover_every
             subs = [s for s in self.subs.values() if s is not None]
-            if self._rclpy is None:
-                ex.spin_once(timeout_sec=0.05)
-                continue
             if not subs:
                 time.sleep(0.05)
                 continue
-            ws = self._rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.context.handle)
-            for s in subs:
-                ws.add_subscription(s.handle)
-            ws.wait(50_000_000)
-            ready = ws.get_ready_entities("subscription")
-            for s in subs:
-                if s.handle.pointer not in ready:
-                    continue
-                while True:
-                    with s.handle:
-                        got = s.handle.take_message(s.msg_type, True)
-                    if got is None:
-                        break
-                    data, info = got
-                    self.writer.write(s.topic_name, data, info["received_timestamp"], info["source_timestamp"])
-                    self.received += 1
+            for s, data, info in drain(self, subs, 50_000_000):
+                self.writer.write(s.topic_name, data, info["received_timestamp"], info["source_timestamp"])
+                self.received += 1
 
 
 def main(argv: list[str] | None = None) -> int:
