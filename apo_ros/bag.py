@@ -307,7 +307,7 @@ class _Scan:
         footer = False
         try:
             with open(self.path, "rb") as fh:
-                for rec in StreamReader(fh, record_size_limit=1 << 30).records:
+                for rec in StreamReader(fh, validate_crcs=True, record_size_limit=1 << 30).records:
                     if isinstance(rec, Message):
                         self.messages += 1
                     yield rec
@@ -395,21 +395,29 @@ class BagReader:
         self.message_count = info.get("message_count", 0)
         self.damage = ""
 
-    def messages(self, topics=None) -> Iterator[BagMessage]:
-        """Messages in log-time order (file order for a damaged file, up to the damage)."""
+    def messages(self, topics=None, log_time_order: bool = True) -> Iterator[BagMessage]:
+        """Messages in log-time order, or with ``log_time_order=False`` in file order (about
+        twice as fast; a damaged file is always read in file order, up to the damage)."""
         want = set(topics) if topics is not None else None
         for path in self.files:
-            yield from self._file_messages(path, want)
+            yield from self._file_messages(path, want, log_time_order)
 
-    def _file_messages(self, path: Path, want) -> Iterator[BagMessage]:
-        done: set = set()  # what the indexed pass yielded before it hit damage
+    def _file_messages(self, path: Path, want, log_time_order: bool) -> Iterator[BagMessage]:
+        # what the indexed pass yielded before it hit damage, so the linear pass does not repeat
+        # it: in file order the linear pass meets the same messages in the same order (a count
+        # suffices); in log-time order they are remembered one by one
+        done: set = set()
+        yielded = 0
         try:
             with open(path, "rb") as fh:
-                reader = make_reader(fh)
+                reader = make_reader(fh, validate_crcs=True)  # a scribbled chunk is damage, not data
                 if reader.get_summary() is None:
                     raise McapError("no summary")
-                for schema, channel, msg in reader.iter_messages(topics=list(want) if want else None, log_time_order=True):
-                    done.add((channel.topic, msg.log_time, msg.sequence, len(msg.data)))
+                for schema, channel, msg in reader.iter_messages(topics=list(want) if want else None,
+                                                                 log_time_order=log_time_order):
+                    if log_time_order:
+                        done.add((channel.topic, msg.log_time, msg.sequence, len(msg.data)))
+                    yielded += 1
                     yield BagMessage(channel.topic, schema.name if schema else "", msg.data, msg.log_time, msg.publish_time)
                 return
         except GeneratorExit:
@@ -419,6 +427,7 @@ class BagReader:
         scan = _Scan(path)
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
+        skip = 0 if log_time_order else yielded
         for rec in scan:
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec
@@ -427,6 +436,9 @@ class BagReader:
             elif isinstance(rec, Message):
                 ch = channels.get(rec.channel_id)
                 if ch is None or (want is not None and ch.topic not in want):
+                    continue
+                if skip:
+                    skip -= 1
                     continue
                 if done and (ch.topic, rec.log_time, rec.sequence, len(rec.data)) in done:
                     continue

@@ -292,8 +292,9 @@ class ObserverCore:
     def run_batch(self, t_ns: np.ndarray, u: np.ndarray, y: np.ndarray, theta: np.ndarray):
         """``run`` for a whole record at once, for the ``vertex`` scheme: the per-sample maps
         ξ_{k+1} = A_k ξ_k + b_k (A_k, b_k blended for every sample in one product) are built
-        vectorised and only the recursion itself is a loop; outputs are vectorised again. Same
-        result as ``run`` (to rounding), several times faster. Starts from a reset core."""
+        vectorised, the recursion is a blocked prefix scan (_affine_scan) and the outputs are
+        vectorised again. Same result as ``run`` (to rounding), tens of times faster. Starts
+        from a reset core."""
         if self.discretization != "vertex":
             return self.run(t_ns, u, y, theta)
         t_ns = np.asarray(t_ns, dtype=np.int64)
@@ -318,17 +319,15 @@ class ObserverCore:
             M = self._vertex_step_matrix(int(d)).reshape(h, nx, nx + p + m)
             A[sel] = np.einsum("ki,irc->krc", rho[sel], M[:, :, :nx])
             b[sel] = np.einsum("ki,irc,kc->kr", rho[sel], M[:, :, nx:], v[sel])
-        restart = np.concatenate([[True], dt > self.reset_after_ns])
-        xi = np.empty((N, nx))
+        # a restart (gap longer than reset_after) maps whatever came before to the start value
         init = v[:, p:] @ self.init_map.T  # z0 with r0 = 0 at every possible restart
-        cur = np.zeros(nx)
-        for k in range(N):
-            if restart[k]:
-                cur = np.zeros(nx)
-                cur[:n] = init[k]
-            xi[k] = cur
-            if k < N - 1:
-                cur = A[k] @ cur + b[k]
+        x0 = np.zeros(nx)
+        x0[:n] = init[0]
+        gap = np.flatnonzero(dt > self.reset_after_ns)
+        A[gap] = 0.0
+        b[gap] = 0.0
+        b[gap, :n] = init[gap + 1]
+        xi = _affine_scan(A, b, x0)
         z = xi[:, :n]
         x_hat = z + y @ g.T2.T
         r = y @ self.Dr.T - z @ self.SC.T
@@ -356,6 +355,26 @@ class ObserverCore:
             res = self.step(int(t_ns[k]), u[k], y[k], theta[k])
             X[k], R[k], Fh[k] = res.x_hat, res.r, res.f_hat
         return X, R, Fh
+
+
+def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, block: int = 2048) -> np.ndarray:
+    """ξ_0 = x0, ξ_{k+1} = A_k ξ_k + b_k for all k, without a Python loop per sample: inside a
+    block the maps (A_k, b_k) are composed by a prefix scan (log2(block) batched products:
+    (A2, b2)∘(A1, b1) = (A2 A1, A2 b1 + b2)), then applied to the state entering the block."""
+    N1, nx = b.shape
+    xi = np.empty((N1 + 1, nx))
+    xi[0] = x0
+    cur = x0
+    for s0 in range(0, N1, block):
+        Ab, bb = A[s0:s0 + block].copy(), b[s0:s0 + block].copy()
+        off = 1
+        while off < len(bb):
+            bb[off:] += np.einsum("krc,kc->kr", Ab[off:], bb[:-off])
+            Ab[off:] = Ab[off:] @ Ab[:-off]
+            off *= 2
+        xi[s0 + 1:s0 + 1 + len(bb)] = Ab @ cur + bb
+        cur = xi[s0 + len(bb)]
+    return xi
 
 
 def _same(a: np.ndarray | None) -> bool:

@@ -107,10 +107,12 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     t0 = time.perf_counter()
     total = 2 * max(1, sum(t.count for t in reader.topics.values()))  # read every message, then write
     msgs = []
-    for m in reader.messages():
+    for m in reader.messages(log_time_order=False):  # file order is twice as fast; sorted below
         msgs.append(m)
         if progress is not None and len(msgs) % 20000 == 0:
             progress(len(msgs), total)
+    if any(a.log_time > b.log_time for a, b in zip(msgs, msgs[1:])):
+        msgs.sort(key=lambda m: m.log_time)  # stable: equal log times keep their file order
     outputs: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []  # (log, stamp, x_hat, r, f_hat)
     clean = _clean_inputs(msgs, inputs, g) if gf.runtime.discretization == "vertex" else None
     if clean is not None:  # the batch core: same numbers, several times faster

@@ -223,6 +223,35 @@ def test_corrupted_bags_give_clear_errors(tmp_path):
     assert r.damage and len(got) < 2000
 
 
+@pytest.mark.parametrize("chunk", [0, 4, 9])
+def test_damaged_chunk_read_in_either_order_gives_each_intact_message_once(tmp_path, chunk):
+    """Scribbled bytes inside one chunk (caught by its CRC): the indexed pass reads the chunks
+    before it, then fails; the linear pass that takes over must not repeat them, in log-time
+    order and in file order (offline's fast path), and loses only that chunk and what follows."""
+    folder = _write_bag(tmp_path / "d", n=12000)
+    path = folder / "d_0.mcap"
+    with open(path, "rb") as fh:
+        ci = sorted(make_reader(fh).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(ci) >= 10
+    data = bytearray(path.read_bytes())
+    k = ci[chunk].chunk_start_offset + ci[chunk].chunk_length // 2
+    data[k:k + 64] = b"\xff" * 64
+    path.write_bytes(bytes(data))
+    seen = {}
+    for order in (True, False):
+        r = BagReader(folder)
+        got = [(m.topic, m.log_time, m.data) for m in r.messages(log_time_order=order)]
+        assert "damaged" in r.damage, r.damage
+        assert len(got) == len(set(got))  # nothing twice
+        seen[order] = got
+    assert sorted(seen[True]) == sorted(seen[False])
+    assert [t for _, t, _ in seen[False]] == sorted(t for _, t, _ in seen[False])  # written in time order
+    # every message of the chunks before the damaged one is there, and none from it on
+    first_lost = ci[chunk].message_start_time
+    assert all(t < first_lost for _, t, _ in seen[False])
+    assert len(seen[False]) == sum(1 for k in range(12000) for t in (10, 20) if 1_000_000_000 + k * 1_000_000 + t < first_lost)
+
+
 def test_writer_refuses_to_overwrite_a_recording(tmp_path):
     folder = _write_bag(tmp_path / "keep", n=10)
     before = {f.name: f.read_bytes() for f in folder.iterdir()}
