@@ -201,7 +201,10 @@ def _solve(prob: cp.Problem, solver: str) -> tuple[str, float]:
     try:
         prob.solve(solver=solver.upper(), **SOLVER_SETTINGS.get(solver.upper(), {}))
     except cp.error.SolverError as exc:
-        raise DesignError(f"solver {solver} failed: {' '.join(str(exc).split())}", "LMI") from None
+        raise DesignError(
+            f"solver {solver.upper()} stopped without a solution ({' '.join(str(exc).split()[:3])} ...); Clarabel "
+            "does this on infeasible problems, so the LMIs are most likely infeasible with these options "
+            "(try a smaller sigma / decay_rate / margin, or --solver SCS)", "LMI") from None
     return prob.status, time.perf_counter() - t0
 
 

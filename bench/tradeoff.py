@@ -52,7 +52,8 @@ def main():
         try:
             r = point(design_pipo(model, PipoOptions(decay_rate=dr)).gains, faulty, free)
         except ApoError as exc:
-            infeasible.append(f"PIPO decay_rate = {dr:g}: {exc.message}")
+            print(f"PIPO decay_rate = {dr:g}: {exc}")
+            infeasible.append(f"decay_rate = {dr:g}")
             continue
         data["PIPO"].append((dr,) + r)
     rows = ["| observer | knob | f1 RMSE [9, 15] s | fault-free f_hat noise RMS (worst actuator) | per actuator |",
@@ -61,7 +62,7 @@ def main():
         for k, rmse, noise, per in data[name]:
             mark = " (shipped)" if (name == "APO" and k == shipped) or (name == "PIPO" and k == PipoOptions().decay_rate) else ""
             rows.append(f"| {name} | {knob} = {k:g}{mark} | {rmse:.3f} | {noise:.4f} | {', '.join(f'{x:.4f}' for x in per)} |")
-    rows += [f"| PIPO | {x} | - | - | - |" for x in infeasible]
+    rows += [f"| PIPO | {x} | infeasible | - | - |" for x in infeasible]
     ok = [d for d in data["APO"] if d[0] == shipped and d[1] <= 0.35 and d[2] <= 0.07]
     verdict = ("shipped APO setting meets the target" if ok else "shipped APO setting misses the target")
     import matplotlib
