@@ -5,9 +5,9 @@ Clarabel against SCS in the same run. Target: n = 32, h = 16 verified in <= 30 s
     .venv/bin/python bench/design_scaling.py [--instances 3] [--n 4 8 16 32] [--h 4 8 16]
 
 Random model: a quarter of the states algebraic (E = diag(I, 0), A22 well conditioned), a
-stable A(θ) with l = log2(h) parameters, p = 2 actuators, q = 1 disturbance, m = n_alg + p + q
-outputs; drawn again until every check of the design tool passes (the draws that fail are
-counted). The problem's structure is used as in the tool: (34) solved by parametrisation, (35)
+stable, well-conditioned A(θ) (see random_model) with l = log2(h) parameters, p = 2 actuators,
+q = 1 disturbance, m = n_alg + p + q outputs; drawn again until every check of the design tool
+passes (the draws that fail are counted). SCS gets at most 120 s per solve. The problem's structure is used as in the tool: (34) solved by parametrisation, (35)
 as one null-space equality per distinct F, P fixed, the Ξ blocks balanced by diag(I, sqrt σ);
 `eliminated` also removes the gains W~_i by the projection lemma (LMIs in Q alone, of sizes p
 and n + p - (m - q), then one small LMI per vertex for W~_i), `joint` is the direct form.
@@ -27,14 +27,25 @@ from apo_ros.errors import ApoError
 from apo_ros.model import model_from_dict
 
 
+def _orthogonal(k: int, rng) -> np.ndarray:
+    q, r = np.linalg.qr(rng.standard_normal((k, k)))
+    return q * np.sign(np.diag(r))
+
+
 def random_model(n: int, h: int, rng: np.random.Generator, p: int = 2, q: int = 1):
+    """Differential part: a stable, well-conditioned A11 (random orthogonal similarity of a
+    diagonal with eigenvalues in [-5, -0.5], plus a small coupling); algebraic part: A22 = -2 I +
+    a small perturbation (index 1); couplings A12, A21 of norm ~0.5."""
     l = int(round(np.log2(h)))
     na = max(1, n // 4)
     r = n - na
     m = na + p + q
     E = np.diag([1.0] * r + [0.0] * na)
-    A0 = rng.standard_normal((n, n)) / np.sqrt(n)
-    A0[:r, :r] -= 2.0 * np.eye(r)
+    Qo = _orthogonal(r, rng)
+    A0 = np.zeros((n, n))
+    A0[:r, :r] = Qo @ np.diag(-rng.uniform(0.5, 5.0, r)) @ Qo.T + 0.1 * rng.standard_normal((r, r)) / np.sqrt(r)
+    A0[:r, r:] = 0.5 * rng.standard_normal((r, na)) / np.sqrt(na)
+    A0[r:, :r] = 0.5 * rng.standard_normal((na, r)) / np.sqrt(r)
     A0[r:, r:] = -2.0 * np.eye(na) + 0.3 * rng.standard_normal((na, na)) / np.sqrt(na)
     terms = {"constant": A0.tolist()}
     R = {"constant": rng.standard_normal((n, q)).tolist()}
@@ -48,7 +59,8 @@ def random_model(n: int, h: int, rng: np.random.Generator, p: int = 2, q: int = 
         Rj[rng.integers(0, n)] = rng.standard_normal(q)
         R[f"t{j}"] = Rj.tolist()
         params.append({"name": f"t{j}", "min": -1.0, "max": 1.0})
-    doc = dict(E=E.tolist(), A=terms, B=rng.standard_normal((n, p)).tolist(), C=rng.standard_normal((m, n)).tolist(),
+    doc = dict(E=E.tolist(), A=terms, B=rng.standard_normal((n, p)).tolist(),
+               C=(rng.standard_normal((m, n)) / np.sqrt(n)).tolist(),
                H=rng.standard_normal((m, q)).tolist(), R=R, parameters=params)
     return model_from_dict(doc, f"random n={n} h={h}")
 
@@ -70,11 +82,14 @@ def main():
     ap.add_argument("--instances", type=int, default=3)
     ap.add_argument("--n", type=int, nargs="+", default=[4, 8, 16, 32])
     ap.add_argument("--h", type=int, nargs="+", default=[4, 8, 16])
-    ap.add_argument("--solvers", nargs="+", default=["CLARABEL/eliminated", "SCS/eliminated", "CLARABEL/joint"],
+    ap.add_argument("--solvers", nargs="+", default=["CLARABEL/joint", "CLARABEL/eliminated", "SCS/joint"],
                     help="SOLVER/FORMULATION pairs")
     ap.add_argument("--seed", type=int, default=5)
     a = ap.parse_args()
     warnings.filterwarnings("ignore")
+    from apo_ros import design
+
+    design.SOLVER_SETTINGS["SCS"] = dict(time_limit_secs=120.0)
     rng = np.random.default_rng(a.seed)
     runs = []
     for n in a.n:

@@ -10,6 +10,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -70,21 +72,27 @@ def main():
     ap.add_argument("--seconds", type=float, default=12.0)
     ap.add_argument("--executor", nargs="+", default=["events"], choices=["events", "single"])
     ap.add_argument("--discretization", nargs="+", default=["vertex"], choices=["vertex", "exact"])
+    ap.add_argument("--repeats", type=int, default=3, help="runs per configuration; the table shows medians")
     ap.add_argument("--domain", type=int, default=61)
     a = ap.parse_args()
     require_private_network()
     results = []
+    rows = ["| executor | scheme | samples per run | observer p50 / p99 / max [ms] | relay p50 / p99 / max [ms] | "
+            "p50 ratio (median, runs) | CPU observer / relay |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    med = lambda xs: float(np.median(xs))  # noqa: E731
     for ex in a.executor:
         for disc in a.discretization:
-            results.append(run(a.rate, a.seconds, ex, disc, a.domain))
-    rows = ["| executor | scheme | samples | observer p50 / p99 / max [ms] | relay p50 / p99 / max [ms] | p50 ratio | CPU observer / relay |",
-            "| --- | --- | --- | --- | --- | --- | --- |"]
-    for r in results:
-        o, l = r["observer_ms"], r["relay_ms"]
-        rows.append(f"| {r['executor']} | {r['discretization']} | {o['n']} of {r['samples_sent']} | "
-                    f"{o['p50']:.3f} / {o['p99']:.3f} / {o['max']:.2f} | {l['p50']:.3f} / {l['p99']:.3f} / {l['max']:.2f} | "
-                    f"{r['ratio_p50']:.2f} | {r['observer_cpu_share']:.0%} / {r['relay_cpu_share']:.0%} |")
-    save("latency", {"runs": results}, f"Live latency, y published -> f_hat received, {a.rate:g} Hz (target p50 ratio <= 1.15)\n\n" + "\n".join(rows))
+            runs = [run(a.rate, a.seconds, ex, disc, a.domain) for _ in range(a.repeats)]
+            results += runs
+            o = {k: med([r["observer_ms"][k] for r in runs]) for k in ("p50", "p99", "max")}
+            l = {k: med([r["relay_ms"][k] for r in runs]) for k in ("p50", "p99", "max")}
+            ratios = [r["ratio_p50"] for r in runs]
+            rows.append(f"| {ex} | {disc} | {runs[0]['observer_ms']['n']} of {runs[0]['samples_sent']} | "
+                        f"{o['p50']:.3f} / {o['p99']:.3f} / {o['max']:.2f} | {l['p50']:.3f} / {l['p99']:.3f} / {l['max']:.2f} | "
+                        f"{med(ratios):.2f} ({', '.join(f'{x:.2f}' for x in ratios)}) | "
+                        f"{med([r['observer_cpu_share'] for r in runs]):.0%} / {med([r['relay_cpu_share'] for r in runs]):.0%} |")
+    save("latency", {"runs": results}, f"Live latency, y published -> f_hat received, {a.rate:g} Hz, medians of {a.repeats} runs "
+         f"(target p50 ratio <= 1.15)\n\n" + "\n".join(rows))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Every benchmark, one after the other (about 45 minutes; the soak alone is 10). Results go to
+# bench/results/<name>.{json,md}. ROS benchmarks run inside the private network namespace.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+tools/setup.sh
+py=.venv/bin/python
+tools/netns.sh $py bench/latency.py --executor events single --discretization vertex exact
+tools/netns.sh $py bench/max_rate.py
+$py bench/offline_throughput.py
+$py bench/design_scaling.py
+$py bench/tradeoff.py
+tools/netns.sh $py bench/soak.py
