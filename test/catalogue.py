@@ -149,16 +149,17 @@ def _feed(p, k, skip=()):
     return out
 
 
-def _message_case(inject, kind_expected="event"):
-    """Feed 20 good samples, the injection, then 20 good ones: the pipeline reports the case
-    and keeps estimating (40 good samples out, estimates finite)."""
+def _message_case(inject, resume=21):
+    """Feed 20 good samples (k = 0..19), the injection (at k = 20), then 20 good ones from
+    k = ``resume``: the pipeline reports the case and keeps estimating (40 good samples out,
+    estimates finite). ``resume`` > 21 leaves out samples on purpose (a gap, a silent topic)."""
     def run(tmp):
         p = _pipeline()
         outs = []
         for k in range(20):
             outs += _feed(p, k)
         inject(p)
-        for k in range(100, 120):
+        for k in range(resume, resume + 20):
             outs += _feed(p, k)
         assert len(outs) >= 39 and all(np.all(np.isfinite(o.f_hat)) for o in outs)
         texts = " | ".join(e.text for e in p.events)
@@ -202,7 +203,7 @@ def _stamp_back(p):
 
 
 def _dup_topic(p):
-    st, v = _good(50)
+    st, v = _good(20)
     p.add("u", st, v["u"])
     p.add("u", st, v["u"])
 
@@ -326,12 +327,12 @@ CASES = [
     Case("msg-garbage", "message", "bytes that are not a JointState", _message_case(_raw("y", b"\x00\x01\x00\x00" + b"\xff" * 40)), "undecodable message"),
     Case("msg-truncated", "message", "a JointState cut short", _message_case(_raw("y", b"\x00\x01\x00\x00\x05\x00\x00\x00\x00\x00\x00\x00\x01\x00")), "undecodable message"),
     Case("msg-theta-box", "message", "theta outside its box", _message_case(_sample(20, theta=[0.9, -3.0])), "clipped"),
-    Case("msg-silent", "message", "theta falls silent for 80 samples", _message_case(_silent_theta), "no theta"),
+    Case("msg-silent", "message", "theta falls silent for 80 samples", _message_case(_silent_theta, resume=100), "no theta"),
     # stamps
     Case("stamp-backwards", "stamp", "a complete sample older than the last one (looping bag)", _message_case(_stamp_back), "stamps went back"),
     Case("stamp-duplicate", "stamp", "a second u with the same stamp", _message_case(_dup_topic), "second message with stamp"),
     Case("stamp-repeat", "stamp", "a message repeating the last processed stamp", _message_case(_add("u", 1_019_000_000, [1.0, 5.0])), "repeats the last sample"),
-    Case("stamp-gap", "stamp", "80 samples missing (integrated over the true dt)", _message_case(lambda p: None), "gap of"),
+    Case("stamp-gap", "stamp", "80 samples missing (integrated over the true dt)", _message_case(lambda p: None, resume=100), "gap of"),
     # bags
     Case("bag-cut", "bag", "an MCAP file cut in half", _bag_case(_cut(0.5), must_read=True), "cut short"),
     Case("bag-cut-end", "bag", "an MCAP file missing its summary and footer", _bag_case(_cut(0.97), must_read=True), "cut short"),

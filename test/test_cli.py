@@ -1,4 +1,5 @@
 """The design and simulate commands as a user runs them: exit codes, messages, files."""
+import hashlib
 import os
 import subprocess
 import sys
@@ -97,7 +98,8 @@ def test_papers_printed_gains_are_rejected():
 def test_shipped_gains_are_reproducible(path, kind, extra):
     shipped = load_gains(ROOT / path)
     assert shipped.provenance["command"].startswith("design config/circuit.yaml")
-    assert shipped.provenance["model_sha256"] == load_gains(ROOT / path).provenance["model_sha256"]
+    # the shipped file was designed from the model file as it is now
+    assert shipped.provenance["model_sha256"] == hashlib.sha256((ROOT / "config/circuit.yaml").read_bytes()).hexdigest()
     again = run_design(ROOT / "config/circuit.yaml", kind, calibration=Calibration()).gains_file
     for name in ("K", "N", "L", "G", "T1", "T2", "S", "U" if kind == "apo" else "KI"):
         a, b = getattr(shipped.gains, name), getattr(again.gains, name)

@@ -102,3 +102,31 @@ def test_failed_write_keeps_the_old_file(tmp_path, apo_design):
         write_gains(path, bad)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["g.yaml"]  # no temp file left behind
+
+
+def test_a_writer_killed_mid_write_leaves_the_old_file_whole(tmp_path):
+    """atomic_write_bytes under a real SIGKILL in the middle of writing 300 MB: the target
+    still holds the old file, byte for byte (a plain open-and-write would leave a torn file)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    target = tmp_path / "gains.yaml"
+    target.write_bytes(b"old: 1.0\n" * 1000)
+    before = target.read_bytes()
+    child = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys; from apo_ros.files import atomic_write_bytes; data = b'x' * (300 << 20); "
+         "print('ready', flush=True); atomic_write_bytes(sys.argv[1], data)", str(target)],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        time.sleep(0.02)
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=30)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == -signal.SIGKILL  # killed before it finished
+    assert target.read_bytes() == before

@@ -265,3 +265,31 @@ def test_observer_killed_and_restarted_recovers_within_2_s(tmp_path):
     err = max(abs(col.samples["f_hat"][s][1] - 1.25) for s in settled)
     assert err < 0.02 * 1.25, err
     assert max(abs(col.samples["f_hat"][s][0]) for s in settled) < 0.05 * 4.2
+
+
+def test_demo_runs_the_paper_scenario_and_reports_metrics_from_the_topics(tmp_path):
+    """The README's main job (tools/demo.sh runs the same command at 1 kHz in real time): plant
+    and observer as processes, metrics computed from the topics. Here on sim time, 4x."""
+    import re
+    import subprocess
+    import sys
+
+    with ros_test(tmp_path) as rt:
+        p = subprocess.run([sys.executable, "-m", "apo_ros", "demo", "--rate", "200", "--duration", "32", "--speed", "4",
+                            "--logs", str(tmp_path / "logs")], cwd=ROOT, env=rt.env, capture_output=True, text=True,
+                           timeout=180)
+    assert p.returncode == 0, p.stdout + p.stderr
+    out = p.stdout
+    assert "6400 of 6400 samples estimated on the topics" in out, out
+
+    def value(label):
+        m = re.search(re.escape(label) + r"\s+([-+0-9.e]+)", out)
+        assert m, (label, out)
+        return float(m.group(1))
+    assert value("f1 (e1) [8, 14.995] s: RMSE / RMS(f)") < 10.0  # percent
+    assert value("f2 (e2) [20, 29.995] s: RMSE / RMS(f)") < 2.0
+    for f, w in (("f1 (e1)", "[8, 14.995]"), ("f2 (e2)", "[20, 29.995]")):
+        assert 0 < value(f"{f} {w} s: detection delay [ms]") < 50.0
+        assert value(f"{f} {w} s: back below 5 % after [s]") < 1.0
+        assert value(f"fault-free stretches: false alarms, {f}") == 0
+    assert re.search(r"t=\s*[0-9.]+ s \| f_e1 .* \| (OK|WARN|STALE): .* \| \d+ samples", out), out  # the status line

@@ -81,14 +81,16 @@ def test_sigkill_loses_at_most_a_tenth_of_a_percent(tmp_path):
         rec = _record(rt, tmp_path / "killed", "--namespace", "/k")
         rt.spin_for(1.0)
         plant = rt.plant("/k", {"rate": 500.0, "duration": -1.0, "wait_for_subscribers": 2})
-        rt.spin_until(lambda: col.counts["u"] > 2500, 60, "5 s of samples")
+        rt.spin_until(lambda: col.counts["u"] > 5000, 60, "10 s of samples")
+        kill_ns = time.time_ns()
         rec.proc.kill()
         rec.proc.wait()
-        kill_ns = time.time_ns()
         rt.spin_for(0.5)
         plant.stop()
     folder = tmp_path / "killed"
-    sent = {t: {s for s in col.samples[t] if s < kill_ns - 50_000_000} for t in ("u", "y", "theta", "x", "f")}
+    # what was sent up to 20 ms before the kill had reached the recorder (delivery takes < 1 ms
+    # at the median, ~5 ms at p99 here): a recorder buffering even 20 ms would fail the 0.1 %
+    sent = {t: {s for s in col.samples[t] if s < kill_ns - 20_000_000} for t in ("u", "y", "theta", "x", "f")}
     total = sum(len(v) for v in sent.values())
     direct = BagReader(folder)
     got = {}
@@ -96,7 +98,7 @@ def test_sigkill_loses_at_most_a_tenth_of_a_percent(tmp_path):
         got.setdefault(m.topic.rsplit("/", 1)[-1], set()).add(decode_joint_state(m.data)[0] if m.type.endswith("JointState") else None)
     assert "cut short" in direct.damage
     lost = sum(len(sent[t] - got.get(t, set())) for t in sent)
-    assert total > 10000 and lost <= 0.001 * total, (lost, total)
+    assert total > 20000 and lost <= 0.001 * total, (lost, total)
     # after `recover`, an independent reader sees the same
     from apo_ros.bag import recover
 
