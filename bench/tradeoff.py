@@ -4,7 +4,7 @@ worst actuator), over a sweep of the tuning knob - gain_scale for the APO, decay
 PIPO. Pareto plot (PNG) and table. Target: a shipped APO setting with f1 RMSE <= 0.35 at
 fault-free noise RMS <= 0.07.
 
-    .venv/bin/python bench/tradeoff.py [--apo 1 2 3 5 7 10 15 20 30] [--pipo 5 10 15 20 30 40 60]
+    .venv/bin/python bench/tradeoff.py [--apo 1 2 3 5 7 10 15 20 30 50] [--pipo 5 10 15 20 25 30 40 50]
 """
 import argparse
 import warnings

@@ -12,8 +12,8 @@ parameters besides the gains file's (all optional):
   stale_after           (float, 0.5)  s without a complete sample -> STALE
   executor              (str, events) "events" (EventsExecutor, driven by spin_once in our own
                         loop so that SIGINT/SIGTERM stop it) or "single" (SingleThreadedExecutor;
-                        measured here: it drops samples above ~500 Hz, the EventsExecutor
-                        keeps 1 kHz with no loss)
+                        measured here, bench/max_rate.py: zero drops up to 2 kHz against 4 kHz
+                        for the EventsExecutor, and a higher latency)
 
 Every message is handled inside the pipeline's guard: a bad message is rejected and reported,
 never fatal. Health timers run on the steady clock, so STALE is reported under use_sim_time too.
