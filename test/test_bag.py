@@ -143,6 +143,7 @@ def test_offline_run_reproduces_the_recorded_live_f_hat(tmp_path):
     check_layout(out)
     live = {s: v for _, s, v in read_rosbags(REFERENCE)["/circuit/f_hat"]}
     offline = read_rosbags(out)
+    assert_same(offline, read_mcap(out))
     assert len(offline["/circuit/f_hat"]) == 8000
     for _, s, v in offline["/circuit/f_hat"]:
         assert np.abs(v - live[s]).max() <= 1e-9
@@ -177,7 +178,9 @@ def test_cut_short_recording_reads_everything_written_and_recovers(tmp_path):
     got = [decode_joint_state(m.data)[1][0] for m in r.messages()]
     assert "cut short after 1234 messages" in r.damage and got == [float(k) for k in range(1234)]
     assert "rewrote the 1234 intact messages" in recover(folder)
-    assert len(read_rosbags(folder)["/a/u"]) == 1234
+    back = read_rosbags(folder)
+    assert len(back["/a/u"]) == 1234
+    assert_same(back, read_mcap(folder))
     check_layout(folder)
     w.close()
 
@@ -195,6 +198,7 @@ def test_truncated_finished_bag_reads_the_intact_chunks_and_recovers(tmp_path, c
     report = recover(folder)
     assert "rewrote" in report and (folder / "cut_0.mcap.damaged").exists()
     back = read_rosbags(folder)  # a complete bag again, for an independent reader
+    assert_same(back, read_mcap(folder))
     assert sum(len(v) for v in back.values()) == len(got)
     check_layout(folder)
 

@@ -17,7 +17,7 @@ from apo_ros.ros.launch import NodeProcess
 from apo_ros.ros.messages import VECTOR_QOS, to_msg
 from conftest import ROOT
 from rosharness import ros_test
-from test_bag import REFERENCE, check_layout, read_mcap, read_rosbags
+from test_bag import REFERENCE, assert_same, check_layout, read_mcap, read_rosbags
 
 GAINS = ROOT / "config" / "circuit_apo.yaml"
 
@@ -104,6 +104,7 @@ def test_sigkill_loses_at_most_a_tenth_of_a_percent(tmp_path):
 
     recover(folder)
     back = read_rosbags(folder)
+    assert_same(back, read_mcap(folder))
     lost2 = sum(len(sent[t] - {s for _, s, _ in back.get(f"/k/{t}", [])}) for t in sent)
     assert lost2 == lost
 
@@ -153,3 +154,41 @@ def test_play_loop_offset_filter_and_clock(tmp_path):
     assert "stamps went back" in diag  # the loop restarted: the observer reset
     log_times = [m.log_time for m in BagReader(REFERENCE).messages(["/circuit/u", "/circuit/y", "/circuit/theta"])]
     assert clocks and min(clocks) >= min(log_times) + 37_000_000_000 and max(clocks) <= max(log_times)
+
+
+def test_play_keeps_the_original_timing_scaled_by_rate_and_the_recorded_qos(tmp_path):
+    """A bag of 400 messages 10 ms apart, recorded best-effort + transient-local: played at
+    --rate 2, they arrive 5 ms apart (a fit over all of them) from a publisher offering the
+    recorded QoS."""
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    from apo_ros.bag import BagWriter
+    from apo_ros.ros.messages import qos_to_dict
+
+    offered = qos_to_dict(QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT,
+                                     durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    folder = tmp_path / "timed"
+    with BagWriter(folder) as w:
+        w.add_topic("/t/u", "sensor_msgs/msg/JointState", [offered])
+        for k in range(400):
+            st = 5_000_000_000 + k * 10_000_000
+            w.write("/t/u", encode_joint_state(st, [float(k)], ["e1"]), st, st)
+    with ros_test(tmp_path) as rt:
+        node = rt.add(Node("watch", context=rt.context))
+        got = []
+        node.create_subscription(JointState, "/t/u", lambda m: got.append(
+            (time.monotonic_ns(), m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)),
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
+        play = _play(rt, folder, "--rate", "2.0", "--wait-for-subscribers", "1")
+        rt.spin_until(lambda: node.count_publishers("/t/u") > 0, 30, "the player's publisher")
+        info = node.get_publishers_info_by_topic("/t/u")
+        rt.spin_until(lambda: len(got) >= 400 or not play.running(), 60, "the whole bag")
+        rt.spin_for(0.3)
+        assert play.wait(20) == 0, play.output()
+    assert info[0].qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert info[0].qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert len(got) >= 390  # best effort over loopback: (almost) all
+    wall, stamp = (np.array(x, dtype=float) for x in zip(*got))
+    slope = np.polyfit(stamp - stamp[0], wall - wall[0], 1)[0]
+    assert slope == pytest.approx(0.5, rel=0.03)  # half the recorded spacing at --rate 2
+    assert (wall[-1] - wall[0]) * 1e-9 == pytest.approx((stamp[-1] - stamp[0]) * 1e-9 / 2, rel=0.05)
