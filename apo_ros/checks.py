@@ -103,6 +103,35 @@ def check_pencil(model: PlantModel) -> list[Check]:
     return out
 
 
+def check_pencil_inside_box(model: PlantModel, per_axis: int = 5, max_points: int = 4096) -> Check:
+    """Index 1 inside the θ box, not only at its vertices: Y^T A(θ) Z is affine in θ, and an
+    affine matrix can be singular inside a box whose corners are all fine (a(θ) = θ on
+    [-1, 1]). Checked on a grid of ``per_axis`` points per parameter (seeded random points
+    when that grid would exceed ``max_points``); the plant simulation needs it everywhere."""
+    E = model.E
+    Z = sla.null_space(E, rcond=RANK_RTOL)
+    Y = sla.null_space(E.T, rcond=RANK_RTOL)
+    if Z.shape[1] == 0 or model.A.is_constant:
+        return Check("pencil (inside the theta box)", True, 1.0, 0.0, "A does not depend on theta or E is nonsingular",
+                     None, ModelError)
+    lo, hi = model.theta_lo, model.theta_hi
+    if per_axis ** model.l <= max_points:
+        axes = [np.linspace(a, b, per_axis) for a, b in zip(lo, hi)]
+        thetas = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, model.l)
+    else:
+        thetas = np.random.default_rng(0).uniform(lo, hi, size=(max_points, model.l))
+    A = model.A.at(thetas)  # (N, n, n)
+    s = np.linalg.svd(Y.T @ A @ Z, compute_uv=False)[:, -1]
+    k = int(np.argmin(s))
+    tol = RANK_RTOL * max(1.0, float(np.max(np.linalg.norm(A, 2, axis=(1, 2)))))
+    where = ", ".join(f"{p.name} = {v:.4g}" for p, v in zip(model.parameters, thetas[k]))
+    ok = bool(s[k] > tol)
+    detail = (f"index 1 at {len(thetas)} points of the box: min sigma_min(Y^T A(theta) Z) = {s[k]:.3g} at {where}"
+              if ok else f"the pencil (E, A(theta)) is not index 1 inside the box at {where}: "
+              f"sigma_min(Y^T A(theta) Z) = {s[k]:.3g} <= {tol:.1g} (the vertices alone do not show it)")
+    return Check("pencil (inside the theta box)", ok, float(s[k]), tol, detail, None, ModelError)
+
+
 def check_a2_observability(model: PlantModel) -> list[Check]:
     """(7): rank [sE - A_i; C] = n at every finite generalized eigenvalue s of (A_i, E)."""
     out = []
@@ -129,6 +158,8 @@ def run_checks(model: PlantModel, dec: Decoupling | None) -> CheckReport:
     """All checks; the ones that need T1, T2, S are skipped when ``dec`` is None (A5 failed)."""
     rep = CheckReport()
     rep.checks += check_pencil(model)
+    if all(c.passed for c in rep.checks):
+        rep.checks.append(check_pencil_inside_box(model))
     poly = model.polytope()
     n, m, p, q = model.n, model.m, model.p, model.q
     for i, F in enumerate(poly.F, start=1):

@@ -1,7 +1,7 @@
 """Each assumption, violated by a minimal model, fails by name with its number."""
 import pytest
 
-from apo_ros.checks import run_checks
+from apo_ros.checks import check_pencil, check_pencil_inside_box, run_checks
 from apo_ros.decoupling import compute_decoupling
 from apo_ros.design import ApoOptions, design_apo
 from apo_ros.errors import AssumptionError, DesignError, ModelError
@@ -69,6 +69,20 @@ def test_bad_pencils(E, A, what):
     with pytest.raises(ModelError, match=what) as exc:
         design_apo(m, ApoOptions())
     assert exc.value.where.startswith("pencil")
+
+
+def test_pencil_singular_inside_the_box_but_not_at_its_corners_is_refused():
+    """A22(theta) = theta on [-1, 1]: index 1 at both vertices, singular at theta = 0."""
+    m = small_model(E=[[1.0, 0.0], [0.0, 0.0]], A={"constant": [[-1.0, 0.5], [0.3, 0.0]], "th": [[0.0, 0.0], [0.0, 1.0]]},
+                    parameters=[{"name": "th", "min": -1.0, "max": 1.0}])
+    assert all(c.passed for c in check_pencil(m))  # the vertices alone do not show it
+    with pytest.raises(ModelError, match="not index 1 inside the box at th = 0") as exc:
+        design_apo(m, ApoOptions())
+    assert exc.value.where == "pencil (inside the theta box)"
+    # shifted so that it is singular only outside the box: accepted by this check
+    ok = small_model(E=[[1.0, 0.0], [0.0, 0.0]], A={"constant": [[-1.0, 0.5], [0.3, -2.0]], "th": [[0.0, 0.0], [0.0, 1.0]]},
+                     parameters=[{"name": "th", "min": -1.0, "max": 1.0}])
+    assert check_pencil_inside_box(ok).passed
 
 
 def test_infeasible_lmi_is_a_clear_design_error():
