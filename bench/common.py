@@ -66,4 +66,63 @@ class Tap:
                 self.records[s.topic_name].append((header_stamp_ns(data), info["source_timestamp"], info["received_timestamp"]))
 
 
-__all__ = ["NodeProcess", "require_private_network", "ros_env", "cpu_seconds", "rss_kib", "pct", "save", "Tap", "ROOT"]
+class WatchedRun:
+    """A plant and an observer (the shipped APO gains) in namespace ``ns``, each its own process,
+    and a watcher here that keeps the observer's latest /diagnostics KeyValues (``last``): the
+    observer's own counters say whether every sample was estimated."""
+
+    def __init__(self, ns: str, rate: float, seconds: float, domain: int, timeout: float, observer_args=(), tag="run"):
+        import tempfile
+
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.experimental import EventsExecutor
+        from rclpy.node import Node
+
+        from apo_ros.ros.messages import DIAGNOSTICS_QOS
+
+        self._rclpy = rclpy
+        self.expected = int(round(rate * seconds))
+        self.last: dict[str, str] = {}
+        self.tmp = Path(tempfile.mkdtemp(prefix=f"apo_bench_{tag}_"))
+        env = ros_env(domain, str(self.tmp / "roslog"))
+        rclpy.init(domain_id=domain)
+        self.node = Node(f"{tag}_watch")
+
+        def diag(msg):
+            for st in msg.status:
+                if st.name.endswith(ns):
+                    self.last.update({kv.key: kv.value for kv in st.values})
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", diag, DIAGNOSTICS_QOS)
+        self.ex = EventsExecutor()
+        self.ex.add_node(self.node)
+        self.obs = NodeProcess("apo_ros.ros.observer_node", ["--params-file", str(ROOT / "config/circuit_apo.yaml"),
+                               "-r", f"__ns:={ns}", *observer_args], env, timeout, self.tmp / "observer.log")
+        self.plant = NodeProcess("apo_ros.ros.plant_node", ["-r", f"__ns:={ns}", "-p", f"rate:={float(rate)}", "-p",
+                                 f"duration:={float(seconds)}", "-p", "wait_for_subscribers:=1"], env, timeout,
+                                 self.tmp / "plant.log")
+
+    def spin(self, timeout_sec: float) -> None:
+        self.ex.spin_once(timeout_sec=timeout_sec)
+
+    def flowing(self) -> bool:
+        return self.last.get("samples", "0") != "0"
+
+    def finish(self, wait: float) -> dict:
+        """After the plant ends: wait up to ``wait`` s for the last count, stop everything, and
+        return expected / estimated / dropped / missing / gaps and ok (nothing lost)."""
+        end = time.monotonic() + wait
+        while time.monotonic() < end and self.last.get("samples") != str(self.expected):
+            self.spin(0.1)
+        self.spin(0.6)  # one more periodic diagnostics
+        self.obs.stop()
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self._rclpy.shutdown()
+        estimated = int(self.last.get("samples", 0))
+        missing, gaps = int(self.last.get("missing", 0)), int(self.last.get("gaps", 0))
+        return dict(expected=self.expected, estimated=estimated, dropped=self.expected - estimated, missing=missing,
+                    gaps=gaps, ok=estimated == self.expected and self.last.get("missing") == "0" and self.last.get("gaps") == "0")
+
+
+__all__ = ["WatchedRun", "NodeProcess", "require_private_network", "ros_env", "cpu_seconds", "rss_kib", "pct", "save", "Tap", "ROOT"]

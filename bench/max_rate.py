@@ -5,60 +5,22 @@ samples, per executor option. A rate passes when the observer's own counters (fr
     tools/netns.sh .venv/bin/python bench/max_rate.py [--seconds 30] [--rates 1000 2000 3000 4000]
 """
 import argparse
-import tempfile
 import time
-from pathlib import Path
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.experimental import EventsExecutor
-from rclpy.node import Node
-
-from common import ROOT, NodeProcess, cpu_seconds, require_private_network, ros_env, save
-from apo_ros.ros.messages import DIAGNOSTICS_QOS
+from common import WatchedRun, cpu_seconds, require_private_network, save
 
 
 def trial(rate: float, seconds: float, executor: str, domain: int) -> dict:
-    tmp = Path(tempfile.mkdtemp(prefix="apo_bench_rate_"))
-    env = ros_env(domain, str(tmp / "roslog"))
-    ns = "/rate"
-    rclpy.init(domain_id=domain)
-    node = Node("rate_watch")
-    last = {}
-
-    def diag(msg):
-        for st in msg.status:
-            if st.name.endswith(ns):
-                last.update({kv.key: kv.value for kv in st.values})
-    node.create_subscription(DiagnosticArray, "/diagnostics", diag, DIAGNOSTICS_QOS)
-    ex = EventsExecutor()
-    ex.add_node(node)
-    obs = NodeProcess("apo_ros.ros.observer_node", ["--params-file", str(ROOT / "config/circuit_apo.yaml"), "-r", f"__ns:={ns}",
-                      "-p", f"executor:={executor}"], env, 600, tmp / "observer.log")
-    plant = NodeProcess("apo_ros.ros.plant_node", ["-r", f"__ns:={ns}", "-p", f"rate:={float(rate)}", "-p",
-                        f"duration:={float(seconds)}", "-p", "wait_for_subscribers:=1"], env, 600, tmp / "plant.log")
+    run = WatchedRun("/rate", rate, seconds, domain, 600, ["-p", f"executor:={executor}"], tag="rate")
     cpu = None  # (observer, plant CPU seconds, time) once samples flow
-    while plant.running():
-        ex.spin_once(timeout_sec=0.1)
-        if cpu is None and last.get("samples", "0") != "0":
-            cpu = (cpu_seconds(obs.proc.pid), cpu_seconds(plant.proc.pid), time.monotonic())
+    while run.plant.running():
+        run.spin(0.1)
+        if cpu is None and run.flowing():
+            cpu = (cpu_seconds(run.obs.proc.pid), cpu_seconds(run.plant.proc.pid), time.monotonic())
         if cpu is not None and len(cpu) == 3 and time.monotonic() - cpu[2] > seconds * 0.8:
-            cpu = ((cpu_seconds(obs.proc.pid) - cpu[0]) / (time.monotonic() - cpu[2]),
-                   (cpu_seconds(plant.proc.pid) - cpu[1]) / (time.monotonic() - cpu[2]))
-    end = time.monotonic() + 3.0
-    expected = int(round(rate * seconds))
-    while time.monotonic() < end and last.get("samples") != str(expected):
-        ex.spin_once(timeout_sec=0.1)
-    ex.spin_once(timeout_sec=0.6)  # one more periodic diagnostics
-    obs.stop()
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.shutdown()
-    samples = int(last.get("samples", 0))
-    dropped = expected - samples
-    res = dict(rate=rate, executor=executor, expected=expected, estimated=samples, dropped=dropped,
-               missing=int(last.get("missing", 0)), gaps=int(last.get("gaps", 0)),
-               ok=dropped == 0 and last.get("missing") == "0" and last.get("gaps") == "0")
+            cpu = ((cpu_seconds(run.obs.proc.pid) - cpu[0]) / (time.monotonic() - cpu[2]),
+                   (cpu_seconds(run.plant.proc.pid) - cpu[1]) / (time.monotonic() - cpu[2]))
+    res = dict(rate=rate, executor=executor, **run.finish(wait=3.0))
     if cpu is not None and len(cpu) == 2:
         res["observer_cpu_share"], res["plant_cpu_share"] = cpu
     return res
