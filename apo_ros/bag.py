@@ -265,28 +265,17 @@ def _rewrite(src: Path, dst: Path, compression: CompressionType) -> tuple[int, s
     with open(tmp, "wb") as out:
         w = Writer(out, use_chunking=True, compression=compression, chunk_size=CHUNK_SIZE)
         w.start(profile="ros2", library=f"apo_ros {__version__}")
-        schemas: dict[int, int] = {}
+        schemas: dict[int, int] = {}  # source id -> id in the new file
         channels: dict[int, int] = {}
-        src_schemas: dict[int, Schema] = {}
-        src_channels: dict[int, Channel] = {}
-        for rec in scan:
-            if isinstance(rec, Schema):
-                src_schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                src_channels[rec.id] = rec
-            elif isinstance(rec, Message):
-                ch = src_channels.get(rec.channel_id)
-                if ch is None:
-                    continue
-                if ch.id not in channels:
-                    sc = src_schemas.get(ch.schema_id)
-                    if sc is not None and sc.id not in schemas:
-                        schemas[sc.id] = w.register_schema(sc.name, sc.encoding, sc.data)
-                    channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0),
-                                                         dict(ch.metadata))
-                w.add_message(channels[ch.id], log_time=rec.log_time, data=rec.data, publish_time=rec.publish_time,
-                              sequence=rec.sequence)
-                n += 1
+        for sc, ch, rec in scan.messages():
+            if ch.id not in channels:
+                if sc is not None and sc.id not in schemas:
+                    schemas[sc.id] = w.register_schema(sc.name, sc.encoding, sc.data)
+                channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0),
+                                                     dict(ch.metadata))
+            w.add_message(channels[ch.id], log_time=rec.log_time, data=rec.data, publish_time=rec.publish_time,
+                          sequence=rec.sequence)
+            n += 1
         w.finish()
         out.flush()
         os.fsync(out.fileno())
@@ -301,7 +290,7 @@ class _Scan:
     def __init__(self, path: Path):
         self.path = path
         self.damage = ""
-        self.messages = 0
+        self.count = 0  # messages read so far
 
     def __iter__(self):
         footer = False
@@ -309,20 +298,35 @@ class _Scan:
             with open(self.path, "rb") as fh:
                 for rec in StreamReader(fh, validate_crcs=True, record_size_limit=1 << 30).records:
                     if isinstance(rec, Message):
-                        self.messages += 1
+                        self.count += 1
                     yield rec
                     if isinstance(rec, Footer):
                         footer = True
                         break
         except EndOfFile:
-            self.damage = f"{self.path.name}: cut short after {self.messages} messages (no footer)"
+            self.damage = f"{self.path.name}: cut short after {self.count} messages (no footer)"
             return
         except Exception as exc:  # whatever the parser trips over in a damaged file (OverflowError, ...)
-            self.damage = (f"{self.path.name}: cut short or damaged after {self.messages} messages "
+            self.damage = (f"{self.path.name}: cut short or damaged after {self.count} messages "
                            f"({type(exc).__name__}: {str(exc)[:120]})")
             return
         if not footer:
-            self.damage = f"{self.path.name}: cut short after {self.messages} messages (no footer)"
+            self.damage = f"{self.path.name}: cut short after {self.count} messages (no footer)"
+
+    def messages(self) -> Iterator[tuple[Schema | None, Channel, Message]]:
+        """The messages (with their channel and schema) up to the damage; a message whose
+        channel record was lost is skipped."""
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        for rec in self:
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is not None:
+                    yield schemas.get(ch.schema_id), ch, rec
 
 
 # ----------------------------------------------------------------------------------------------
@@ -425,25 +429,16 @@ class BagReader:
         except Exception:  # no footer, bad summary, corrupted chunk: read what is intact, linearly
             pass
         scan = _Scan(path)
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
         skip = 0 if log_time_order else yielded
-        for rec in scan:
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message):
-                ch = channels.get(rec.channel_id)
-                if ch is None or (want is not None and ch.topic not in want):
-                    continue
-                if skip:
-                    skip -= 1
-                    continue
-                if done and (ch.topic, rec.log_time, rec.sequence, len(rec.data)) in done:
-                    continue
-                sc = schemas.get(ch.schema_id)
-                yield BagMessage(ch.topic, sc.name if sc else "", rec.data, rec.log_time, rec.publish_time)
+        for sc, ch, rec in scan.messages():
+            if want is not None and ch.topic not in want:
+                continue
+            if skip:
+                skip -= 1
+                continue
+            if done and (ch.topic, rec.log_time, rec.sequence, len(rec.data)) in done:
+                continue
+            yield BagMessage(ch.topic, sc.name if sc else "", rec.data, rec.log_time, rec.publish_time)
         self.damage = scan.damage or f"{path.name}: index unreadable, read linearly"
 
 
@@ -468,34 +463,25 @@ def recover(folder: str | Path) -> str:
             n, _ = _rewrite(kept, path, CompressionType.NONE)
             report.append(f"{scan.damage}; rewrote the {n} intact messages into {path.name} (original kept as {kept.name})")
         else:
-            report.append(f"{path.name}: complete ({scan.messages} messages)")
+            report.append(f"{path.name}: complete ({scan.count} messages)")
     topics: dict[str, TopicInfo] = {}
     infos = []
     total, start, end = 0, None, 0
     for path in files:
-        channels: dict[int, Channel] = {}
-        schemas: dict[int, Schema] = {}
         n_file, s_file, e_file = 0, None, 0
-        for r in _Scan(path):
-            if isinstance(r, Schema):
-                schemas[r.id] = r
-            elif isinstance(r, Channel):
-                channels[r.id] = r
-            elif isinstance(r, Message) and r.channel_id in channels:
-                ch = channels[r.channel_id]
-                if ch.topic not in topics:
-                    qos_text = ch.metadata.get("offered_qos_profiles", "")
-                    try:
-                        qos = (yaml.safe_load(qos_text) or []) if qos_text else []
-                    except yaml.YAMLError:
-                        qos = []
-                    sc = schemas.get(ch.schema_id)
-                    topics[ch.topic] = TopicInfo(ch.topic, sc.name if sc else "", qos if isinstance(qos, list) else [],
-                                                 ch.metadata.get("topic_type_hash", ""))
-                topics[ch.topic].count += 1
-                n_file += 1
-                s_file = r.log_time if s_file is None else min(s_file, r.log_time)
-                e_file = max(e_file, r.log_time)
+        for sc, ch, r in _Scan(path).messages():
+            if ch.topic not in topics:
+                qos_text = ch.metadata.get("offered_qos_profiles", "")
+                try:
+                    qos = (yaml.safe_load(qos_text) or []) if qos_text else []
+                except yaml.YAMLError:
+                    qos = []
+                topics[ch.topic] = TopicInfo(ch.topic, sc.name if sc else "", qos if isinstance(qos, list) else [],
+                                             ch.metadata.get("topic_type_hash", ""))
+            topics[ch.topic].count += 1
+            n_file += 1
+            s_file = r.log_time if s_file is None else min(s_file, r.log_time)
+            e_file = max(e_file, r.log_time)
         infos.append({"path": path.name, "starting_time": _time(s_file or 0),
                       "duration": {"nanoseconds": max(0, e_file - (s_file or 0))}, "message_count": n_file})
         total += n_file
