@@ -180,14 +180,16 @@ def test_bad_gains_file_exits_nonzero_naming_the_parameter(tmp_path, edit, name)
 
 
 def test_two_plants_two_observers_no_crosstalk(circuit, tmp_path):
-    scenarios = {"/p1": dict(seed=1), "/p2": dict(seed=7, noise_std=0.01)}
+    # different seeds, noise and lengths: crosstalk would show in the values and in the counts
+    scenarios = {"/p1": dict(seed=1, duration=10.0), "/p2": dict(seed=7, noise_std=0.01, duration=8.0)}
+    expected = {ns: int(200.0 * p["duration"]) for ns, p in scenarios.items()}
     with ros_test(tmp_path) as rt:
         cols = {ns: rt.add(Collector(ns, topics=("u", "y", "theta", "f_hat"), context=rt.context, name=f"col{ns[-1]}"))
                 for ns in scenarios}
         for ns in scenarios:
             rt.observer(GAINS, ns, name=f"observer{ns[-1]}")
         rt.spin_until(lambda: all(c.matched(["f_hat"]) for c in cols.values()), 30, "the observers' outputs")
-        plants = [rt.plant(ns, {"rate": 200.0, "duration": 10.0, "wait_for_subscribers": 2, **p}, name=f"plant{ns[-1]}")
+        plants = [rt.plant(ns, {"rate": 200.0, "wait_for_subscribers": 2, **p}, name=f"plant{ns[-1]}")
                   for ns, p in scenarios.items()]
         rt.spin_until(lambda: all(not p.running() for p in plants), 90, "both plants")
         rt.spin_for(1.0)
@@ -196,15 +198,15 @@ def test_two_plants_two_observers_no_crosstalk(circuit, tmp_path):
         results = {}
         for ns, col in cols.items():
             got = col.collected(("u", "y", "theta", "f_hat"))
-            assert len(got.t_ns) == 2000, (ns, len(got.t_ns))
+            assert len(got.t_ns) == expected[ns], (ns, len(got.t_ns))
             fh = ObserverCore(gf.gains).run(got.t_ns, got.data["u"], got.data["y"], got.data["theta"])[2]
             assert np.abs(fh - got.data["f_hat"]).max() <= 1e-9, ns
             results[ns] = got
         # the two plants really differ (different noise and disturbance), so crosstalk would show
-        assert np.abs(results["/p1"].data["y"] - results["/p2"].data["y"]).max() > 0.01
-        for ns, col in cols.items():  # each collector saw only its own observer's diagnostics
-            assert col.diagnostics and all(d.values.get("samples") is not None for d in col.diagnostics)
-            assert col.diagnostics[-1].values["samples"] == "2000", ns
+        k = min(expected.values())
+        assert np.abs(results["/p1"].data["y"][:k] - results["/p2"].data["y"][:k]).max() > 0.01
+        for ns, col in cols.items():  # each observer counted only its own plant's samples
+            assert col.diagnostics[-1].values["samples"] == str(expected[ns]), ns
 
 
 @pytest.mark.parametrize("executor", ["events", "single"])
