@@ -13,6 +13,7 @@ import struct
 
 import numpy as np
 
+JOINT_STATE = "sensor_msgs/msg/JointState"  # the one message type apo_ros reads and writes
 _CDR_LE = b"\x00\x01\x00\x00"
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")

@@ -19,18 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .bag import BagReader, BagWriter
-from .cdr import CdrError, decode_joint_state, encode_joint_state
+from .bag import INFINITE_TIME, BagReader, BagWriter
+from .cdr import JOINT_STATE, CdrError, JointStateEncoder, decode_joint_state
 from .errors import BagError
 from .gains import load_gains
-from .pipeline import EstimatorPipeline
+from .pipeline import OUTPUT_TOPICS, TOPICS, EstimatorPipeline, beyond_box
 
-OUTPUTS = ("x_hat", "residual", "f_hat")
-JOINT_STATE = "sensor_msgs/msg/JointState"
 OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
-               "deadline": {"sec": 9223372036, "nsec": 854775807}, "lifespan": {"sec": 9223372036, "nsec": 854775807},
-               "liveliness": "automatic", "liveliness_lease_duration": {"sec": 9223372036, "nsec": 854775807},
-               "avoid_ros_namespace_conventions": False}]
+               "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
+               "liveliness_lease_duration": INFINITE_TIME, "avoid_ros_namespace_conventions": False}]
 
 
 @dataclass
@@ -50,40 +47,51 @@ def namespaces_in(reader: BagReader) -> list[str]:
     return sorted(n for n in ns if all(f"{n}/{t}" in reader.topics for t in ("u", "y", "theta")))
 
 
-def _clean_inputs(msgs, inputs: dict, g) -> tuple | None:
-    """(t_ns, u, y, theta, log_ns) when every input message is well formed and the three topics
-    carry the same strictly increasing stamps: then the pipeline would pair them one to one with
-    no event, and the batch core gives the same result. None otherwise."""
-    expect = {"u": g.labels["inputs"], "y": g.labels["outputs"], "theta": g.labels["parameters"]}
-    size = {"u": g.p, "y": g.m, "theta": g.theta_lo.size}
-    cols: dict[str, list] = {"u": [], "y": [], "theta": []}
-    stamps: dict[str, list] = {"u": [], "y": [], "theta": []}
-    logs: dict[str, list] = {"u": [], "y": [], "theta": []}
+def _decode_inputs(msgs, inputs: dict) -> list[tuple]:
+    """(topic, log_time, stamp, values, names) of every input message, or (topic, log_time,
+    CdrError) for one that does not decode: decoded once for whichever path runs."""
+    out = []
     for m in msgs:
         topic = inputs.get(m.topic)
         if topic is None:
             continue
         try:
-            stamp, values, names = decode_joint_state(m.data)
-        except CdrError:
+            out.append((topic, m.log_time, *decode_joint_state(m.data)))
+        except CdrError as exc:
+            out.append((topic, m.log_time, exc))
+    return out
+
+
+def _clean_inputs(decoded: list[tuple], pipe: EstimatorPipeline) -> tuple | None:
+    """(t_ns, u, y, theta, log_ns) when the pipeline would pair the samples one to one and
+    report nothing: every message passes its checks, u, y and θ carry the same strictly
+    increasing stamps with no gap (the pipeline's gap rule, against the shortest period), and
+    θ stays in its box. Then the batch core gives the same result. None otherwise."""
+    g = pipe.g
+    cols: dict[str, list] = {k: [] for k in TOPICS}
+    stamps: dict[str, list] = {k: [] for k in TOPICS}
+    logs: dict[str, list] = {k: [] for k in TOPICS}
+    for topic, log, *msg in decoded:
+        if len(msg) == 1:  # undecodable
             return None
-        if values.size != size[topic] or (names and names != list(expect[topic])):
+        stamp, values, names = msg
+        vec, _ = pipe.checker.check(topic, values, names)
+        if vec is None:
             return None
-        cols[topic].append(values)
+        cols[topic].append(vec)
         stamps[topic].append(stamp)
-        logs[topic].append(m.log_time)
+        logs[topic].append(log)
     t = np.array(stamps["u"], dtype=np.int64)
     if t.size == 0 or any(not np.array_equal(t, np.array(stamps[k], dtype=np.int64)) for k in ("y", "theta")):
         return None
-    if np.any(np.diff(t) <= 0):
+    dt = np.diff(t)
+    if np.any(dt <= 0) or (dt.size and dt.max() > pipe.s.gap_factor * dt.min()):
         return None
-    u, y, th = (np.array(cols[k], dtype=float).reshape(len(t), size[k]) for k in ("u", "y", "theta"))
-    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y)) and np.all(np.isfinite(th))):
+    size = pipe.checker.sizes
+    u, y, th = (np.array(cols[k], dtype=float).reshape(len(t), size[k]) for k in TOPICS)
+    if th.size and np.any(beyond_box(th, g.theta_lo, g.theta_hi)):
         return None
-    if th.size and (np.any(th < g.theta_lo - 1e-9 * (g.theta_hi - g.theta_lo)) or
-                    np.any(th > g.theta_hi + 1e-9 * (g.theta_hi - g.theta_lo))):
-        return None
-    log = np.max(np.array([logs["u"], logs["y"], logs["theta"]], dtype=np.int64), axis=0)
+    log = np.max(np.array([logs[k] for k in TOPICS], dtype=np.int64), axis=0)
     return t, u, y, np.clip(th, g.theta_lo, g.theta_hi), log
 
 
@@ -101,9 +109,9 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     gf = load_gains(gains_path)
     g = gf.gains
     pipe = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after)
-    inputs = {f"{namespace}/{t}": t for t in ("u", "y", "theta")}
-    out_topics = {t: f"{namespace}/{t}" for t in OUTPUTS}
-    labels = {"x_hat": g.labels["states"], "residual": [f"r{i + 1}" for i in range(g.m)], "f_hat": g.labels["inputs"]}
+    inputs = {f"{namespace}/{t}": t for t in TOPICS}
+    out_topics = {t: f"{namespace}/{t}" for t in OUTPUT_TOPICS}
+    encoders = {t: JointStateEncoder(lab, len(lab)) for t, lab in pipe.output_labels.items()}
     t0 = time.perf_counter()
     total = 2 * max(1, sum(t.count for t in reader.topics.values()))  # read every message, then write
     msgs = []
@@ -111,27 +119,22 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
         msgs.append(m)
         if progress is not None and len(msgs) % 20000 == 0:
             progress(len(msgs), total)
-    if any(a.log_time > b.log_time for a, b in zip(msgs, msgs[1:])):
-        msgs.sort(key=lambda m: m.log_time)  # stable: equal log times keep their file order
+    msgs.sort(key=lambda m: m.log_time)  # stable (equal log times keep file order); linear when already sorted
+    decoded = _decode_inputs(msgs, inputs)
     outputs: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []  # (log, stamp, x_hat, r, f_hat)
-    clean = _clean_inputs(msgs, inputs, g) if gf.runtime.discretization == "vertex" else None
+    clean = _clean_inputs(decoded, pipe) if gf.runtime.discretization == "vertex" else None
     if clean is not None:  # the batch core: same numbers, several times faster
         t, u, y, th, log = clean
         X, R, F = pipe.core.run_batch(t, u, y, th)
         pipe.counters.samples = len(t)
         outputs = list(zip(log.tolist(), t.tolist(), X, R, F))
     else:  # message by message through the live node's pipeline
-        for m in msgs:
-            topic = inputs.get(m.topic)
-            if topic is None:
+        for topic, log, *msg in decoded:
+            if len(msg) == 1:
+                pipe.reject(f"{namespace}/{topic}", f"undecodable message ({msg[0]})")
                 continue
-            try:
-                stamp, values, names_ = decode_joint_state(m.data)
-            except CdrError as exc:
-                pipe.reject(m.topic, f"undecodable message ({exc})")
-                continue
-            for o in pipe.add(topic, stamp, values, names_):
-                outputs.append((m.log_time, o.stamp_ns, o.x_hat, o.r, o.f_hat))
+            for o in pipe.add(topic, *msg):
+                outputs.append((log, o.stamp_ns, o.x_hat, o.r, o.f_hat))
     core_seconds = time.perf_counter() - t0
     writer = BagWriter(out, compression=compression, metadata_every=0, crash_safe=False)
     try:
@@ -143,11 +146,11 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
                     continue  # the old estimates are replaced by the new ones
                 info = reader.topics.get(m.topic)
                 if info is not None:
-                    writer.add_topic(m.topic, info.type, info.qos)
+                    writer.add_topic(m.topic, info.type, info.qos)  # registers once
                     writer.write(m.topic, m.data, m.log_time, m.publish_time)
         for j, (log, stamp, x, r, f) in enumerate(outputs):
             for name, vec in (("x_hat", x), ("residual", r), ("f_hat", f)):
-                writer.write(out_topics[name], encode_joint_state(stamp, vec, labels[name]), log, log)
+                writer.write(out_topics[name], encoders[name].encode(stamp, vec), log, log)
             if progress is not None and j % 10000 == 0:
                 progress(len(msgs) + (total - len(msgs)) * j // max(1, len(outputs)), total)
     finally:

@@ -25,6 +25,13 @@ from .evaluator import DetectionSettings, ResidualEvaluator
 from .observer import ObserverCore
 
 TOPICS = ("u", "y", "theta")
+OUTPUT_TOPICS = ("x_hat", "residual", "f_hat")
+THETA_TOL = 1e-9  # relative to the box width: beyond it a theta is clipped and reported
+
+
+def beyond_box(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Where θ (one sample or a stack) lies outside its box by more than rounding."""
+    return np.abs(np.clip(theta, lo, hi) - theta) > THETA_TOL * (hi - lo)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 
@@ -124,6 +131,8 @@ class EstimatorPipeline:
         lab = gains.labels
         self.checker = InputChecker({"u": lab["inputs"], "y": lab["outputs"], "theta": lab["parameters"]},
                                     {"u": gains.p, "y": gains.m, "theta": gains.theta_lo.size})
+        self.output_labels = {"x_hat": lab["states"], "residual": [f"r{i + 1}" for i in range(gains.m)],
+                              "f_hat": lab["inputs"]}
         self.pending: OrderedDict[int, dict] = OrderedDict()
         self.last_stamp: int | None = None
         self.nominal_dt: int | None = None
@@ -202,8 +211,7 @@ class EstimatorPipeline:
         th = s.theta
         if th.size and ((th < g.theta_lo).any() or (th > g.theta_hi).any()):
             clipped = np.clip(th, g.theta_lo, g.theta_hi)
-            tol = 1e-9 * (g.theta_hi - g.theta_lo)
-            if np.any(np.abs(clipped - th) > tol):
+            if np.any(beyond_box(th, g.theta_lo, g.theta_hi)):
                 self.counters.clipped += 1
                 j = int(np.argmax(np.abs(clipped - th)))
                 self._event(WARN, "clipped", f"theta[{j}] = {th[j]:.6g} outside [{g.theta_lo[j]:g}, {g.theta_hi[j]:g}]: clipped")

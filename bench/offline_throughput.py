@@ -17,7 +17,8 @@ from common import ROOT, save
 from apo_ros.bag import BagReader
 from apo_ros.gains import load_gains
 from apo_ros.observer import ObserverCore
-from apo_ros.offline import _clean_inputs, run_offline
+from apo_ros.offline import _clean_inputs, _decode_inputs, run_offline
+from apo_ros.pipeline import EstimatorPipeline
 
 
 def main():
@@ -27,14 +28,15 @@ def main():
     ap.add_argument("--namespace", default="/circuit")
     ap.add_argument("--repeats", type=int, default=7)
     a = ap.parse_args()
-    g = load_gains(a.gains).gains
+    gf = load_gains(a.gains)
+    g = gf.gains
     t0 = time.perf_counter()
     reader = BagReader(a.bag)
     msgs = list(reader.messages())
     t_read = time.perf_counter() - t0
     inputs = {f"{a.namespace}/{t}": t for t in ("u", "y", "theta")}
     t0 = time.perf_counter()
-    t, u, y, th, _ = _clean_inputs(msgs, inputs, g)
+    t, u, y, th, _ = _clean_inputs(_decode_inputs(msgs, inputs), EstimatorPipeline(g, gf.detection))
     t_decode = time.perf_counter() - t0
     N = len(t)
 

@@ -150,6 +150,35 @@ def test_offline_run_reproduces_the_recorded_live_f_hat(tmp_path):
     assert len(offline["/circuit/u"]) == 8000  # the input topics are copied
 
 
+def test_offline_counts_gaps_as_the_live_pipeline_does(tmp_path):
+    """Five samples cut out of the reference inputs: the offline run reports the gap, and its
+    counters and f_hat are those of the live node's pipeline fed message by message."""
+    from apo_ros.gains import load_gains
+    from apo_ros.pipeline import EstimatorPipeline
+
+    reader = BagReader(REFERENCE)
+    inputs = [m for m in reader.messages(["/circuit/u", "/circuit/y", "/circuit/theta"])]
+    stamps = sorted({decode_joint_state(m.data)[0] for m in inputs})
+    cut = set(stamps[3000:3005])
+    src = tmp_path / "gap"
+    with BagWriter(src) as w:
+        for m in inputs:
+            if decode_joint_state(m.data)[0] not in cut:
+                w.add_topic(m.topic, m.type, reader.topics[m.topic].qos)
+                w.write(m.topic, m.data, m.log_time, m.publish_time)
+    res = run_offline(src, tmp_path / "out", GAINS, outputs_only=True)
+    gf = load_gains(GAINS)
+    pipe = EstimatorPipeline(gf.gains, gf.detection, gf.runtime.discretization, gf.runtime.reset_after)
+    want = {}
+    for m in BagReader(src).messages():
+        for o in pipe.add(m.topic.rsplit("/", 1)[1], *decode_joint_state(m.data)):
+            want[o.stamp_ns] = o.f_hat
+    assert pipe.counters.gaps == 1 and res.counters == pipe.counters
+    got = {s: v for _, s, v in read_rosbags(tmp_path / "out")["/circuit/f_hat"]}
+    assert sorted(got) == sorted(want) and len(got) == 8000 - 5
+    assert max(np.abs(got[s] - want[s]).max() for s in want) <= 1e-9
+
+
 def test_report_from_the_reference_bag(tmp_path):
     rep = make_report(REFERENCE, tmp_path)
     assert sorted(f.name for f in rep.files) == ["fig2_residual_r1.png", "fig3_residual_r2.png",

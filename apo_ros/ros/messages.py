@@ -34,14 +34,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from ..cdr import JointStateEncoder
+from ..pipeline import OUTPUT_TOPICS
 
 VECTOR_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 PLANT_TOPICS = ("u", "y", "theta", "x", "f")
-OBSERVER_TOPICS = ("x_hat", "residual", "f_hat")
-MSG_TYPE = "sensor_msgs/msg/JointState"
+OBSERVER_TOPICS = OUTPUT_TOPICS
 
 
 def stamp_to_ns(stamp) -> int:

@@ -65,11 +65,10 @@ class ObserverNode(Node):
             stale_after=self._param("stale_after", 0.5),
         )
         self.pipeline = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, settings)
-        self.labels = g.labels
-        self.residual_labels = [f"r{i + 1}" for i in range(g.m)]
-        self.pub_x = VectorPublisher(self, "x_hat", self.labels["states"])
-        self.pub_r = VectorPublisher(self, "residual", self.residual_labels)
-        self.pub_f = VectorPublisher(self, "f_hat", self.labels["inputs"])
+        out = self.pipeline.output_labels
+        self.pub_x = VectorPublisher(self, "x_hat", out["x_hat"])
+        self.pub_r = VectorPublisher(self, "residual", out["residual"])
+        self.pub_f = VectorPublisher(self, "f_hat", out["f_hat"])
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         for topic in ("u", "y", "theta"):
             self.create_subscription(JointState, topic, self._callback(topic), VECTOR_QOS, raw=True)
@@ -96,8 +95,7 @@ class ObserverNode(Node):
 
     def _callback(self, topic: str):
         pipeline = self.pipeline
-        g = self.gains_file.gains
-        labels = {"u": g.labels["inputs"], "y": g.labels["outputs"], "theta": g.labels["parameters"]}[topic]
+        labels = pipeline.checker.labels[topic]
         layout = JointStateEncoder(labels, len(labels))  # the layout the plant sends: decoded in place
 
         def cb(data: bytes) -> None:

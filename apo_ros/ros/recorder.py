@@ -24,11 +24,11 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from ..bag import BagWriter
+from ..cdr import JOINT_STATE
 from .messages import DIAGNOSTICS_QOS, OBSERVER_TOPICS, PLANT_TOPICS, qos_to_dict
 from .take import drain
 
 APO_NAMES = set(PLANT_TOPICS + OBSERVER_TOPICS)
-JOINT_STATE = "sensor_msgs/msg/JointState"
 
 
 def msg_class(type_name: str):
