@@ -279,8 +279,6 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
             if res > 1e-9 * max(1.0, np.linalg.norm(T1 @ R, 2)):
                 raise AssumptionError(f"W_i H = -Q T1 R_{i + 1} has no solution (residual {res:.3g})", "(34)")
 
-    P1 = options.p_min * np.eye(n)
-    P23 = 2 * options.p_min * np.eye(p)  # P2 + P3
     Q = cp.Variable((n, n), symmetric=True)
     cons = [Q >> np.eye(n)]
     relaxed = options.equalities == "relaxed"
@@ -298,24 +296,13 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
                 blk = cp.bmat([[eta * np.eye(r_), X], [X.T, eta * np.eye(c_)]])
                 cons.append((blk + blk.T) / 2 >> 0)
         objective = eta + 1e-6 * cp.trace(Q)
-    else:
-        Wt = [cp.Variable((n, V.shape[1])) for _ in range(h)]
-        W = [(-Q @ (T1 @ poly.R[i] @ Hp) if model.q else 0) + Wt[i] @ V.T for i in range(h)]
-        if Z.shape[1]:
-            for Fg, _ in groups:
-                cons.append(Fg.T @ Q @ Z == 0)
-        objective = cp.trace(Q) + options.w_reg * sum(cp.sum_squares(w) for w in Wt)
+    elif Z.shape[1]:  # (35) exactly: F^T Q Z = 0 once per distinct F
+        for Fg, _ in groups:
+            cons.append(Fg.T @ Q @ Z == 0)
     rs = np.sqrt(sig)
 
     def xi_balanced(i, Wi):
-        """Ξ_i balanced by the congruence diag(I, sqrt(σ) I): same sign, better conditioned."""
-        TA = T1 @ poly.A[i]
-        F = poly.F[i]
-        Psi = TA.T @ Q + Q @ TA + P1 / mu + C.T @ Wi.T + Wi @ C
-        X21 = -(1 / sig) * F.T @ (Q @ TA + Wi @ C)
-        X22 = -(2 / sig) * F.T @ Q @ F + P23 / (sig * mu)
-        Xi = cp.bmat([[Psi, rs * X21.T], [rs * X21, sig * X22]])
-        return (Xi + Xi.T) / 2
+        return _xi_balanced(T1 @ poly.A[i], poly.F[i], C, Q, Wi, options)
 
     eliminated = options.formulation == "eliminated"
     if eliminated:
@@ -324,22 +311,24 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
         # the LMIs are in Q alone (W~_i is found afterwards, vertex by vertex)
         Pm = np.hstack([V.T @ C, np.zeros((V.shape[1], p))])
         NP = sla.null_space(Pm, rcond=RANK_RTOL)
-        W0 = [(-Q @ (T1 @ poly.R[i] @ Hp) if model.q else np.zeros((n, m))) for i in range(h)]
         objective = cp.trace(Q)
         for i in range(h):
             G = np.vstack([np.eye(n), -poly.F[i].T / rs])
             NG = sla.null_space(G.T, rcond=RANK_RTOL)
-            X0 = xi_balanced(i, W0[i])
+            X0 = xi_balanced(i, _w_fixed(model, T1, Hp, Q, i))
             for N_ in (NG, NP):
                 if N_.shape[1]:
                     blk = N_.T @ X0 @ N_
                     cons.append((blk + blk.T) / 2 << -options.margin * np.eye(N_.shape[1]))
     else:
+        if not relaxed:  # W_i = -Q T1 R_i H^+ + W~_i V^T solves (34) for any W~_i
+            Wt = [cp.Variable((n, V.shape[1])) for _ in range(h)]
+            W = [_w_fixed(model, T1, Hp, Q, i) + Wt[i] @ V.T for i in range(h)]
+            objective = cp.trace(Q) + options.w_reg * sum(cp.sum_squares(w) for w in Wt)
         for i in range(h):
             cons.append(xi_balanced(i, W[i]) << -options.margin * np.eye(n + p))
     prob = cp.Problem(cp.Minimize(objective), cons)
     status, seconds = _solve(prob, options.solver)
-    seconds_acc = [seconds]
     if status not in ("optimal", "optimal_inaccurate"):
         raise DesignError(
             f"Theorem 1 LMIs (33)-(35) are {status} with sigma={sig}, mu={mu}, margin={options.margin} "
@@ -355,10 +344,14 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
     else:
         Qv = _project_onto_35(Qv, [Fg for Fg, _ in groups], Z)
         if eliminated:
-            Wt_vals = [_recover_wt(model, options, T1, Qv, V, Hp, i, seconds_acc) for i in range(h)]
+            Wt_vals = []
+            for i in range(h):
+                wt, secs = _recover_wt(model, options, T1, Qv, V, Hp, i)
+                Wt_vals.append(wt)
+                seconds += secs
         else:
             Wt_vals = [w.value for w in Wt]
-        Wv = np.array([(-Qv @ T1 @ poly.R[i] @ Hp if model.q else 0) + Wt_vals[i] @ V.T for i in range(h)])
+        Wv = np.array([_w_fixed(model, T1, Hp, Qv, i) + Wt_vals[i] @ V.T for i in range(h)])
         Uvals = np.array([poly.F[i].T @ Qv @ SCp for i in range(h)])  # (35), U_i in row space of SC
     K = np.linalg.solve(Qv, Wv)  # K_i = Q^-1 W_i
     g = base_gains(model, dec, K, "apo")
@@ -374,30 +367,40 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
         eta=float(eta.value) if relaxed else 0.0,
     )
     g.record = dict(Q=Qv, margins=margins)
-    solver = dict(name=options.solver.upper(), status=status, seconds=seconds_acc[0], cvxpy=cp.__version__)
+    solver = dict(name=options.solver.upper(), status=status, seconds=seconds, cvxpy=cp.__version__)
     return DesignResult(gains=g, checks=rep, verification=ver, solver=solver, options=asdict(options), decoupling=dec)
 
 
-def _recover_wt(model: PlantModel, o: ApoOptions, T1, Q, V, Hp, i: int, seconds_acc: list) -> np.ndarray:
-    """W~_i for a fixed Q (eliminated formulation): the smallest one with Ξ_i <= -margin/2 I."""
-    poly = model.polytope()
-    n, m, p = model.n, model.m, model.p
-    C, sig, mu = model.C, o.sigma, o.mu
-    rs = np.sqrt(sig)
-    Wt = cp.Variable((n, V.shape[1]))
-    W = (-Q @ T1 @ poly.R[i] @ Hp if model.q else np.zeros((n, m))) + Wt @ V.T
-    TA = T1 @ poly.A[i]
-    F = poly.F[i]
+def _w_fixed(model: PlantModel, T1, Hp, Q, i: int):
+    """The part of W_i that solves (34) exactly, -Q T1 R_i H^+ (zero without a disturbance);
+    Q a number or a cvxpy variable."""
+    return -Q @ (T1 @ model.polytope().R[i] @ Hp) if model.q else np.zeros((model.n, model.m))
+
+
+def _xi_balanced(TA, F, C, Q, W, o: ApoOptions):
+    """Ξ_i of (33) as a cvxpy expression (P1 = p_min I, P2 + P3 = 2 p_min I), balanced by the
+    congruence diag(I, sqrt(σ) I): same sign, better conditioned. ``_xi`` below computes the
+    unbalanced Ξ_i from numbers on its own, for the verification."""
+    n, p = TA.shape[0], F.shape[1]
+    sig, mu, rs = o.sigma, o.mu, np.sqrt(o.sigma)
     Psi = TA.T @ Q + Q @ TA + o.p_min * np.eye(n) / mu + C.T @ W.T + W @ C
     X21 = -(1 / sig) * F.T @ (Q @ TA + W @ C)
     X22 = -(2 / sig) * F.T @ Q @ F + 2 * o.p_min * np.eye(p) / (sig * mu)
     Xi = cp.bmat([[Psi, rs * X21.T], [rs * X21, sig * X22]])
-    prob = cp.Problem(cp.Minimize(cp.sum_squares(Wt)), [(Xi + Xi.T) / 2 << -0.5 * o.margin * np.eye(n + p)])
+    return (Xi + Xi.T) / 2
+
+
+def _recover_wt(model: PlantModel, o: ApoOptions, T1, Q, V, Hp, i: int) -> tuple[np.ndarray, float]:
+    """W~_i for a fixed Q (eliminated formulation): the smallest one with Ξ_i <= -margin/2 I;
+    with the solver's seconds."""
+    poly = model.polytope()
+    Wt = cp.Variable((model.n, V.shape[1]))
+    Xi = _xi_balanced(T1 @ poly.A[i], poly.F[i], model.C, Q, _w_fixed(model, T1, Hp, Q, i) + Wt @ V.T, o)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(Wt)), [Xi << -0.5 * o.margin * np.eye(model.n + model.p)])
     status, secs = _solve(prob, o.solver)
-    seconds_acc[0] += secs
     if status not in ("optimal", "optimal_inaccurate") or Wt.value is None:
         raise DesignError(f"no K_{i + 1} for the Q found (status {status}): the projection-lemma step failed", "LMI")
-    return Wt.value
+    return Wt.value, secs
 
 
 def _xi(model: PlantModel, g: ObserverGains, Q, W, i, o: ApoOptions) -> np.ndarray:

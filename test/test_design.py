@@ -127,3 +127,15 @@ def test_bad_options_name_the_option(circuit):
         with pytest.raises(DesignError) as exc:
             design_apo(circuit, ApoOptions(**kw))
         assert name in exc.value.where
+
+
+def test_eliminated_formulation_verifies_and_keeps_the_margin(circuit):
+    """The projection-lemma form (LMIs in Q alone, then one LMI per vertex for W~_i) gives gains
+    that pass the same independent verification; the balanced Xi_i <= -margin/2 it imposes
+    means Xi_i <= -margin / (2 sigma) unbalanced."""
+    opts = ApoOptions(formulation="eliminated")
+    res = design_apo(circuit, opts)
+    assert res.verification.ok, res.verification.text()
+    assert res.gains.record["margins"]["xi_max_eig"] <= -0.5 * opts.margin / opts.sigma * (1 - 1e-6)
+    with pytest.raises(DesignError, match="formulation"):
+        design_apo(circuit, ApoOptions(formulation="eliminated", equalities="relaxed"))
