@@ -108,7 +108,6 @@ class InputChecker:
                 elif sorted(names) == sorted(expect) and len(set(names)) == len(names):
                     perm = np.array([list(names).index(lab) for lab in expect])
                 else:
-                    self._perm[key] = "bad"
                     perm = "bad"
                 if len(self._perm) < 64:
                     self._perm[key] = perm
@@ -140,6 +139,7 @@ class EstimatorPipeline:
         self.events: deque[Event] = deque(maxlen=64)
         self.event_count = 0  # events so far (the deque keeps the last 64)
         self._no_flags = np.zeros(gains.p, bool)
+        self._flags = self._no_flags  # the evaluator's flags as last copied out
         self.last_output: Output | None = None
         self.last_sample_time: float | None = None
         self._dts: deque[int] = deque(maxlen=16)
@@ -241,9 +241,14 @@ class EstimatorPipeline:
         return out
 
     def evaluate(self, out: Output) -> np.ndarray:
-        """The fault flags of one output (in order: call it for every output)."""
+        """The fault flags of one output (in order: call it for every output). The array is
+        shared by consecutive outputs with the same flags (do not modify it): a different
+        object means the flags changed."""
         if self.evaluator is not None:
-            out.flags = self.evaluator.step(out.stamp_ns, out.f_hat).copy()
+            flags = self.evaluator.step(out.stamp_ns, out.f_hat)
+            if not np.array_equal(flags, self._flags):
+                self._flags = flags.copy()  # a new object only when the flags change
+            out.flags = self._flags
         return out.flags
 
     def reset(self, keep_counters: bool = False) -> None:

@@ -114,8 +114,8 @@ class ObserverNode(Node):
                 self.pub_f.publish(out.stamp_ns, out.f_hat)  # the estimate first: it is what users wait for
                 self.pub_r.publish(out.stamp_ns, out.r)
                 self.pub_x.publish(out.stamp_ns, out.x_hat)
-                flags = pipeline.evaluate(out).tobytes()
-                if flags != self._last_flags:
+                flags = pipeline.evaluate(out)
+                if flags is not self._last_flags:  # a new object only when they changed
                     self._last_flags = flags
                     self.publish_diagnostics()
             if pipeline.event_count != self._seen_events:  # something to report
