@@ -62,11 +62,7 @@ def blend_weights(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarr
             wl = 1.0 - w
             rho = [x for r in rho for x in (r * w, r * wl)]  # bit 0 (upper) first, θ1 most significant
         return np.array(rho)
-    rho = np.ones(1)
-    for j in range(l):
-        w = (theta[j] - lo[j]) / (hi[j] - lo[j])
-        rho = np.outer(rho, (w, 1.0 - w)).ravel()
-    return rho
+    return blend_weights_many(np.asarray(theta, dtype=float)[None, :], lo, hi)[0]
 
 
 class ObserverCore:
@@ -105,6 +101,16 @@ class ObserverCore:
                 np.hstack([self.Cf_v[0], self.Df_v[0]]),
             ])
             self._xy = np.zeros(self.nx + m)
+        if discretization == "exact":
+            self._prepare_exact()
+        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._cache_size = vertex_cache_size
+        self.reset()
+
+    # -- construction -------------------------------------------------------------------------
+    def _prepare_exact(self) -> None:
+        """What the ``exact`` scheme blends at every sample, stacked once."""
+        g, n, m, p, h = self.g, self.n, self.m, self.p, self.h
         # one flat stack per vertex so that blending is a single (h,) @ (h, K) product
         parts = [self.A_v, self.Bu_v, self.By_v, g.A21, g.A22]
         self._flat_shapes = [a.shape[1:] for a in parts]
@@ -114,8 +120,7 @@ class ObserverCore:
         self._big = np.zeros((self.nx + 1, self.nx + 1))
         # common case (e.g. the circuit): the algebraic block does not depend on θ, so C Π is
         # constant and the interval matrices are linear in ρ: blend them directly
-        self.const_cpi = _same(g.A21) and _same(g.A22)
-        if self.const_cpi and self.linear_in_rho:
+        if _same(g.A21) and _same(g.A22) and self.linear_in_rho:
             CPi = self._c_pi(g.A21[0], g.A22[0])
             fast = []
             for i in range(h):
@@ -127,11 +132,7 @@ class ObserverCore:
         else:
             self._fast = None
         self._uyz = np.zeros(p + m + n)
-        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
-        self._cache_size = vertex_cache_size
-        self.reset()
 
-    # -- construction -------------------------------------------------------------------------
     def _law(self, i):
         g = self.g
         return g.U[i] if g.kind == "apo" else g.KI[i]
@@ -283,8 +284,8 @@ class ObserverCore:
             self.xi[:] = 0.0
             self.xi[: self.n] = self.init_map @ y
         self.t_ns = int(t_ns)
-        self._u = np.array(u, dtype=float)
-        self._y = np.array(y, dtype=float)
+        self._u[:] = u
+        self._y[:] = y
         self._rho = rho
         x_hat, r, f_hat = self._outputs(self._y, rho)
         return StepResult(x_hat, r, f_hat, event)
@@ -308,7 +309,7 @@ class ObserverCore:
             k = int(np.flatnonzero(dt <= 0)[0]) + 1
             raise StampError(f"stamp {t_ns[k]} ns is not after the previous one ({t_ns[k - 1]} ns)")
         u, y, theta = (np.asarray(a, dtype=float) for a in (u, y, theta))
-        rho = _blend_weights_many(theta, self.lo, self.hi)  # (N, h)
+        rho = blend_weights_many(theta, self.lo, self.hi)  # (N, h)
         v = np.hstack([u, y])  # (N, p + m)
         A = np.empty((N - 1, nx, nx))
         b = np.empty((N - 1, nx))
@@ -383,7 +384,7 @@ def _same(a: np.ndarray | None) -> bool:
     return bool(np.allclose(a, a[0], rtol=0, atol=1e-14 * max(1.0, float(np.abs(a).max()))))
 
 
-def _blend_weights_many(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def blend_weights_many(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """``blend_weights`` for an (N, l) array of θ: (N, h)."""
     N, l = theta.shape[0], lo.size
     rho = np.ones((N, 1))

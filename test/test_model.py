@@ -87,3 +87,21 @@ def test_model_file_round_trips_through_yaml(circuit_doc, tmp_path):
     path.write_text(yaml.safe_dump(circuit_doc))
     m = load_model(path)
     assert np.allclose(m.polytope().A, load_model("config/circuit.yaml").polytope().A)
+
+
+@pytest.mark.parametrize("l", [1, 2, 4, 5, 6])
+def test_the_run_time_blend_is_the_models_rho(l):
+    """The observer (which has only the gains) blends its vertices with the weights the model
+    builds the vertices with, for the float path (l <= 4) and the numpy paths."""
+    from apo_ros.observer import blend_weights, blend_weights_many
+
+    rng = np.random.default_rng(l)
+    lo = -rng.uniform(0.5, 2, l)
+    hi = rng.uniform(0.5, 2, l)
+    model = model_from_dict(dict(E=[[1.0]], A={"constant": [[-1.0]], **{f"t{j}": [[0.1]] for j in range(l)}},
+                                 B=[[1.0]], C=[[1.0], [2.0]], parameters=[{"name": f"t{j}", "min": float(lo[j]),
+                                                                          "max": float(hi[j])} for j in range(l)]))
+    th = rng.uniform(lo, hi, size=(20, l))
+    want = model.rho(th)
+    assert np.allclose(blend_weights_many(th, lo, hi), want, rtol=0, atol=1e-14)
+    assert np.allclose([blend_weights(t, lo, hi) for t in th], want, rtol=0, atol=1e-14)
