@@ -36,7 +36,7 @@ from mcap.writer import CompressionType, Writer
 
 from . import __version__
 from .errors import BagError
-from .files import atomic_write_text
+from .files import atomic_write_text, load_yaml
 
 BAG_VERSION = 9
 CHUNK_SIZE = 256 * 1024  # finished files: a damaged copy loses at most one chunk of messages
@@ -361,10 +361,7 @@ class BagReader:
             raise BagError("not a bag folder (no such directory)", str(self.folder))
         if not meta_path.is_file():
             raise BagError("no metadata.yaml: not a complete bag folder (try `recover`)", str(self.folder))
-        try:
-            doc = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
-        except (yaml.YAMLError, UnicodeDecodeError, RecursionError, ValueError) as exc:
-            raise BagError(f"not valid YAML ({' '.join(str(exc).split())[:200]})", str(meta_path)) from None
+        doc = load_yaml(meta_path, BagError)
         where = f"{meta_path}: rosbag2_bagfile_information"
         info = _field(doc, "rosbag2_bagfile_information", str(meta_path), dict)
         self.version = _field(info, "version", where, int)

@@ -73,13 +73,17 @@ def _rank_check(name: str, a: np.ndarray, want: int, what: str, vertex=None, fat
     return Check(name, ok, smin, tol, detail, vertex, fatal)
 
 
+def _e_null_spaces(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Z, Y: bases of the right and left null spaces of E (the algebraic directions)."""
+    return sla.null_space(E, rcond=RANK_RTOL), sla.null_space(E.T, rcond=RANK_RTOL)
+
+
 def check_pencil(model: PlantModel) -> list[Check]:
     """Regular, index-1 pencil (E, A_i) at every vertex: Y^T A_i Z nonsingular, with Z, Y the
     right and left null spaces of E (index 0 when E is nonsingular)."""
     out = []
     E = model.E
-    Z = sla.null_space(E, rcond=RANK_RTOL)
-    Y = sla.null_space(E.T, rcond=RANK_RTOL)
+    Z, Y = _e_null_spaces(E)
     rng = np.random.default_rng(0)
     for i, A in enumerate(model.polytope().A, start=1):
         if Z.shape[1] == 0:
@@ -108,9 +112,7 @@ def check_pencil_inside_box(model: PlantModel, per_axis: int = 5, max_points: in
     affine matrix can be singular inside a box whose corners are all fine (a(θ) = θ on
     [-1, 1]). Checked on a grid of ``per_axis`` points per parameter (seeded random points
     when that grid would exceed ``max_points``); the plant simulation needs it everywhere."""
-    E = model.E
-    Z = sla.null_space(E, rcond=RANK_RTOL)
-    Y = sla.null_space(E.T, rcond=RANK_RTOL)
+    Z, Y = _e_null_spaces(model.E)
     if Z.shape[1] == 0 or model.A.is_constant:
         return Check("pencil (inside the theta box)", True, 1.0, 0.0, "A does not depend on theta or E is nonsingular",
                      None, ModelError)

@@ -30,7 +30,7 @@ from .checks import CheckReport, run_checks
 from .decoupling import RANK_RTOL, Decoupling, compute_decoupling
 from .errors import AssumptionError, DesignError
 from .model import PlantModel
-from .observer_gains import ObserverGains, bandwidth, error_dynamics, fault_response  # noqa: F401 (re-exported)
+from .observer_gains import ObserverGains
 
 # tolerances of the independent verification (relative to the size of the terms involved)
 EQ_RTOL = 1e-8

@@ -23,8 +23,8 @@ def load_yaml(path: str | os.PathLike, error: Type[ApoError] = ApoError) -> Any:
         raise error(f"cannot read file ({exc})", str(p)) from None
     try:
         return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise error(f"not valid YAML ({' '.join(str(exc).split())})", str(p)) from None
+    except (yaml.YAMLError, ValueError) as exc:  # ValueError: e.g. a timestamp that is no date
+        raise error(f"not valid YAML ({' '.join(str(exc).split())[:300]})", str(p)) from None
     except RecursionError:
         raise error("YAML nesting too deep", str(p)) from None
 
@@ -38,10 +38,10 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

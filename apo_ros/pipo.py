@@ -20,7 +20,8 @@ import scipy.linalg as sla
 
 from .checks import run_checks
 from .decoupling import RANK_RTOL, compute_decoupling
-from .design import DesignResult, Verification, _solve, base_gains, decoupling_residuals, EQ_RTOL, error_dynamics
+from .design import DesignResult, Verification, _solve, base_gains, decoupling_residuals, EQ_RTOL
+from .observer_gains import error_dynamics
 from .errors import DesignError
 from .model import PlantModel
 

@@ -11,7 +11,8 @@ import numpy as np
 
 from . import __version__
 from .errors import ApoError
-from .design import ApoOptions, DesignResult, bandwidth, design_apo, error_dynamics, fault_response
+from .design import ApoOptions, DesignResult, design_apo
+from .observer_gains import bandwidth, error_dynamics, fault_response
 from .evaluator import DetectionSettings
 from .gains import GainsFile, RuntimeSettings, write_gains
 from .model import PlantModel, load_model
