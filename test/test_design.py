@@ -6,8 +6,8 @@ import pytest
 
 from apo_ros import paper
 from apo_ros.decoupling import compute_decoupling
-from apo_ros.design import (ApoOptions, _xi, bandwidth, design_apo, error_dynamics, fault_response,
-                            verify_apo, verify_printed_gains)
+from apo_ros.design import ApoOptions, _xi, design_apo, verify_apo, verify_printed_gains
+from apo_ros.observer_gains import bandwidth, error_dynamics, fault_response
 from apo_ros.errors import DesignError
 from apo_ros.model import AffineMatrix
 from apo_ros.observer import ObserverCore

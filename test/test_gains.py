@@ -122,11 +122,16 @@ def test_a_writer_killed_mid_write_leaves_the_old_file_whole(tmp_path):
         stdout=subprocess.PIPE, text=True)
     try:
         assert child.stdout.readline().strip() == "ready"
-        time.sleep(0.02)
+        deadline = time.monotonic() + 30
+        while not any(t.stat().st_size > 0 for t in tmp_path.glob(".gains.yaml.*.tmp")):  # writing has begun
+            assert time.monotonic() < deadline and child.poll() is None, "the writer never started writing"
+            time.sleep(0.001)
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=30)
     finally:
         if child.poll() is None:
             child.kill()
     assert child.returncode == -signal.SIGKILL  # killed before it finished
+    left = list(tmp_path.glob(".gains.yaml.*.tmp"))
+    assert left and left[0].stat().st_size < 300 << 20  # the kill landed mid-write
     assert target.read_bytes() == before
