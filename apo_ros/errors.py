@@ -32,3 +32,8 @@ class ScenarioError(ApoError):
 
 class BagError(ApoError):
     """A bag folder or MCAP file is missing, truncated or corrupted."""
+
+
+def error_line(exc: ApoError) -> str:
+    """The one line every command and node prints for a project error: 'error (<kind>): <where>: <what>'."""
+    return f"error ({type(exc).__name__.replace('Error', ' error').lower()}): {exc}"

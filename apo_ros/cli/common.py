@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from typing import Callable
 
-from ..errors import ApoError, AssumptionError, DesignError
+from ..errors import ApoError, AssumptionError, DesignError, error_line
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2  # a file, field, parameter or argument is wrong
@@ -25,8 +25,7 @@ def run_main(fn: Callable[[list[str] | None], int], argv: list[str] | None = Non
     try:
         return fn(argv)
     except ApoError as exc:
-        kind = type(exc).__name__.replace("Error", " error").lower()
-        print(f"error ({kind}): {exc}", file=sys.stderr)
+        print(error_line(exc), file=sys.stderr)
         return exit_code(exc)
     except KeyboardInterrupt:
         return 130

@@ -31,7 +31,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from ..errors import GainsError
+from ..errors import GainsError, error_line
 from ..gains import gains_from_flat
 from ..pipeline import LEVEL_NAMES, EstimatorPipeline, PipelineSettings
 from ..cdr import JointStateEncoder, decode_joint_state
@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
             raise GainsError(f"must be 'single' or 'events', got {executor!r}", "parameter 'executor'")
         spin(node, executor)
     except GainsError as exc:
-        print(f"error (gains error): {exc}", file=sys.stderr)
+        print(error_line(exc), file=sys.stderr)
         return 2
     except InvalidParameterTypeException as exc:
         print(f"error (gains error): parameter has the wrong type: {exc}", file=sys.stderr)

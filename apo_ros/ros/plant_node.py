@@ -40,7 +40,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from ..errors import ApoError
+from ..errors import ApoError, error_line
 from ..model import load_model
 from ..paths import config_file
 from ..scenario import ScenarioStream, load_scenario
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
             for pub in node.pub.values():
                 pub.pub.wait_for_all_acked(Duration(seconds=2.0))
     except ApoError as exc:
-        print(f"error ({type(exc).__name__.replace('Error', ' error').lower()}): {exc}", file=sys.stderr)
+        print(error_line(exc), file=sys.stderr)
         code = 2
     except InvalidParameterTypeException as exc:
         print(f"error (bad parameter): {exc} (write floats with a decimal point, e.g. 4.0)", file=sys.stderr)

@@ -21,7 +21,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from ..bag import BagReader
-from ..errors import ApoError
+from ..errors import ApoError, error_line
 from .messages import ns_to_stamp, qos_from_dicts
 from .recorder import msg_class
 
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         reader = BagReader(args.bag)
     except ApoError as exc:
-        print(f"error (bag error): {exc}", file=sys.stderr)
+        print(error_line(exc), file=sys.stderr)
         return 2
     rclpy.init(args=["play", *ros_args])
     code = 0
