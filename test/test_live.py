@@ -217,7 +217,8 @@ def test_clean_shutdown(tmp_path, executor, sig):
 
     with ros_test(tmp_path) as rt:
         obs = rt.observer(GAINS, args=["-p", f"executor:={executor}"], timeout=60)
-        plant = rt.plant(params={"rate": 200.0, "duration": -1.0}, timeout=60)
+        # 4 kHz: callbacks run most of the time, so the signal often lands inside one
+        plant = rt.plant(params={"rate": 4000.0, "duration": -1.0}, timeout=60)
         end = time.monotonic() + 30
         while "observer ready" not in obs.output() or "plant 'circuit'" not in plant.output():
             assert time.monotonic() < end and obs.running() and plant.running(), obs.output() + plant.output()

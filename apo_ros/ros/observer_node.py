@@ -36,6 +36,7 @@ from ..gains import gains_from_flat
 from ..pipeline import LEVEL_NAMES, EstimatorPipeline, PipelineSettings
 from ..cdr import JointStateEncoder, decode_joint_state
 from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
+from .spinning import spin_events
 
 NODE_PARAMS = {"pairing.max_pending", "diagnostics.period", "diagnostics.hold", "stale_after", "executor", "use_sim_time"}
 
@@ -144,17 +145,15 @@ class ObserverNode(Node):
 
 def spin(node: Node, executor_name: str) -> None:
     if executor_name == "events":
-        from rclpy.experimental import EventsExecutor
-
-        ex = EventsExecutor(context=node.context)
-        ex.add_node(node)
-        while rclpy.ok(context=node.context):
-            ex.spin_once(timeout_sec=0.1)
-        ex.shutdown()
+        spin_events(node)
     else:
         ex = SingleThreadedExecutor(context=node.context)
         ex.add_node(node)
-        ex.spin()
+        try:
+            ex.spin()
+        except Exception:
+            if rclpy.ok(context=node.context):
+                raise  # a shutdown in the middle of a callback is a shutdown, anything else is not
 
 
 def main(argv: list[str] | None = None) -> int:

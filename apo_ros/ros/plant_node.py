@@ -35,7 +35,6 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -45,6 +44,7 @@ from ..model import load_model
 from ..paths import config_file
 from ..scenario import ScenarioStream, load_scenario
 from .messages import PLANT_TOPICS, VectorPublisher, ns_to_stamp
+from .spinning import spin_events
 
 BLOCK = 64
 
@@ -158,10 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     try:
         node = PlantNode()
-        ex = EventsExecutor(context=node.context)  # spin_once in our loop: SIGINT/SIGTERM still stop it
-        ex.add_node(node)
-        while rclpy.ok() and not (node.done and node.exit_when_done) and not node.failed:
-            ex.spin_once(timeout_sec=0.1)
+        spin_events(node, lambda: not (node.done and node.exit_when_done) and not node.failed)
         code = node.failed
         if node.done:  # let the last samples reach every reliable reader before leaving
             from rclpy.duration import Duration
