@@ -116,10 +116,13 @@ def main(argv: list[str] | None = None) -> int:
         if reader.damage:
             print(f"warning: {reader.damage} (played what is intact)", file=sys.stderr)
     except ApoError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(error_line(exc), file=sys.stderr)
         code = 2
     except KeyboardInterrupt:
         pass
+    except Exception:
+        if rclpy.ok():
+            raise  # otherwise SIGINT/SIGTERM shut the context down between the check and a publish
     finally:
         if node is not None:
             print(f"published {node.published} messages", file=sys.stderr)
