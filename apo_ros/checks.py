@@ -163,16 +163,19 @@ def run_checks(model: PlantModel, dec: Decoupling | None) -> CheckReport:
     if all(c.passed for c in rep.checks):
         rep.checks.append(check_pencil_inside_box(model))
     poly = model.polytope()
-    n, m, p, q = model.n, model.m, model.p, model.q
+    n, m, pf, q = model.n, model.m, model.pf, model.q  # p of A1, A4 and (35) is the number of fault channels
     for i, F in enumerate(poly.F, start=1):
-        c1 = _rank_check("A1", model.C @ F, p, f"C F_{i}", i)
-        c2 = _rank_check("A1", F, p, f"F_{i}", i)
+        c1 = _rank_check("A1", model.C @ F, pf, f"C F_{i}", i)
+        c2 = _rank_check("A1", F, pf, f"F_{i}", i)
         rep.checks.append(c1 if c1.passed is False or c2.passed else c2)
     rep.checks += check_a2_observability(model)
     rep.checks.append(_rank_check("A2 (8)", np.vstack([model.E, model.C]), n, "[E; C]"))
     rep.checks.append(Check("A3", None, np.nan, np.nan,
                             "bounded fault and fault rate: a property of the fault signal, not of the model"))
-    rep.checks.append(Check("A4", p + q <= m, float(p + q), float(m), f"p + q = {p} + {q} = {p + q}, m = {m}"))
+    what = "p_f" if pf != model.p else "p"
+    rep.checks.append(Check("A4", pf + q <= m, float(pf + q), float(m),
+                            f"{what} + q = {pf} + {q} = {pf + q}, m = {m}" + (
+                                "" if pf + q <= m else " (monitor fewer actuators: fault channels in labels.faults)")))
     rh = rank(model.H)
     rep.checks.append(_rank_check("A5", augmented_matrix(model), n + rh, "[[E, 0], [C, H]]"))
     if model.q and rh < q:
@@ -181,9 +184,9 @@ def run_checks(model: PlantModel, dec: Decoupling | None) -> CheckReport:
     if dec is None:
         return rep
     for i, F in enumerate(poly.F, start=1):
-        rep.checks.append(_rank_check("rank(S C F) = p", dec.S @ model.C @ F, p, f"S C F_{i}", i))
+        rep.checks.append(_rank_check("rank(S C F) = p_f", dec.S @ model.C @ F, pf, f"S C F_{i}", i))
     for i, F in enumerate(poly.F, start=1):
-        c = _rank_check("fault-blindness", dec.T1 @ F, p, f"T1 F_{i}", i)
+        c = _rank_check("fault-blindness", dec.T1 @ F, pf, f"T1 F_{i}", i)
         if not c.passed:
             c = Check(c.name, False, c.value, c.limit,
                       c.detail + f" - the observer is blind to faults with this T1 ({dec.t1_method})", i)

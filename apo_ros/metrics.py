@@ -10,7 +10,7 @@ import numpy as np
 
 @dataclass
 class FaultMetrics:
-    actuator: int
+    channel: int  # fault channel (entry of f_hat)
     label: str
     start: float
     end: float
@@ -25,7 +25,7 @@ class FaultMetrics:
 @dataclass
 class RunMetrics:
     faults: list[FaultMetrics]
-    fault_free_rms: np.ndarray  # per actuator, outside fault windows (+ grace)
+    fault_free_rms: np.ndarray  # per fault channel, outside fault windows (+ grace)
     fault_free_max: np.ndarray
     residual_fault_free_max: float
     false_alarms: np.ndarray  # rising flag edges while no fault is active (outside all windows + grace)
@@ -36,7 +36,7 @@ class RunMetrics:
 
 
 def fault_windows_from_truth(t: np.ndarray, f: np.ndarray, min_gap: float = 0.5) -> list[tuple[int, float, float]]:
-    """(actuator, start, end) of the intervals where the true f_j is nonzero (for bags)."""
+    """(channel, start, end) of the intervals where the true f_j is nonzero (for bags)."""
     out = []
     for j in range(f.shape[1]):
         on = f[:, j] != 0
@@ -52,6 +52,13 @@ def fault_windows_from_truth(t: np.ndarray, f: np.ndarray, min_gap: float = 0.5)
         ends.append(idx[-1])
         out += [(j, float(t[s]), float(t[e])) for s, e in zip(starts, ends)]
     return out
+
+
+def seconds_from_start(t_ns: np.ndarray) -> np.ndarray:
+    """Stamps (integer ns) as seconds from the first one, exactly rounded, so that a sample at a
+    window's end (t = 15 s) compares equal to it (k * 1e-9 would give 15.000000000000002)."""
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    return (t_ns - t_ns[0]) / 1e9 if t_ns.size else np.zeros(0)
 
 
 def compute_metrics(t: np.ndarray, f: np.ndarray, f_hat: np.ndarray, windows: list[tuple[int, float, float]],
@@ -108,7 +115,7 @@ def compute_metrics(t: np.ndarray, f: np.ndarray, f_hat: np.ndarray, windows: li
     if x is not None and x_hat is not None:
         sel = t >= start_settle
         srmse = np.sqrt(np.mean((x[sel] - x_hat[sel]) ** 2, axis=0))
-    return RunMetrics(faults, ff_rms, ff_max, r_max, false, isolation, srmse, dict(actuators=labels), float(t[-1]))
+    return RunMetrics(faults, ff_rms, ff_max, r_max, false, isolation, srmse, dict(channels=labels), float(t[-1]))
 
 
 def _fmt(v, spec=".4f") -> str:
@@ -134,11 +141,11 @@ def metrics_table(runs: dict[str, RunMetrics], fault_free: dict[str, RunMetrics]
                      [_fmt(None if runs[nm].faults[k].detection_delay is None else runs[nm].faults[k].detection_delay * 1e3, ".1f") for nm in names]))
         rows.append((f"{tag}: back below 5 % after [s]",
                      [">5 s" if runs[nm].faults[k].recovery is None else _fmt(runs[nm].faults[k].recovery, ".3f") for nm in names]))
-    for j, lab in enumerate(first.labels.get("actuators", [])):
+    for j, lab in enumerate(first.labels.get("channels", [])):
         rows.append((f"wrong-actuator flags in fault windows, {lab}", [str(int(runs[nm].isolation_errors[j])) for nm in names]))
     src = fault_free if fault_free else runs
     where = f"fault-free run ({src[names[0]].duration:.0f} s)" if fault_free else "fault-free stretches"
-    for j, lab in enumerate(first.labels.get("actuators", [])):
+    for j, lab in enumerate(first.labels.get("channels", [])):
         rows.append((f"{where}: f_hat RMS, {lab}", [_fmt(float(src[nm].fault_free_rms[j]), ".2e") for nm in names]))
         rows.append((f"{where}: max |f_hat|, {lab}", [_fmt(float(src[nm].fault_free_max[j]), ".2e") for nm in names]))
         rows.append((f"{where}: false alarms, {lab}", [str(int(src[nm].false_alarms[j])) for nm in names]))

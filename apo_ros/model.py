@@ -12,6 +12,8 @@ bound, and ρ_i(θ) = Π_j w_j with w_j = (θ_j - lo_j)/(hi_j - lo_j) for b_j = 
 from __future__ import annotations
 
 import ast
+import hashlib
+import json
 import math
 import operator
 from dataclasses import dataclass, field
@@ -62,6 +64,7 @@ class Labels:
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
     disturbances: tuple[str, ...]
+    faults: tuple[str, ...] = ()  # the fault channels: one input label per column of F
 
 
 @dataclass(frozen=True)
@@ -71,7 +74,7 @@ class Polytope:
     theta: np.ndarray  # (h, l) the vertex parameter values
     A: np.ndarray  # (h, n, n)
     B: np.ndarray  # (h, n, p)
-    F: np.ndarray  # (h, n, p)
+    F: np.ndarray  # (h, n, p_f)
     R: np.ndarray  # (h, n, q)
 
     @property
@@ -107,7 +110,18 @@ class PlantModel:
 
     @property
     def p(self) -> int:
+        """Number of inputs (actuators), the columns of B."""
         return self.B.shape[1]
+
+    @property
+    def pf(self) -> int:
+        """Number of fault channels p_f <= p, the columns of F (the paper's p when F = B)."""
+        return self.F.shape[1]
+
+    @property
+    def fault_inputs(self) -> tuple[int, ...]:
+        """For each fault channel, the index of the input it is named after."""
+        return tuple(self.labels.inputs.index(lab) for lab in self.labels.faults)
 
     @property
     def q(self) -> int:
@@ -163,6 +177,25 @@ class PlantModel:
 
     def clip_theta(self, theta: np.ndarray) -> np.ndarray:
         return np.clip(theta, self.theta_lo, self.theta_hi)
+
+    @property
+    def digest(self) -> str:
+        """sha256 of what the model *is* (matrices, θ box, labels), not of how its file is
+        written: a reformatted or commented file keeps its digest, a changed number does not.
+        Gains files record it, and everything that runs gains against a model compares it."""
+        if "digest" not in self._cache:
+            h = hashlib.sha256(b"apo_ros model digest 1\n")
+            for name in ("E", "C", "H"):
+                a = np.ascontiguousarray(getattr(self, name), dtype="<f8")
+                h.update(f"{name}{a.shape}".encode() + a.tobytes())
+            for name in ("A", "B", "F", "R"):
+                a = np.ascontiguousarray(getattr(self, name).terms, dtype="<f8")
+                h.update(f"{name}{a.shape}".encode() + a.tobytes())
+            h.update(json.dumps([[q.name, q.lo, q.hi] for q in self.parameters]).encode())
+            lab = self.labels
+            h.update(json.dumps([lab.states, lab.inputs, lab.outputs, lab.disturbances, lab.faults]).encode())
+            self._cache["digest"] = h.hexdigest()
+        return self._cache["digest"]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -297,6 +330,22 @@ def _labels(raw: Any, key: str, count: int, prefix: str) -> tuple[str, ...]:
     return tuple(vals)
 
 
+def _fault_labels(raw: Any, inputs: tuple[str, ...]) -> tuple[str, ...] | None:
+    """labels.faults: the input each column of F is named after (None when not given)."""
+    if raw is None or "faults" not in raw:
+        return None
+    vals = raw["faults"]
+    if not isinstance(vals, list) or not vals or not all(isinstance(v, str) and v for v in vals):
+        raise ModelError("expected a non-empty list of input labels, one per column of F", "labels.faults")
+    unknown = [v for v in vals if v not in inputs]
+    if unknown:
+        raise ModelError(f"{unknown[0]!r} is not an input; fault channels are named after inputs {list(inputs)}",
+                         "labels.faults")
+    if len(set(vals)) != len(vals):
+        raise ModelError("names must be distinct", "labels.faults")
+    return tuple(vals)
+
+
 def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> PlantModel:
     """Build and validate a model from a parsed model document; errors name the field."""
     if not isinstance(doc, dict):
@@ -362,7 +411,26 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
     p = B.shape[1]
     if p == 0:
         raise ModelError("B has no columns (no actuators)", "B")
-    F = B if doc.get("F") is None else _affine(doc["F"], (n, p), names, constants, "F")
+    raw_labels = doc.get("labels")
+    if raw_labels is not None and not isinstance(raw_labels, dict):
+        raise ModelError("expected a mapping", "labels")
+    inputs = _labels(raw_labels, "inputs", p, "u")
+    faults = _fault_labels(raw_labels, inputs)
+    if doc.get("F") is None:  # faults enter where their inputs do: F = the columns of B they name
+        idx = [inputs.index(lab) for lab in faults] if faults is not None else list(range(p))
+        F = AffineMatrix(B.terms[:, :, idx])
+    else:
+        F = _affine(doc["F"], (n, None), names, constants, "F")
+        pf = F.shape[1]
+        if faults is None and pf != p:
+            raise ModelError(f"F has {pf} columns and B has {p}: name the fault channels with labels.faults "
+                             f"(one input label per column of F, e.g. faults: {list(inputs[:pf])})", "F")
+        if faults is not None and len(faults) != pf:
+            raise ModelError(f"has {len(faults)} names, F has {pf} columns", "labels.faults")
+        if pf == 0:
+            raise ModelError("F has no columns (no fault channel)", "F")
+    if faults is None:
+        faults = inputs
     if doc.get("R") is None:
         if q:
             raise ModelError(f"missing (H has {q} disturbance columns, R must be {n}x{q})", "R")
@@ -370,14 +438,17 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
     else:
         R = _affine(doc["R"], (n, q), names, constants, "R")
 
-    raw_labels = doc.get("labels")
-    if raw_labels is not None and not isinstance(raw_labels, dict):
-        raise ModelError("expected a mapping", "labels")
+    if raw_labels is not None:
+        extra = sorted(set(map(str, raw_labels)) - {"states", "inputs", "outputs", "disturbances", "faults"})
+        if extra:
+            raise ModelError("unknown field (labels are states, inputs, outputs, disturbances, faults)",
+                             f"labels.{extra[0]}")
     labels = Labels(
         states=_labels(raw_labels, "states", n, "x"),
-        inputs=_labels(raw_labels, "inputs", p, "u"),
+        inputs=inputs,
         outputs=_labels(raw_labels, "outputs", m, "y"),
         disturbances=_labels(raw_labels, "disturbances", q, "d"),
+        faults=tuple(faults),
     )
     name = doc.get("name", Path(source).stem)
     if not isinstance(name, str):

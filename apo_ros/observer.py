@@ -75,8 +75,9 @@ class ObserverCore:
         self.discretization = discretization
         self.reset_after_ns = int(round(reset_after * 1e9))
         n, m, p, h = g.n, g.m, g.p, g.h
-        self.n, self.m, self.p, self.h = n, m, p, h
-        self.n_eta = m if g.kind == "apo" else p
+        self.n, self.m, self.p, self.h = n, m, p, h  # p inputs u
+        self.pf = g.pf  # fault channels: entries of f_hat
+        self.n_eta = m if g.kind == "apo" else self.pf
         self.nx = n + self.n_eta
         self.SC = g.S @ g.C
         self.Dr = g.S @ (np.eye(m) - g.C @ g.T2)  # r = Dr y - SC z
@@ -139,18 +140,18 @@ class ObserverCore:
 
     def _continuous(self, N, L, G, F, law):
         """(A, Bu, By, Cf, Df) of the continuous observer for one set of primitives."""
-        g, n, m, p = self.g, self.n, self.m, self.p
+        g, n, m, p, pf = self.g, self.n, self.m, self.p, self.pf
         SC, Dr = self.SC, self.Dr
         if g.kind == "apo":
             GU = g.Gamma @ law
-            Cf = np.hstack([-GU @ SC, g.sigma * GU])
+            Cf = np.hstack([-GU @ SC, g.Gamma @ (g.sigma[:, None] * law)])  # f_hat = Γ U r + Γ diag(σ) U η
             Df = GU @ Dr
             A = np.block([[N + F @ Cf[:, :n], F @ Cf[:, n:]], [-SC, np.zeros((m, m))]])
             By = np.vstack([L + F @ Df, Dr])
         else:
-            Cf = np.hstack([np.zeros((p, n)), np.eye(p)])
-            Df = np.zeros((p, m))
-            A = np.block([[N, F], [-law @ SC, np.zeros((p, p))]])
+            Cf = np.hstack([np.zeros((pf, n)), np.eye(pf)])
+            Df = np.zeros((pf, m))
+            A = np.block([[N, F], [-law @ SC, np.zeros((pf, pf))]])
             By = np.vstack([L, law @ Dr])
         Bu = np.vstack([G, np.zeros((self.n_eta, p))])
         return A, Bu, By, Cf, Df
@@ -260,8 +261,8 @@ class ObserverCore:
         if self.linear_in_rho:
             f_hat = np.tensordot(rho, self.Cf_v, 1) @ self.xi + np.tensordot(rho, self.Df_v, 1) @ y
         else:  # APO with U_i and F_i varying: Cf, Df are linear in U(ρ)
-            GU = self.g.Gamma @ np.tensordot(rho, self.g.U, 1)
-            f_hat = GU @ (r + self.g.sigma * self.xi[self.n:])
+            Ur = np.tensordot(rho, self.g.U, 1)
+            f_hat = self.g.Gamma @ (Ur @ r + self.g.sigma * (Ur @ self.xi[self.n:]))
         return x_hat, r, f_hat
 
     def step(self, t_ns: int, u: np.ndarray, y: np.ndarray, theta: np.ndarray) -> StepResult:
@@ -303,7 +304,7 @@ class ObserverCore:
         n, p, m, nx, h = self.n, self.p, self.m, self.nx, self.h
         g = self.g
         if N == 0:
-            return np.empty((0, n)), np.empty((0, m)), np.empty((0, p))
+            return np.empty((0, n)), np.empty((0, m)), np.empty((0, self.pf))
         dt = np.diff(t_ns)
         if np.any(dt <= 0):
             k = int(np.flatnonzero(dt <= 0)[0]) + 1
@@ -337,8 +338,9 @@ class ObserverCore:
         elif self.linear_in_rho:
             f_hat = np.einsum("ki,ipc,kc->kp", rho, self.Cf_v, xi) + np.einsum("ki,ipc,kc->kp", rho, self.Df_v, y)
         else:
-            GU = np.einsum("pq,ki,iqm->kpm", g.Gamma, rho, g.U)
-            f_hat = np.einsum("kpm,km->kp", GU, r + g.sigma * xi[:, n:])
+            Ur = np.einsum("ki,iqm->kqm", rho, g.U)
+            inner = np.einsum("kqm,km->kq", Ur, r) + g.sigma * np.einsum("kqm,km->kq", Ur, xi[:, n:])
+            f_hat = inner @ g.Gamma.T
         # leave the core as ``run`` would: at the last sample, ready to continue
         self.reset()
         self.xi = xi[-1].copy()
@@ -351,7 +353,7 @@ class ObserverCore:
         N = len(t_ns)
         X = np.empty((N, self.n))
         R = np.empty((N, self.m))
-        Fh = np.empty((N, self.p))
+        Fh = np.empty((N, self.pf))
         for k in range(N):
             res = self.step(int(t_ns[k]), u[k], y[k], theta[k])
             X[k], R[k], Fh[k] = res.x_hat, res.r, res.f_hat

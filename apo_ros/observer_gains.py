@@ -21,15 +21,16 @@ class ObserverGains:
     N: np.ndarray  # (h, n, n)   N_i = T1 A_i + K_i C            (25)
     L: np.ndarray  # (h, n, m)   L_i = N_i T2 - K_i              (26)
     G: np.ndarray  # (h, n, p)   G_i = T1 B_i                    (16)
-    F: np.ndarray  # (h, n, p)
+    F: np.ndarray  # (h, n, p_f) fault directions (the columns of B of the fault channels, or F)
     theta_lo: np.ndarray
     theta_hi: np.ndarray
-    # APO fault law (50): f_hat = Γ Σ ρ_i U_i (r + σ ∫ r)
-    U: np.ndarray | None = None  # (h, p, m)
-    Gamma: np.ndarray | None = None  # (p, p)
-    sigma: float | None = None
+    # APO fault law (50): f_hat = Γ Σ ρ_i U_i (r + σ ∫ r), with σ per fault channel:
+    # f_hat = Γ U r + Γ diag(σ) U ∫ r (the paper's scalar σ when all entries are equal)
+    U: np.ndarray | None = None  # (h, p_f, m)
+    Gamma: np.ndarray | None = None  # (p_f, p_f)
+    sigma: np.ndarray | None = None  # (p_f,)
     # PIPO fault law: d f_hat/dt = Σ ρ_i KI_i r
-    KI: np.ndarray | None = None  # (h, p, m)
+    KI: np.ndarray | None = None  # (h, p_f, m)
     # intra-sample output model (exact ZOH discretisation): between samples
     # y(s) - y_k = C Π(θ) (z(s) - z_k), C Π(θ) = (CV1 - CV2 A22(θ)^-1 A21(θ)) Zp
     Zp: np.ndarray | None = None  # (r, n)
@@ -54,28 +55,35 @@ class ObserverGains:
 
     @property
     def p(self) -> int:
+        """Number of inputs u."""
+        return self.G.shape[2]
+
+    @property
+    def pf(self) -> int:
+        """Number of fault channels (entries of f_hat)."""
         return self.F.shape[2]
 
 
 
 def error_dynamics(g: ObserverGains, i: int) -> np.ndarray:
     """Matrix of the (e, e_f) error dynamics at vertex i (f_dot = 0):
-    APO:  e' = N e + F e_f,  e_f' = -Γ U S C (e' + σ e)       (21), (40)
+    APO:  e' = N e + F e_f,  e_f' = -Γ U S C e' - Γ diag(σ) U S C e       (21), (40)
     PIPO: e' = N e + F e_f,  e_f' = -KI S C e"""
     N, F, SC = g.N[i], g.F[i], g.S @ g.C
-    n, p = g.n, g.p
+    n, p = g.n, g.pf
     if g.kind == "apo":
         GU = g.Gamma @ g.U[i] @ SC
-        low = np.hstack([-GU @ (N + g.sigma * np.eye(n)), -GU @ F])
+        GSU = g.Gamma @ (np.asarray(g.sigma)[:, None] * g.U[i]) @ SC
+        low = np.hstack([-GU @ N - GSU, -GU @ F])
     else:
         low = np.hstack([-g.KI[i] @ SC, np.zeros((p, p))])
     return np.vstack([np.hstack([N, F]), low])
 
 
 def fault_response(g: ObserverGains, i: int, omega: float) -> np.ndarray:
-    """Frequency response f_hat/f (per actuator, diagonal) at ω rad/s, frozen vertex i."""
+    """Frequency response f_hat/f (per fault channel, diagonal) at ω rad/s, frozen vertex i."""
     Ae = error_dynamics(g, i)
-    n, p = g.n, g.p
+    n, p = g.n, g.pf
     s = 1j * omega
     Bf = np.vstack([np.zeros((n, p)), np.eye(p)])
     Ef = np.linalg.solve(s * np.eye(n + p) - Ae, Bf * s)[n:]  # e_f / f
@@ -87,7 +95,7 @@ def bandwidth(g: ObserverGains, i: int) -> np.ndarray:
     w = np.logspace(-3, 5, 400)
     mags = np.array([np.abs(fault_response(g, i, wi)) for wi in w])
     out = []
-    for j in range(g.p):
+    for j in range(g.pf):
         below = np.where(mags[:, j] < 1 / np.sqrt(2))[0]
         out.append(float(w[below[0]]) if below.size else np.inf)
     return np.array(out)

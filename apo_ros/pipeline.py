@@ -29,6 +29,14 @@ OUTPUT_TOPICS = ("x_hat", "residual", "f_hat")
 THETA_TOL = 1e-9  # relative to the box width: beyond it a theta is clipped and reported
 
 
+def output_labels(gains: ObserverGains) -> dict[str, list[str]]:
+    """The labels (``name[]``) of each output topic: x_hat the states, residual r1..rm, f_hat the
+    fault channels."""
+    lab = gains.labels
+    return {"x_hat": list(lab["states"]), "residual": [f"r{i + 1}" for i in range(gains.m)],
+            "f_hat": list(lab["faults"])}
+
+
 def beyond_box(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Where θ (one sample or a stack) lies outside its box by more than rounding."""
     return np.abs(np.clip(theta, lo, hi) - theta) > THETA_TOL * (hi - lo)
@@ -130,15 +138,14 @@ class EstimatorPipeline:
         lab = gains.labels
         self.checker = InputChecker({"u": lab["inputs"], "y": lab["outputs"], "theta": lab["parameters"]},
                                     {"u": gains.p, "y": gains.m, "theta": gains.theta_lo.size})
-        self.output_labels = {"x_hat": lab["states"], "residual": [f"r{i + 1}" for i in range(gains.m)],
-                              "f_hat": lab["inputs"]}
+        self.output_labels = output_labels(gains)
         self.pending: OrderedDict[int, dict] = OrderedDict()
         self.last_stamp: int | None = None
         self.nominal_dt: int | None = None
         self.counters = Counters()
         self.events: deque[Event] = deque(maxlen=64)
         self.event_count = 0  # events so far (the deque keeps the last 64)
-        self._no_flags = np.zeros(gains.p, bool)
+        self._no_flags = np.zeros(gains.pf, bool)
         self._flags = self._no_flags  # the evaluator's flags as last copied out
         self.last_output: Output | None = None
         self.last_sample_time: float | None = None
@@ -288,7 +295,7 @@ class EstimatorPipeline:
         parts = []
         out = self.last_output
         if out is not None and out.flags.any():
-            parts.append("fault detected: " + ", ".join(lab for j, lab in enumerate(self.g.labels["inputs"]) if out.flags[j]))
+            parts.append("fault detected: " + ", ".join(lab for j, lab in enumerate(self.g.labels["faults"]) if out.flags[j]))
         if warns is not None:
             parts.append(warns.text)
         if parts:
@@ -300,10 +307,10 @@ class EstimatorPipeline:
     def key_values(self) -> list[tuple[str, str]]:
         """Residual norm, per-actuator f_hat, threshold and flag, counters, last event."""
         g = self.g
-        inputs = g.labels["inputs"]
+        inputs = g.labels["faults"]  # one entry per fault channel
         kv: list[tuple[str, str]] = []
         out = self.last_output
-        flags = out.flags if out is not None else np.zeros(g.p, bool)
+        flags = out.flags if out is not None else np.zeros(g.pf, bool)
         if out is not None:
             kv.append(("residual_norm", f"{float(np.linalg.norm(out.r)):.6g}"))
             for j, lab in enumerate(inputs):

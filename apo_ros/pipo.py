@@ -22,6 +22,7 @@ from .checks import run_checks
 from .decoupling import RANK_RTOL, compute_decoupling
 from .design import DesignResult, Verification, _solve, base_gains, decoupling_residuals, EQ_RTOL
 from .observer_gains import error_dynamics
+from .tuning import analyse
 from .errors import DesignError
 from .model import PlantModel
 
@@ -33,6 +34,7 @@ class PipoOptions:
     w_reg: float = 1e-4
     t1_method: str = "fault-preserving"
     solver: str = "CLARABEL"
+    rate: float = 1000.0  # [Hz] the sample rate the reported noise figures are stated at
 
     def validate(self) -> None:
         if not (np.isfinite(self.decay_rate) and self.decay_rate >= 0):
@@ -51,7 +53,7 @@ def design_pipo(model: PlantModel, options: PipoOptions = PipoOptions()) -> Desi
     rep = run_checks(model, dec)
     rep.raise_if_failed()
     poly = model.polytope()
-    n, m, p, h = model.n, model.m, model.p, model.h
+    n, m, p, h = model.n, model.m, model.pf, model.h  # p: fault channels here
     C, H, T1 = model.C, model.H, dec.T1
     Hp = np.linalg.pinv(H) if model.q else np.zeros((0, m))
     V = sla.null_space(H.T, rcond=RANK_RTOL) if model.q else np.eye(m)
@@ -80,8 +82,9 @@ def design_pipo(model: PlantModel, options: PipoOptions = PipoOptions()) -> Desi
         lmi_max_eig=max(float(np.max(np.linalg.eigvalsh(_lmi(model, g, P, i, options)))) for i in range(h)),
         error_max_real_eig=max(float(np.max(np.linalg.eigvals(error_dynamics(g, i)).real)) for i in range(h)),
     ))
-    solver = dict(name=options.solver.upper(), status=status, seconds=seconds, cvxpy=cp.__version__)
-    return DesignResult(gains=g, checks=rep, verification=ver, solver=solver, options=asdict(options), decoupling=dec)
+    solver = dict(name=options.solver.upper(), status=status, seconds=seconds, cvxpy=cp.__version__, solves=1)
+    return DesignResult(gains=g, checks=rep, verification=ver, solver=solver, options=asdict(options), decoupling=dec,
+                        tuning=analyse(g, options.rate, "pipo"))
 
 
 def _lmi(model, g, P, i, o: PipoOptions) -> np.ndarray:

@@ -21,8 +21,10 @@ def _mpl():
 
 
 def paper_figures(out_dir: str | Path, t: np.ndarray, runs: dict[str, dict], f_true: np.ndarray | None,
-                  windows: list[tuple[int, float, float]], title: str = "") -> list[Path]:
-    """``runs``: name -> {"r": (N, m), "f_hat": (N, p), "flags": (N, p) or None}. Returns the files."""
+                  windows: list[tuple[int, float, float]], title: str = "", channels: list[str] | None = None) -> list[Path]:
+    """``runs``: name -> {"r": (N, m), "f_hat": (N, p_f), "flags": (N, p_f) or None}; ``channels``
+    the fault channels' names. Figures 2-3 show r1, r2, Figures 4.. one per fault channel.
+    Returns the files."""
     plt = _mpl()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -33,8 +35,9 @@ def paper_figures(out_dir: str | Path, t: np.ndarray, runs: dict[str, dict], f_t
     specs = []
     for k in range(min(2, m)):
         specs.append((f"fig{2 + k}_residual_r{k + 1}.png", f"Fig. {2 + k}: residual r{k + 1}(t)", "r", k))
-    for j in range(min(2, p)):
-        specs.append((f"fig{4 + j}_fault_f{j + 1}.png", f"Fig. {4 + j}: fault f{j + 1}(t) and its estimate", "f", j))
+    for j in range(p):  # one figure per fault channel (the paper has two)
+        name = f" ({channels[j]})" if channels and j < len(channels) else ""
+        specs.append((f"fig{4 + j}_fault_f{j + 1}.png", f"Fig. {4 + j}: fault f{j + 1}{name}(t) and its estimate", "f", j))
     for fname, ftitle, what, idx in specs:
         fig, axes = plt.subplots(1, len(names), figsize=(6.2 * len(names), 3.6), sharey=True, squeeze=False)
         for ax, name in zip(axes[0], names):
@@ -67,3 +70,29 @@ def paper_figures(out_dir: str | Path, t: np.ndarray, runs: dict[str, dict], f_t
         tmp.replace(path)
         files.append(path)
     return files
+
+
+def tradeoff_figure(path: str | Path, faults, points, noise_std: float, title: str = "") -> Path:
+    """Bandwidth against fault-free f̂ noise, one line per fault channel; ``points`` are
+    (bandwidth (p_f,), noise (p_f,), is_the_design)."""
+    plt = _mpl()
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for j, lab in enumerate(faults):
+        pts = sorted((float(b[j]), float(n[j])) for b, n, _ in points)
+        ax.loglog([p[1] for p in pts], [p[0] for p in pts], "o-", ms=3, lw=1, color=f"C{j}", label=lab)
+        for b, n, chosen in points:
+            if chosen:
+                ax.loglog([n[j]], [b[j]], "*", ms=12, color=f"C{j}")
+    ax.set_xlabel(f"fault-free f_hat RMS at sensor noise std {noise_std:g}")
+    ax.set_ylabel("f_hat/f bandwidth (-3 dB) [rad/s]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, title="fault channel (* = design)")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return path

@@ -9,7 +9,8 @@ import numpy as np
 from .bag import BagReader
 from .cdr import CdrError, decode_joint_state
 from .errors import BagError
-from .metrics import RunMetrics, compute_metrics, fault_windows_from_truth, metrics_table
+from .metrics import RunMetrics, compute_metrics, fault_windows_from_truth, metrics_table, seconds_from_start
+from .simulation import channel_names
 from .plots import paper_figures
 
 
@@ -92,7 +93,7 @@ def make_report(bag: str | Path, out_dir: str | Path, namespaces: list[str] | No
         f_hat, r = get("f_hat"), get("residual")
         inputs = labels.get(f"{ns}/f_hat") or [f"u{j + 1}" for j in range(f_hat.shape[1])]
         flags = _diagnostic_flags(reader, ns, inputs, t_ns)
-        t = (t_ns - t_ns[0]) * 1e-9
+        t = seconds_from_start(t_ns)
         runs[ns or "/"] = {"r": r, "f_hat": f_hat, "flags": flags}
         if t_ref is None:
             t_ref = t
@@ -103,7 +104,7 @@ def make_report(bag: str | Path, out_dir: str | Path, namespaces: list[str] | No
             windows = fault_windows_from_truth(t, f)
             xs = [get(n) if all(k in series.get(f"{ns}/{n}", {}) for k in t_ns) else None for n in ("x", "x_hat")]
             mets[ns or "/"] = compute_metrics(t, f, f_hat, windows, flags, xs[0], xs[1], r,
-                                              [f"f{j + 1} ({lab})" for j, lab in enumerate(inputs)])
+                                              channel_names(inputs))
     # one time axis for the figures: the first namespace's (all must share it to sit side by side)
     lengths = {len(v["f_hat"]) for v in runs.values()}
     if len(lengths) > 1:

@@ -7,8 +7,11 @@ u1 = 12 sin(2.5 t), u2 = 5; f1 = 0.35 u1 on [8, 15] s, f2 = 0.25 u2 on [20, 30] 
 
 Signals are sums of terms: ``constant: v``, ``sine: {amplitude, omega [rad/s], phase, offset}``,
 ``step: {time, value}``, ``ramp: {start, slope, stop}``, ``pulse: {start, end, value}``.
-A fault window is ``{start, end, gain}`` (f_j = gain * u_j on [start, end], a loss of
-effectiveness as in (2)) or ``{start, end, signal: [terms]}`` (additive).
+Faults are keyed by fault channel (the model's ``labels.faults``; every input when F = B). A
+fault window is ``{start, end, gain}`` (f_j = gain * u_j on [start, end], u_j the input the
+channel is named after: a loss of effectiveness as in (2)) or ``{start, end, signal: [terms]}``
+(additive). Windows include both ends, exactly: times are kept in integer nanoseconds (sample k
+is at k * period_ns) and a window's ends are rounded to the nanosecond.
 Sample k is at t_k = k * period, with u, f, d and θ held until t_{k+1}; y_k = C x(t_k) + H d_k
 + noise. Random draws come from two seeded generators (d and noise), one sample at a time, so a
 streamed run equals a batch run.
@@ -119,15 +122,25 @@ class Signal:
 
 @dataclass
 class FaultWindow:
-    actuator: int  # 0-based
-    start: float
-    end: float
-    gain: float | None  # f = gain * u
+    channel: int  # fault channel (column of F), 0-based
+    start: float  # [s], inclusive
+    end: float  # [s], inclusive
+    gain: float | None  # f = gain * u of the channel's input
     signal: Signal | None  # or additive
 
-    def value(self, t: np.ndarray, u_j: np.ndarray) -> np.ndarray:
-        inside = (t >= self.start) & (t <= self.end)
-        val = self.gain * u_j if self.gain is not None else self.signal(t)
+    @property
+    def start_ns(self) -> int:
+        return int(round(self.start * 1e9))
+
+    @property
+    def end_ns(self) -> int:
+        return int(round(self.end * 1e9))
+
+    def value(self, t_ns: np.ndarray, u_j: np.ndarray) -> np.ndarray:
+        """f of this window at scenario times ``t_ns`` (integer ns from the start), u_j the
+        channel's input at those times."""
+        inside = (t_ns >= self.start_ns) & (t_ns <= self.end_ns)
+        val = self.gain * u_j if self.gain is not None else self.signal(t_ns / 1e9)
         return np.where(inside, val, 0.0)
 
 
@@ -165,7 +178,12 @@ class Scenario:
         return s
 
     def fault_windows(self, j: int) -> list[tuple[float, float]]:
-        return [(w.start, w.end) for w in self.faults if w.actuator == j]
+        return [(w.start, w.end) for w in self.faults if w.channel == j]
+
+    @property
+    def windows(self) -> list[tuple[int, float, float]]:
+        """(fault channel, start, end) of every fault window, as the metrics take them."""
+        return [(w.channel, w.start, w.end) for w in self.faults]
 
 
 def _by_label(raw: Any, labels: tuple[str, ...], where: str, required: bool) -> dict[int, Any]:
@@ -208,11 +226,17 @@ def scenario_from_dict(doc: Any, model: PlantModel, source: str = "<scenario>") 
     raw_in = _by_label(doc.get("inputs"), lab.inputs, "inputs", required=False)
     inputs = [Signal(raw_in.get(j, []), f"inputs.{lab.inputs[j]}") for j in range(model.p)]
     faults = []
-    for j, wins in _by_label(doc.get("faults"), lab.inputs, "faults", required=False).items():
+    raw_faults = doc.get("faults")
+    if isinstance(raw_faults, dict):
+        unmonitored = [k for k in raw_faults if k in lab.inputs and k not in lab.faults]
+        if unmonitored:
+            raise ScenarioError(f"input {unmonitored[0]!r} is not a fault channel of the model (fault channels: "
+                                f"{list(lab.faults)}; see labels.faults)", "faults")
+    for j, wins in _by_label(raw_faults, lab.faults, "faults", required=False).items():
         if not isinstance(wins, list):
-            raise ScenarioError("expected a list of fault windows", f"faults.{lab.inputs[j]}")
+            raise ScenarioError("expected a list of fault windows", f"faults.{lab.faults[j]}")
         for k, w in enumerate(wins):
-            wh = f"faults.{lab.inputs[j]}[{k}]"
+            wh = f"faults.{lab.faults[j]}[{k}]"
             if not isinstance(w, dict) or not {"start", "end"} <= set(w) or len({"gain", "signal"} & set(w)) != 1:
                 raise ScenarioError("a fault window is {start, end, gain} or {start, end, signal}", wh)
             extra = set(w) - {"start", "end", "gain", "signal"}
@@ -254,10 +278,47 @@ def scenario_from_dict(doc: Any, model: PlantModel, source: str = "<scenario>") 
     return sc
 
 
-def load_scenario(path: str | Path | None, model: PlantModel) -> Scenario:
-    """A scenario file, or the paper scenario when ``path`` is None."""
-    if path is None:
+def generic_document(inputs, faults, parameters, amplitude: float = 1.0, sine_omega: float = 1.0,
+                     noise_std: float = 0.0, duration: float = 40.0, rate: float = 1000.0, seed: int = 1) -> dict:
+    """A scenario document for any model (``inputs``, ``faults``: label lists; ``parameters``:
+    [{name, min, max}]): every input a sine (amplitude 1.5, its own frequency), θ sweeping 95 %
+    of its box; a step of ``amplitude`` on the first fault channel over [8, 15] s and a sine
+    (``sine_omega`` rad/s, starting at its crest) on the second over [20, 30] s; d uniform on
+    [-1, 1]; white sensor noise of std ``noise_std``."""
+    doc_inputs = {u: [{"sine": {"amplitude": 1.5, "omega": 0.6 + 0.45 * k, "phase": 0.3 * k}}]
+                  for k, u in enumerate(inputs)}
+    doc_faults = {}
+    if faults:
+        doc_faults[faults[0]] = [{"start": 8.0, "end": 15.0, "signal": [{"constant": float(amplitude)}]}]
+    if len(faults) > 1:
+        doc_faults[faults[1]] = [{"start": 20.0, "end": 30.0, "signal": [
+            {"sine": {"amplitude": float(amplitude), "omega": float(sine_omega),
+                      "phase": math.pi / 2 - 20.0 * float(sine_omega)}}]}]
+    theta = {}
+    for k, prm in enumerate(parameters):
+        mid, half = (prm["min"] + prm["max"]) / 2, (prm["max"] - prm["min"]) / 2
+        theta[prm["name"]] = [{"sine": {"amplitude": 0.95 * half, "omega": 0.7 / (k + 1), "offset": mid,
+                                        "phase": 1.3 * k}}]
+    return {"format": SCENARIO_FORMAT, "name": "generic", "duration": duration, "rate": rate, "seed": seed,
+            "inputs": doc_inputs, "faults": doc_faults, "theta": theta,
+            "disturbance": {"amplitude": 1.0}, "noise": {"std": noise_std}}
+
+
+def default_scenario(model: PlantModel) -> Scenario:
+    """The paper scenario for a model with the paper's names (inputs e1, e2; θ1, θ2: the
+    circuit), else the generic one (``generic_document``): what runs when no scenario file is
+    given."""
+    lab = model.labels
+    if lab.inputs == ("e1", "e2") and tuple(q.name for q in model.parameters) == ("theta1", "theta2"):
         return scenario_from_dict(PAPER_SCENARIO, model, "paper")
+    doc = generic_document(lab.inputs, lab.faults, [{"name": q.name, "min": q.lo, "max": q.hi} for q in model.parameters])
+    return scenario_from_dict(doc, model, "generic")
+
+
+def load_scenario(path: str | Path | None, model: PlantModel) -> Scenario:
+    """A scenario file, or ``default_scenario(model)`` when ``path`` is None."""
+    if path is None:
+        return default_scenario(model)
     doc = load_yaml(path, ScenarioError)
     try:
         return scenario_from_dict(doc, model, str(path))
@@ -279,7 +340,8 @@ class PlantRecord:
 
     @property
     def t(self) -> np.ndarray:
-        return self.t_ns * 1e-9
+        """Seconds from the first sample (exactly rounded: a window's end is met exactly)."""
+        return (self.t_ns - self.t_ns[0]) / 1e9 if self.t_ns.size else np.zeros(0)
 
 
 class ScenarioStream:
@@ -297,13 +359,15 @@ class ScenarioStream:
 
     def next_block(self, count: int) -> PlantRecord:
         m, sc = self.model, self.sc
-        k = np.arange(self.k, self.k + count)
-        t_ns = self.t0_ns + k * sc.period_ns
-        t = k * sc.period_ns * 1e-9  # scenario time from the start
+        k = np.arange(self.k, self.k + count, dtype=np.int64)
+        rel_ns = k * sc.period_ns  # scenario time from the start, integer ns
+        t_ns = self.t0_ns + rel_ns
+        t = rel_ns / 1e9  # exactly rounded seconds
         u = np.stack([s(t) for s in sc.inputs], axis=1) if m.p else np.zeros((count, 0))
-        f = np.zeros((count, m.p))
+        f = np.zeros((count, m.pf))
+        channel_input = m.fault_inputs
         for w in sc.faults:
-            f[:, w.actuator] += w.value(t, u[:, w.actuator])
+            f[:, w.channel] += w.value(rel_ns, u[:, channel_input[w.channel]])
         theta = np.stack([s(t) for s in sc.theta], axis=1) if m.l else np.zeros((count, 0))
         theta = m.clip_theta(theta)
         d = np.empty((count, m.q))

@@ -35,6 +35,11 @@ class SimulationResult:
     record: PlantRecord
     runs: dict[str, ObserverRun] = field(default_factory=dict)
 
+    @property
+    def calibration_seed(self) -> int:
+        """Seed of the fault-free run thresholds are calibrated on when the gains have none."""
+        return self.scenario.seed + CALIBRATION_SEED_OFFSET
+
 
 def calibration_record(model: PlantModel, sc: Scenario, duration: float | None = None) -> PlantRecord:
     """The fault-free run thresholds are derived from (other seed, same noise level)."""
@@ -42,7 +47,7 @@ def calibration_record(model: PlantModel, sc: Scenario, duration: float | None =
 
 
 def calibrate_thresholds(model: PlantModel, gains: ObserverGains, sc: Scenario, discretization: str = "vertex",
-                         safety: float = 1.5, floor: float = 0.01, filter_tau: float = 0.005,
+                         safety: float = 1.5, floor: float = 0.01, filter_tau: float | None = None,
                          settle: float = 2.0, duration: float | None = None,
                          record: PlantRecord | None = None) -> tuple[float, ...]:
     """Thresholds from a fault-free run of the scenario: max(safety * peak |eps|, floor)."""
@@ -52,13 +57,16 @@ def calibrate_thresholds(model: PlantModel, gains: ObserverGains, sc: Scenario, 
     return tuple(max(t, floor) for t in th)
 
 
+def channel_names(faults) -> list[str]:
+    """How tables and figures name the fault channels: 'f1 (e1)', 'f2 (e2)', ..."""
+    return [f"f{j + 1} ({lab})" for j, lab in enumerate(faults)]
+
+
 def run_observer(name: str, gains: ObserverGains, rec: PlantRecord, sc: Scenario, detection: DetectionSettings,
                  discretization: str = "vertex") -> ObserverRun:
     X, R, Fh = ObserverCore(gains, discretization).run(rec.t_ns, rec.u, rec.y, rec.theta)
     flags, _ = ResidualEvaluator(detection).run(rec.t_ns, Fh)
-    windows = [(w.actuator, w.start, w.end) for w in sc.faults]
-    labels = list(gains.labels.get("inputs") or [f"f{j + 1}" for j in range(gains.p)])
-    met = compute_metrics(rec.t, rec.f, Fh, windows, flags, rec.x, X, R, [f"f{j + 1} ({lab})" for j, lab in enumerate(labels)])
+    met = compute_metrics(rec.t, rec.f, Fh, sc.windows, flags, rec.x, X, R, channel_names(gains.labels["faults"]))
     return ObserverRun(name, X, R, Fh, flags, detection, met)
 
 

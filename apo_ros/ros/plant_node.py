@@ -81,7 +81,7 @@ class PlantNode(Node):
         self.exit_when_done = bool(p["exit_when_done"])
         lab = self.model.labels
         self.labels = {"u": lab.inputs, "y": lab.outputs, "theta": tuple(q.name for q in self.model.parameters),
-                       "x": lab.states, "f": lab.inputs}
+                       "x": lab.states, "f": lab.faults}
         self.pub = {t: VectorPublisher(self, t, self.labels[t]) for t in PLANT_TOPICS}
         if self.publish_clock:
             qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
@@ -96,7 +96,7 @@ class PlantNode(Node):
         period = min(0.001, 1.0 / (sc.rate * self.factor))
         self.timer = self.create_timer(period, self._tick, clock=steady)
         self.get_logger().info(
-            f"plant '{self.model.name}', scenario '{sc.name}': {sc.rate:g} Hz, "
+            f"plant '{self.model.name}' (digest {self.model.digest[:12]}), scenario '{sc.name}': {sc.rate:g} Hz, "
             f"{'forever' if self.forever else f'{sc.duration:g} s'}, noise std {sc.noise_std:g}, seed {sc.seed}"
             + (f", sim time x{self.factor:g}" if self.publish_clock else ""))
 
