@@ -31,6 +31,8 @@ from .decoupling import RANK_RTOL, Decoupling, compute_decoupling
 from .errors import AssumptionError, DesignError
 from .model import PlantModel
 from .observer_gains import ObserverGains
+from .tuning import (TuningReport, analyse, bandwidths, crosstalk, dc_gain, fault_loops, loop_tracking_bandwidth,
+                     noise_gains, tune_gamma)
 
 # tolerances of the independent verification (relative to the size of the terms involved)
 EQ_RTOL = 1e-8
@@ -38,11 +40,38 @@ EQ_RTOL = 1e-8
 
 @dataclass(frozen=True)
 class ApoOptions:
-    sigma: float = 50.0  # σ of (9)/(50)
+    """Options of the APO design. The tuning knobs say what the fault estimate should do; the
+    raw knobs (``sigma``, ``gain_scale``, ``gamma``) set (50) directly and switch the tuning off.
+
+    Tuning (the default): every fault channel j gets f̂_j/f_j = c_j (s + σ) / (s² + (α_j + c_j) s
+    + c_j σ), a second-order low-pass with damping ``damping``, the same on every plant
+    (``tuning.FaultLoop``), by two extra linear constraints in the LMI (``structure``
+    "decoupled", F constant over θ): N_i F = -F diag(α) (the fault directions are eigenvectors
+    of the error dynamics) and Fᵀ Q F diagonal, and Γ = diag(c_j / (Fᵀ Q F)_jj). Then a fault on
+    one channel never shows on another. Each channel is as fast as ``noise_limit`` allows - the
+    RMS of its fault-free f̂ at white sensor noise of std ``sensor_noise`` on every output, at
+    ``rate`` Hz - up to ``max_bandwidth``; or exactly ``bandwidth`` (rad/s, one value or one
+    per channel) when given. ``structure`` "classic" (or "auto" where the decoupled LMI is
+    infeasible, F varies with θ, or the eliminated formulation is used) keeps the paper's LMI
+    and fits Γ = D (Fᵀ Q F)⁻¹ D to the same bandwidths (channels then couple a little).
+    """
+
+    # tuning
+    bandwidth: tuple[float, ...] | None = None  # -3 dB bandwidth of f̂/f per fault channel [rad/s]
+    max_bandwidth: float = 50.0  # [rad/s] the fastest a channel gets when bandwidth is None
+    noise_limit: float = 0.048  # fault-free f̂ RMS per channel (input units) at sensor_noise
+    sensor_noise: float = 0.01  # std of the white noise on every output (output units)
+    rate: float = 1000.0  # [Hz] the sample rate the noise is stated at (the observer's)
+    damping: float = 0.85  # ζ of the fault loop
+    proportional: float | tuple[float, ...] | None = None  # κ = c / ω_n per channel (< 2 ζ); None: chosen per channel
+    structure: str = "auto"  # "decoupled", "classic" or "auto"
+    # raw knobs (experts): any of them set means no tuning: Γ = gain_scale * diag(gamma), σ = sigma
+    sigma: float | None = None  # σ of (9)/(50) (raw default 50)
+    gamma: tuple[float, ...] | None = None  # diag of the base learning rate Γ0 (raw default ones)
+    gain_scale: float | None = None  # Γ = gain_scale * Γ0 (raw default 10)
+    # the LMI
     mu: float = 0.5  # μ of Lemma 1
-    gamma: tuple[float, ...] | None = None  # diag of the base learning rate Γ0 (default I)
-    gain_scale: float = 10.0  # Γ = gain_scale * Γ0
-    margin: float = 1e-3  # Ξ_i <= -margin I
+    margin: float = 1e-3  # Ξ_i (balanced) <= -margin I
     p_min: float = 1e-3  # P1 = P2 = P3 = p_min I
     w_reg: float = 1e-3
     equalities: str = "exact"  # or "relaxed" (Remark 1, corrected)
@@ -50,30 +79,59 @@ class ApoOptions:
     solver: str = "CLARABEL"
     formulation: str = "joint"  # or "eliminated": W~_i removed by the projection lemma (large models)
 
-    def validate(self, p: int) -> None:
-        for name in ("sigma", "mu", "gain_scale", "margin", "p_min"):
+    @property
+    def raw(self) -> bool:
+        """The raw knobs are in use (no tuning)."""
+        return self.sigma is not None or self.gain_scale is not None or self.gamma is not None
+
+    def validate(self, pf: int) -> None:
+        pos = ["mu", "margin", "p_min", "max_bandwidth", "noise_limit", "sensor_noise", "rate", "damping"]
+        for name in pos + [n for n in ("sigma", "gain_scale") if getattr(self, n) is not None]:
             v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise DesignError(f"must be a positive number, got {v}", f"option {name}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v > 0):
+                raise DesignError(f"must be a positive number, got {v!r}", f"option {name}")
         if not (np.isfinite(self.w_reg) and self.w_reg >= 0):
             raise DesignError(f"must be >= 0, got {self.w_reg}", "option w_reg")
-        if self.gamma is not None:
-            if len(self.gamma) != p or not all(np.isfinite(g) and g > 0 for g in self.gamma):
-                raise DesignError(f"needs {p} positive entries, got {list(self.gamma)}", "option gamma")
+        if self.proportional is not None:
+            ks = np.atleast_1d(np.asarray(self.proportional, dtype=float))
+            if ks.ndim != 1 or ks.size not in (1, pf) or not np.all(np.isfinite(ks) & (ks > 0) & (ks < 2 * self.damping)):
+                raise DesignError(f"needs 1 or {pf} values in (0, 2 * damping = {2 * self.damping:g}) (the fault pole "
+                                  f"alpha = (2 zeta - kappa) omega_n must be positive), got {self.proportional!r}",
+                                  "option proportional")
+        for name in ("gamma", "bandwidth"):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            ok = isinstance(v, (list, tuple)) and len(v) in ((1, pf) if name == "bandwidth" else (pf,))
+            if not ok or not all(isinstance(x, (int, float)) and np.isfinite(x) and x > 0 for x in v):
+                want = f"1 or {pf}" if name == "bandwidth" else f"{pf}"
+                raise DesignError(f"needs {want} positive entries (one per fault channel), got {v!r}", f"option {name}")
+        if self.raw and self.bandwidth is not None:
+            raise DesignError("bandwidth is a tuning target; it cannot be combined with the raw knobs sigma, "
+                              "gain_scale, gamma", "option bandwidth")
+        if self.structure not in ("auto", "decoupled", "classic"):
+            raise DesignError(f"must be 'auto', 'decoupled' or 'classic', got {self.structure!r}", "option structure")
         if self.formulation not in ("joint", "eliminated"):
             raise DesignError(f"must be 'joint' or 'eliminated', got {self.formulation!r}", "option formulation")
         if self.formulation == "eliminated" and self.equalities != "exact":
             raise DesignError("the eliminated formulation needs equalities='exact'", "option formulation")
         if self.equalities not in ("exact", "relaxed"):
             raise DesignError(f"must be 'exact' or 'relaxed', got {self.equalities!r}", "option equalities")
+        if self.structure == "decoupled" and (self.formulation != "joint" or self.equalities != "exact" or self.raw):
+            raise DesignError("the decoupled structure needs the joint formulation, exact equalities and the tuning "
+                              "(no raw knobs)", "option structure")
         if self.t1_method not in ("fault-preserving", "pinv"):
             raise DesignError(f"must be 'fault-preserving' or 'pinv', got {self.t1_method!r}", "option t1_method")
         if self.solver.upper() not in cp.installed_solvers():
             raise DesignError(f"solver {self.solver!r} not installed ({cp.installed_solvers()})", "option solver")
 
-    def Gamma(self, p: int) -> np.ndarray:
-        base = np.ones(p) if self.gamma is None else np.asarray(self.gamma, dtype=float)
-        return self.gain_scale * np.diag(base)
+    def raw_gamma(self, pf: int) -> np.ndarray:
+        base = np.ones(pf) if self.gamma is None else np.asarray(self.gamma, dtype=float)
+        return (10.0 if self.gain_scale is None else self.gain_scale) * np.diag(base)
+
+    @property
+    def raw_sigma(self) -> float:
+        return 50.0 if self.sigma is None else float(self.sigma)
 
 
 @dataclass
@@ -109,6 +167,7 @@ class DesignResult:
     solver: dict
     options: dict
     decoupling: Decoupling
+    tuning: TuningReport | None = None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -146,7 +205,7 @@ def base_gains(model: PlantModel, dec: Decoupling, K: np.ndarray, kind: str) -> 
         kind=kind, T1=T1, T2=T2, S=dec.S, C=model.C.copy(), K=K, N=N, L=L, G=G, F=poly.F.copy(),
         theta_lo=model.theta_lo, theta_hi=model.theta_hi,
         labels=dict(states=list(lab.states), inputs=list(lab.inputs), outputs=list(lab.outputs),
-                    parameters=[p.name for p in model.parameters]),
+                    parameters=[p.name for p in model.parameters], faults=list(lab.faults)),
         **intersample_model(model, T1),
     )
 
@@ -185,7 +244,7 @@ def verify_structure(model: PlantModel, g: ObserverGains, ver: Verification) -> 
         ver.add(f"decoupling {name}", val <= EQ_RTOL, f"relative residual {val:.2e} (tol {EQ_RTOL:.0e})")
     for i in range(g.h):
         rk = np.linalg.matrix_rank(g.T1 @ g.F[i], tol=RANK_RTOL * max(1.0, np.linalg.norm(g.F[i], 2)))
-        ver.add(f"T1 F_{i + 1} full column rank", rk == g.p, f"rank {rk}, need {g.p}")
+        ver.add(f"T1 F_{i + 1} full column rank", rk == g.pf, f"rank {rk}, need {g.pf}")
 
 
 # Clarabel at 1e-7 instead of its 1e-8 default: the optimum of these problems sits on a
@@ -212,14 +271,20 @@ def _solve(prob: cp.Problem, solver: str) -> tuple[str, float]:
 # the APO design
 
 
-def _project_onto_35(Q: np.ndarray, Fs: list[np.ndarray], Z: np.ndarray) -> np.ndarray:
-    """Nearest symmetric Q (Frobenius) with F^T Q Z = 0 for every F in Fs."""
+def _project_onto_35(Q: np.ndarray, Fs: list[np.ndarray], Z: np.ndarray, diagonal_m: bool = False) -> np.ndarray:
+    """Nearest symmetric Q (Frobenius) with F^T Q Z = 0 for every F in Fs (and, with
+    ``diagonal_m``, F^T Q F diagonal)."""
     n = Q.shape[0]
-    if Z.shape[1] == 0:
-        return (Q + Q.T) / 2
     rows = []
     for F in Fs:  # vec(F^T Q Z) = (Z^T ⊗ F^T) vec(Q), column-major vec
-        rows.append(np.kron(Z.T, F.T))
+        if Z.shape[1]:
+            rows.append(np.kron(Z.T, F.T))
+        if diagonal_m:
+            for a in range(F.shape[1]):
+                for b in range(a + 1, F.shape[1]):
+                    rows.append(np.kron(F[:, b][None, :], F[:, a][None, :]))
+    if not rows:
+        return (Q + Q.T) / 2
     A = np.vstack(rows)
     # restrict to symmetric matrices: vec(Q) = D s with s the upper triangle
     iu = np.triu_indices(n)
@@ -240,30 +305,25 @@ def _project_onto_35(Q: np.ndarray, Fs: list[np.ndarray], Z: np.ndarray) -> np.n
     return Qp + np.triu(Qp, 1).T
 
 
-def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignResult:
-    """Checks, T1/T2/S, the Theorem 1 LMI and its independent verification.
-    Raises AssumptionError (a check failed) or DesignError (infeasible / not verified)."""
-    options.validate(model.p)
-    try:
-        dec = compute_decoupling(model, options.t1_method)
-    except AssumptionError:
-        rep = run_checks(model, None)
-        rep.raise_if_failed()
-        raise
-    rep = run_checks(model, dec)
-    rep.raise_if_failed()
+@dataclass
+class _Structure:
+    """What every LMI solve of one model shares (computed once)."""
 
+    poly: object
+    T1: np.ndarray
+    SC: np.ndarray
+    SCp: np.ndarray
+    Hp: np.ndarray
+    V: np.ndarray  # orthonormal basis of null(H^T)
+    Z: np.ndarray  # basis of null(S C)
+    groups: list  # (F, [vertex indices]) per distinct F_i: (35) is stated once per group
+
+
+def _structure(model: PlantModel, dec: Decoupling) -> _Structure:
     poly = model.polytope()
-    n, m, p, h = model.n, model.m, model.p, model.h
-    C, H = model.C, model.H
-    T1, S = dec.T1, dec.S
-    sig, mu = options.sigma, options.mu
-    SC = S @ C
+    m, H, T1 = model.m, model.H, dec.T1
+    SC = dec.S @ model.C
     Hp = np.linalg.pinv(H) if model.q else np.zeros((0, m))
-    V = sla.null_space(H.T, rcond=RANK_RTOL) if model.q else np.eye(m)
-    Z = sla.null_space(SC, rcond=RANK_RTOL)
-    SCp = np.linalg.pinv(SC, rcond=RANK_RTOL)
-    # distinct fault matrices: (35) is stated once per distinct F_i
     groups: list[tuple[np.ndarray, list[int]]] = []
     for i, F in enumerate(poly.F):
         for Fg, idx in groups:
@@ -278,10 +338,36 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
             res = np.linalg.norm(T1 @ R @ (np.eye(model.q) - Hp @ H), 2)
             if res > 1e-9 * max(1.0, np.linalg.norm(T1 @ R, 2)):
                 raise AssumptionError(f"W_i H = -Q T1 R_{i + 1} has no solution (residual {res:.3g})", "(34)")
+    return _Structure(poly, T1, SC, np.linalg.pinv(SC, rcond=RANK_RTOL), Hp,
+                      sla.null_space(H.T, rcond=RANK_RTOL) if model.q else np.eye(m),
+                      sla.null_space(SC, rcond=RANK_RTOL), groups)
 
+
+@dataclass
+class _Solution:
+    Q: np.ndarray
+    W: np.ndarray  # (h, n, m)
+    K: np.ndarray  # (h, n, m)
+    U: np.ndarray  # (h, p_f, m)
+    status: str
+    seconds: float
+    eta: float
+
+
+def _theorem1(model: PlantModel, st: _Structure, o: ApoOptions, sigma: np.ndarray,
+              alpha: np.ndarray | None = None) -> _Solution:
+    """One solve of the LMIs (33)-(35) at this σ. With ``alpha`` (the decoupled structure) two
+    linear constraints are added: N_i F = -F diag(α), i.e. Q T1 A_i F + W_i C F + Q F diag(α) = 0
+    (the fault directions are eigenvectors of every N_i), and Fᵀ Q F diagonal. Raises
+    DesignError when the solver finds no solution."""
+    poly, T1, SC, V, Z, Hp = st.poly, st.T1, st.SC, st.V, st.Z, st.Hp
+    n, m, p, h = model.n, model.m, model.pf, model.h
+    C, H = model.C, model.H
     Q = cp.Variable((n, n), symmetric=True)
     cons = [Q >> np.eye(n)]
-    relaxed = options.equalities == "relaxed"
+    relaxed = o.equalities == "relaxed"
+    eliminated = o.formulation == "eliminated"
+    eta = None
     if relaxed:
         W = [cp.Variable((n, m)) for _ in range(h)]
         Uv = [cp.Variable((p, m)) for _ in range(h)]
@@ -297,78 +383,311 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
                 cons.append((blk + blk.T) / 2 >> 0)
         objective = eta + 1e-6 * cp.trace(Q)
     elif Z.shape[1]:  # (35) exactly: F^T Q Z = 0 once per distinct F
-        for Fg, _ in groups:
+        for Fg, _ in st.groups:
             cons.append(Fg.T @ Q @ Z == 0)
-    rs = np.sqrt(sig)
+    if alpha is not None:
+        off = 1.0 - np.eye(p)
+        for Fg, _ in st.groups:
+            if p > 1:
+                cons.append(cp.multiply(off, Fg.T @ Q @ Fg) == 0)
 
-    def xi_balanced(i, Wi):
-        return _xi_balanced(T1 @ poly.A[i], poly.F[i], C, Q, Wi, options)
+    def xi(i, Wi):
+        return _xi_balanced(T1 @ poly.A[i], poly.F[i], C, Q, Wi, sigma, o)
 
-    eliminated = options.formulation == "eliminated"
     if eliminated:
-        # Ξ~_i = Ξ~_i(Q, W~=0) + sym(G_i W~_i P) with G_i = [I; -F_i^T / sqrt(σ)], P = [V^T C, 0]:
+        # Ξ~_i = Ξ~_i(Q, W~=0) + sym(G_i W~_i P) with G_i = [I; -Σ^-1/2 F_i^T], P = [V^T C, 0]:
         # by the projection lemma a W~_i exists iff both projections are negative definite, so
         # the LMIs are in Q alone (W~_i is found afterwards, vertex by vertex)
         Pm = np.hstack([V.T @ C, np.zeros((V.shape[1], p))])
         NP = sla.null_space(Pm, rcond=RANK_RTOL)
         objective = cp.trace(Q)
         for i in range(h):
-            G = np.vstack([np.eye(n), -poly.F[i].T / rs])
+            G = np.vstack([np.eye(n), -poly.F[i].T / np.sqrt(np.broadcast_to(sigma, (p,)))[:, None]])
             NG = sla.null_space(G.T, rcond=RANK_RTOL)
-            X0 = xi_balanced(i, _w_fixed(model, T1, Hp, Q, i))
+            X0 = xi(i, _w_fixed(model, T1, Hp, Q, i))
             for N_ in (NG, NP):
                 if N_.shape[1]:
                     blk = N_.T @ X0 @ N_
-                    cons.append((blk + blk.T) / 2 << -options.margin * np.eye(N_.shape[1]))
+                    cons.append((blk + blk.T) / 2 << -o.margin * np.eye(N_.shape[1]))
     else:
         if not relaxed:  # W_i = -Q T1 R_i H^+ + W~_i V^T solves (34) for any W~_i
             Wt = [cp.Variable((n, V.shape[1])) for _ in range(h)]
             W = [_w_fixed(model, T1, Hp, Q, i) + Wt[i] @ V.T for i in range(h)]
-            objective = cp.trace(Q) + options.w_reg * sum(cp.sum_squares(w) for w in Wt)
+            objective = cp.trace(Q) + o.w_reg * sum(cp.sum_squares(w) for w in Wt)
         for i in range(h):
-            cons.append(xi_balanced(i, W[i]) << -options.margin * np.eye(n + p))
+            cons.append(xi(i, W[i]) << -o.margin * np.eye(n + p))
+            if alpha is not None:
+                Fi = poly.F[i]
+                cons.append(Q @ (T1 @ poly.A[i] @ Fi) + W[i] @ (C @ Fi) + (Q @ Fi) @ np.diag(alpha) == 0)
     prob = cp.Problem(cp.Minimize(objective), cons)
-    status, seconds = _solve(prob, options.solver)
+    status, seconds = _solve(prob, o.solver)
+    what = "with the decoupling constraints (N_i F = -F diag(alpha), F^T Q F diagonal) " if alpha is not None else ""
     if status not in ("optimal", "optimal_inaccurate"):
         raise DesignError(
-            f"Theorem 1 LMIs (33)-(35) are {status} with sigma={sig}, mu={mu}, margin={options.margin} "
-            f"(solver {options.solver}); try another sigma/mu or check the model", "LMI")
+            f"Theorem 1 LMIs (33)-(35) {what}are {status} with sigma={_fmt(sigma)}, mu={o.mu}, margin={o.margin} "
+            f"(solver {o.solver}); try another sigma/mu or check the model", "LMI")
     if Q.value is None:
-        raise DesignError(f"solver {options.solver} returned no solution (status {status})", "LMI")
+        raise DesignError(f"solver {o.solver} returned no solution (status {status})", "LMI")
 
     # recover numeric gains (independently of the cvxpy expressions)
     Qv = (Q.value + Q.value.T) / 2
     if relaxed:
         Wv = np.array([w.value for w in W])
         Uvals = np.array([u.value for u in Uv])
+        return _Solution(Qv, Wv, np.linalg.solve(Qv, Wv), Uvals, status, seconds, float(eta.value))
+    Qv = _project_onto_35(Qv, [Fg for Fg, _ in st.groups], Z, diagonal_m=alpha is not None)
+    if eliminated:
+        Wt_vals = []
+        for i in range(h):
+            wt, secs = _recover_wt(model, o, sigma, T1, Qv, V, Hp, i)
+            Wt_vals.append(wt)
+            seconds += secs
     else:
-        Qv = _project_onto_35(Qv, [Fg for Fg, _ in groups], Z)
-        if eliminated:
-            Wt_vals = []
-            for i in range(h):
-                wt, secs = _recover_wt(model, options, T1, Qv, V, Hp, i)
-                Wt_vals.append(wt)
-                seconds += secs
-        else:
-            Wt_vals = [w.value for w in Wt]
-        Wv = np.array([_w_fixed(model, T1, Hp, Qv, i) + Wt_vals[i] @ V.T for i in range(h)])
-        Uvals = np.array([poly.F[i].T @ Qv @ SCp for i in range(h)])  # (35), U_i in row space of SC
+        Wt_vals = [w.value for w in Wt]
+    Wv = np.array([_w_fixed(model, T1, Hp, Qv, i) + Wt_vals[i] @ V.T for i in range(h)])
     K = np.linalg.solve(Qv, Wv)  # K_i = Q^-1 W_i
-    g = base_gains(model, dec, K, "apo")
-    g.U = Uvals
-    g.Gamma = options.Gamma(p)
-    g.sigma = float(sig)
+    if alpha is not None:  # make N_i F = -F diag(α) and K_i H = -T1 R_i hold to rounding
+        for i in range(h):
+            Fi = poly.F[i]
+            lhs = np.hstack([C @ Fi, H])
+            rhs = np.hstack([-Fi @ np.diag(alpha) - T1 @ poly.A[i] @ Fi - K[i] @ C @ Fi,
+                             -T1 @ poly.R[i] - K[i] @ H])
+            K[i] = K[i] + rhs @ np.linalg.pinv(lhs, rcond=RANK_RTOL)
+        Wv = Qv @ K
+    Uvals = np.array([poly.F[i].T @ Qv @ st.SCp for i in range(h)])  # (35), U_i in row space of SC
+    return _Solution(Qv, Wv, K, Uvals, status, seconds, 0.0)
 
-    ver = verify_apo(model, g, Qv, Wv, options)
+
+def _fmt(v) -> str:
+    v = np.atleast_1d(np.asarray(v, dtype=float))
+    return f"{v[0]:.4g}" if np.ptp(v) == 0 else "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
+
+
+def _apo_gains(model: PlantModel, dec: Decoupling, sol: _Solution, Gamma: np.ndarray, sigma) -> ObserverGains:
+    g = base_gains(model, dec, sol.K, "apo")
+    g.U = sol.U
+    g.Gamma = (Gamma + Gamma.T) / 2
+    g.sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (model.pf,)).copy()
+    return g
+
+
+def _decouplable(model: PlantModel, dec: Decoupling, o: ApoOptions) -> str:
+    """'' when the decoupled structure applies, else why not."""
+    if o.raw:
+        return "raw knobs given"
+    if o.structure == "classic":
+        return "structure classic asked for"
+    if o.formulation != "joint" or o.equalities != "exact":
+        return "the decoupled structure needs the joint formulation and exact equalities"
+    if not model.F.is_constant:
+        return "F depends on theta (N(rho) F(rho) = -F alpha cannot hold between the vertices)"
+    if dec.t1f_residual > 1e-9:
+        return f"T1 F != F (relative {dec.t1f_residual:.2g}): the fault enters the error dynamics through M = (T1 - I) F too"
+    return ""
+
+
+def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignResult:
+    """Checks, T1/T2/S, the Theorem 1 LMI with the tuning (``ApoOptions``), and the independent
+    verification. Raises AssumptionError (a check failed) or DesignError (infeasible / not
+    verified)."""
+    o = options
+    o.validate(model.pf)
+    try:
+        dec = compute_decoupling(model, o.t1_method)
+    except AssumptionError:
+        rep = run_checks(model, None)
+        rep.raise_if_failed()
+        raise
+    rep = run_checks(model, dec)
+    rep.raise_if_failed()
+    st = _structure(model, dec)
+    pf = model.pf
+    if o.raw:
+        sigma = np.full(pf, o.raw_sigma)
+        sol = _theorem1(model, st, o, sigma)
+        g = _apo_gains(model, dec, sol, o.raw_gamma(pf), sigma)
+        report = analyse(g, o.rate, "raw")
+    else:
+        why_not = _decouplable(model, dec, o)
+        report = None
+        if not why_not:
+            try:
+                g, sol, report = _tune_decoupled(model, dec, st, o)
+            except DesignError as exc:
+                if o.structure == "decoupled":
+                    raise
+                why_not = f"the decoupled structure is infeasible here ({exc.message[:120]})"
+        if report is None:
+            g, sol, report = _tune_classic(model, dec, st, o)
+            report.note = why_not
+    sigma = report.sigma
+    seconds = sol.seconds
+    ver = verify_apo(model, g, sol.Q, sol.W, o, sigma)
+    if np.ptp(g.sigma) > 0:  # the Lyapunov function e^T Q e + e_f^T (Γ diag(σ))^-1 e_f needs it
+        GS = g.Gamma * g.sigma[None, :]
+        asym = float(np.abs(GS - GS.T).max() / max(1e-300, np.abs(GS).max()))
+        ver.add("Gamma diag(sigma) symmetric", asym <= EQ_RTOL, f"relative asymmetry {asym:.2e} (tol {EQ_RTOL:.0e})")
+    dc = dc_gain(g)
+    for j, lab in enumerate(model.labels.faults):
+        ver.add(f"steady-state f_hat/f ({lab})", 0.5 <= dc[j] <= 1.5,
+                f"a constant fault converges to f_hat = {dc[j]:.3g} x f" + ("" if 0.5 <= dc[j] <= 1.5 else
+                f": the observer cannot estimate faults on {lab} (T1 F != F)"))
+    if report.mode == "decoupled":
+        res = max(float(np.abs(g.N[i] @ g.F[i] + g.F[i] @ np.diag(report.loops.alpha)).max()
+                        / max(1.0, np.abs(g.N[i]).max() * np.abs(g.F[i]).max())) for i in range(g.h))
+        ver.add("N_i F = -F diag(alpha)", res <= EQ_RTOL, f"relative residual {res:.2e} (tol {EQ_RTOL:.0e})")
     margins = dict(
-        xi_max_eig=max(float(np.max(np.linalg.eigvalsh(_xi(model, g, Qv, Wv, i, options)))) for i in range(h)),
-        n_max_real_eig=max(float(np.max(np.linalg.eigvals(g.N[i]).real)) for i in range(h)),
-        q_min_eig=float(np.min(np.linalg.eigvalsh(Qv))),
-        eta=float(eta.value) if relaxed else 0.0,
+        xi_max_eig=max(float(np.max(np.linalg.eigvalsh(_xi(model, g, sol.Q, sol.W, i, o, sigma)))) for i in range(g.h)),
+        n_max_real_eig=max(float(np.max(np.linalg.eigvals(g.N[i]).real)) for i in range(g.h)),
+        q_min_eig=float(np.min(np.linalg.eigvalsh(sol.Q))),
+        eta=sol.eta,
     )
-    g.record = dict(Q=Qv, margins=margins)
-    solver = dict(name=options.solver.upper(), status=status, seconds=seconds, cvxpy=cp.__version__)
-    return DesignResult(gains=g, checks=rep, verification=ver, solver=solver, options=asdict(options), decoupling=dec)
+    g.record = dict(Q=sol.Q, margins=margins, tuning=report)
+    solver = dict(name=o.solver.upper(), status=sol.status, seconds=seconds, cvxpy=cp.__version__,
+                  solves=report.lmi_solves)
+    return DesignResult(gains=g, checks=rep, verification=ver, solver=solver, options=asdict(o), decoupling=dec,
+                        tuning=report)
+
+
+NOISE_RTOL = 0.03  # the noise-limited bandwidth search stops within 3 % of the limit
+KAPPA_GRID = (0.03, 0.1, 0.35, 1.1)  # loop shapes tried per channel when ``proportional`` is not given
+
+
+def _targets_policy(o: ApoOptions, start: np.ndarray):
+    """The bandwidth search: yields per-channel targets, is sent the noise each gave, and stops
+    when every channel is at max_bandwidth with its noise under the limit, or within NOISE_RTOL
+    of the limit below it (or after 12 rounds). Noise grows with bandwidth about as a power of
+    it; the power is estimated per channel from the last two rounds."""
+    B = np.minimum(np.asarray(start, dtype=float).copy(), o.max_bandwidth)
+    pf = B.size
+    hist: list[tuple[np.ndarray, np.ndarray]] = []
+    for _ in range(12):
+        noise = yield B.copy()
+        hist.append((B.copy(), noise.copy()))
+        over = noise > o.noise_limit * (1 + NOISE_RTOL)
+        room = (noise < o.noise_limit * (1 - NOISE_RTOL)) & (B < o.max_bandwidth * (1 - 1e-9))
+        if not (over | room).any():
+            return
+        power = np.ones(pf)
+        if len(hist) >= 2:
+            (B0, n0), (B1, n1) = hist[-2], hist[-1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                est = np.log(n1 / n0) / np.log(B1 / B0)
+            ok = np.isfinite(est) & (np.abs(np.log(B1 / B0)) > 1e-3)
+            power = np.where(ok, np.clip(est, 0.3, 3.0), 1.0)
+        step = (o.noise_limit / noise) ** (1.0 / power)
+        B = np.where(over | room, np.minimum(o.max_bandwidth, B * np.clip(step, 0.05, 4.0)), B)
+
+
+def _run_policy(o: ApoOptions, evaluate, start: np.ndarray):
+    """Targets -> (state, noise) through ``evaluate``: the fixed ``bandwidth``, or the
+    noise-limited search from ``start``; returns (state, targets, noise, limited_by)."""
+    pf = start.size
+    if o.bandwidth is not None:
+        B = np.broadcast_to(np.asarray(o.bandwidth, dtype=float), (pf,)).copy()
+        state, noise = evaluate(B)
+        return state, B, noise, ["bandwidth"] * pf
+    gen = _targets_policy(o, start)
+    B = next(gen)
+    best = last = None
+    while True:
+        state, noise = evaluate(B)
+        last = (state, B.copy(), noise.copy())
+        if np.all(noise <= o.noise_limit * (1 + NOISE_RTOL)) and (best is None or B.sum() > best[1].sum()):
+            best = last
+        try:
+            B = gen.send(noise)
+        except StopIteration:
+            break
+    state, B, noise = best if best is not None else last  # none met the limit: the last (slowest) round
+    limited = ["max_bandwidth" if b >= o.max_bandwidth * (1 - 1e-9) else "noise_limit" for b in B]
+    return state, B, noise, limited
+
+
+def _tune_decoupled(model, dec, st, o: ApoOptions):
+    """Per-channel second-order loops (``tuning.fault_loops``) under the decoupling constraints.
+    Each channel gets the loop shape κ (of KAPPA_GRID, unless ``proportional`` is given) that
+    lets f̂ follow f within 10 % up to the highest frequency at its noise limit (a plant whose
+    fault is seen weakly wants little proportional action, whose white noise passes straight
+    into f̂; a well-seen fault wants more, for tracking), and the bandwidth by ``_run_policy``
+    (one LMI solve per round)."""
+    pf = model.pf
+    solves = 0
+
+    def evaluate_with(kappa):
+        def evaluate(B):
+            nonlocal solves
+            loops = fault_loops(B, o.damping, kappa)
+            solves += 1
+            sol = _theorem1(model, st, o, loops.sigma, loops.alpha)
+            M = np.diag(fault_metric_from(st, sol.Q))
+            g = _apo_gains(model, dec, sol, np.diag(loops.c / M), loops.sigma)
+            ng = noise_gains(g, o.rate).max(axis=0)
+            return (g, sol, loops, ng), ng * o.sensor_noise
+        return evaluate
+
+    if o.proportional is not None:
+        grid = (tuple(np.broadcast_to(np.asarray(o.proportional, dtype=float), (pf,))),)
+    else:
+        grid = tuple(k for k in KAPPA_GRID if k < 2 * o.damping)
+    start = np.full(pf, o.max_bandwidth)
+    tried = {}
+    errors = []
+    for k in grid:
+        try:
+            tried[k] = _run_policy(o, evaluate_with(k), start)
+        except DesignError as exc:
+            errors.append(exc)
+    if not tried:
+        raise errors[0]
+    tol = o.noise_limit * (1 + NOISE_RTOL)
+
+    def kap(k, j):
+        return k[j] if isinstance(k, tuple) else k
+
+    def merit(k, j):  # meets the noise limit first, then tracks to the highest frequency
+        _, B, noise, _ = tried[k]
+        return (bool(noise[j] <= tol), B[j] * loop_tracking_bandwidth(o.damping, kap(k, j)), -noise[j])
+
+    choice = [max(tried, key=lambda k: merit(k, j)) for j in range(pf)]
+    if len(set(choice)) == 1:
+        state, B, noise, limited = tried[choice[0]]
+    else:  # channels want different shapes: one more search with them, from where each stood
+        kappa = np.array([kap(k, j) for j, k in enumerate(choice)])
+        start = np.array([tried[k][1][j] for j, k in enumerate(choice)])
+        state, B, noise, limited = _run_policy(o, evaluate_with(kappa), start)
+    g, sol, loops, ng = state
+    tracking = np.array([b * loop_tracking_bandwidth(o.damping, k) for b, k in zip(B, loops.proportional)])
+    report = TuningReport("decoupled", loops.sigma, bandwidths(g).min(axis=0), ng, crosstalk(g), o.rate,
+                          target=B, limited_by=limited, lmi_solves=solves, loops=loops, tracking=tracking)
+    return g, sol, report
+
+
+def _tune_classic(model, dec, st, o: ApoOptions):
+    """The paper's LMI at σ = 2 x the fastest target, then Γ = D (Fᵀ Q F)⁻¹ D fitted to the
+    bandwidths (``tuning.tune_gamma``); the noise-limited search needs no new LMI solve."""
+    pf = model.pf
+    top = float(np.max(o.bandwidth)) if o.bandwidth is not None else o.max_bandwidth
+    sigma = np.full(pf, 2.0 * top)
+    sol = _theorem1(model, st, o, sigma)
+    g = _apo_gains(model, dec, sol, np.eye(pf), sigma)
+
+    def evaluate(B):
+        tune_gamma(g, sol.Q, B)
+        ng = noise_gains(g, o.rate).max(axis=0)
+        return (g.Gamma.copy(), ng), ng * o.sensor_noise
+
+    (Gamma, ng), B, _, limited = _run_policy(o, evaluate, np.full(pf, top))
+    g.Gamma = Gamma
+    report = TuningReport("classic", sigma, bandwidths(g).min(axis=0), ng, crosstalk(g), o.rate,
+                          target=B, limited_by=limited, lmi_solves=1)
+    return g, sol, report
+
+
+def fault_metric_from(st: _Structure, Q: np.ndarray) -> np.ndarray:
+    """Fᵀ Q F (of the first distinct F; the decoupled structure has one)."""
+    F = st.groups[0][0]
+    return F.T @ Q @ F
 
 
 def _w_fixed(model: PlantModel, T1, Hp, Q, i: int):
@@ -377,45 +696,50 @@ def _w_fixed(model: PlantModel, T1, Hp, Q, i: int):
     return -Q @ (T1 @ model.polytope().R[i] @ Hp) if model.q else np.zeros((model.n, model.m))
 
 
-def _xi_balanced(TA, F, C, Q, W, o: ApoOptions):
+def _xi_balanced(TA, F, C, Q, W, sigma: float, o: ApoOptions):
     """Ξ_i of (33) as a cvxpy expression (P1 = p_min I, P2 + P3 = 2 p_min I), balanced by the
     congruence diag(I, sqrt(σ) I): same sign, better conditioned. ``_xi`` below computes the
     unbalanced Ξ_i from numbers on its own, for the verification."""
     n, p = TA.shape[0], F.shape[1]
-    sig, mu, rs = o.sigma, o.mu, np.sqrt(o.sigma)
-    Psi = TA.T @ Q + Q @ TA + o.p_min * np.eye(n) / mu + C.T @ W.T + W @ C
-    X21 = -(1 / sig) * F.T @ (Q @ TA + W @ C)
-    X22 = -(2 / sig) * F.T @ Q @ F + 2 * o.p_min * np.eye(p) / (sig * mu)
-    Xi = cp.bmat([[Psi, rs * X21.T], [rs * X21, sig * X22]])
+    sig = np.broadcast_to(np.asarray(sigma, dtype=float), (p,))
+    Psi = TA.T @ Q + Q @ TA + o.p_min * np.eye(n) / o.mu + C.T @ W.T + W @ C
+    # congruence diag(I, Σ^1/2): X21 -> Σ^-1/2 Fᵀ(...), X22 -> Σ^1/2 sym(Σ^-1 FᵀQF) Σ^1/2
+    Di, Dh = np.diag(1 / np.sqrt(sig)), np.diag(np.sqrt(sig))
+    X21 = -Di @ F.T @ (Q @ TA + W @ C)
+    M = F.T @ Q @ F
+    X22 = -(Di @ M @ Dh + Dh @ M @ Di) + 2 * o.p_min * np.eye(p) / o.mu
+    Xi = cp.bmat([[Psi, X21.T], [X21, X22]])
     return (Xi + Xi.T) / 2
 
 
-def _recover_wt(model: PlantModel, o: ApoOptions, T1, Q, V, Hp, i: int) -> tuple[np.ndarray, float]:
+def _recover_wt(model: PlantModel, o: ApoOptions, sigma: float, T1, Q, V, Hp, i: int) -> tuple[np.ndarray, float]:
     """W~_i for a fixed Q (eliminated formulation): the smallest one with Ξ_i <= -margin/2 I;
     with the solver's seconds."""
     poly = model.polytope()
     Wt = cp.Variable((model.n, V.shape[1]))
-    Xi = _xi_balanced(T1 @ poly.A[i], poly.F[i], model.C, Q, _w_fixed(model, T1, Hp, Q, i) + Wt @ V.T, o)
-    prob = cp.Problem(cp.Minimize(cp.sum_squares(Wt)), [Xi << -0.5 * o.margin * np.eye(model.n + model.p)])
+    Xi = _xi_balanced(T1 @ poly.A[i], poly.F[i], model.C, Q, _w_fixed(model, T1, Hp, Q, i) + Wt @ V.T, sigma, o)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(Wt)), [Xi << -0.5 * o.margin * np.eye(model.n + model.pf)])
     status, secs = _solve(prob, o.solver)
     if status not in ("optimal", "optimal_inaccurate") or Wt.value is None:
         raise DesignError(f"no K_{i + 1} for the Q found (status {status}): the projection-lemma step failed", "LMI")
     return Wt.value, secs
 
 
-def _xi(model: PlantModel, g: ObserverGains, Q, W, i, o: ApoOptions) -> np.ndarray:
+def _xi(model: PlantModel, g: ObserverGains, Q, W, i, o: ApoOptions, sigma: float) -> np.ndarray:
     """Ξ_i of (33) from numbers."""
     TA = g.T1 @ model.polytope().A[i]
     F, C = g.F[i], model.C
-    n, p = g.n, g.p
+    n, p = g.n, g.pf
+    Si = np.diag(1 / np.broadcast_to(np.asarray(sigma, dtype=float), (p,)))
     Psi = TA.T @ Q + Q @ TA + o.p_min * np.eye(n) / o.mu + C.T @ W[i].T + W[i] @ C
-    X21 = -(1 / o.sigma) * F.T @ (Q @ TA + W[i] @ C)
-    X22 = -(2 / o.sigma) * F.T @ Q @ F + 2 * o.p_min * np.eye(p) / (o.sigma * o.mu)
-    Xi = np.block([[Psi, X21.T], [X21, X22]])
+    X21 = -Si @ F.T @ (Q @ TA + W[i] @ C)
+    X22 = -2 * Si @ F.T @ Q @ F + 2 * o.p_min * Si / o.mu
+    Xi = np.block([[Psi, X21.T], [X21, (X22 + X22.T) / 2]])
     return (Xi + Xi.T) / 2
 
 
-def verify_apo(model: PlantModel, g: ObserverGains, Q: np.ndarray, W: np.ndarray, o: ApoOptions) -> Verification:
+def verify_apo(model: PlantModel, g: ObserverGains, Q: np.ndarray, W: np.ndarray, o: ApoOptions,
+               sigma: float) -> Verification:
     """Independent check of a solution: Ξ_i < 0, Q > 0, (34), (35), N_i Hurwitz, (15)-(20)."""
     ver = Verification()
     qmin = float(np.min(np.linalg.eigvalsh(Q)))
@@ -423,8 +747,9 @@ def verify_apo(model: PlantModel, g: ObserverGains, Q: np.ndarray, W: np.ndarray
     poly = model.polytope()
     SC = g.S @ model.C
     for i in range(g.h):
-        lam = float(np.max(np.linalg.eigvalsh(_xi(model, g, Q, W, i, o))))
-        ver.add(f"Xi_{i + 1} negative definite", lam < 0, f"max eig(Xi_{i + 1}) = {lam:.4g} (margin {-o.margin:.0e})")
+        lam = float(np.max(np.linalg.eigvalsh(_xi(model, g, Q, W, i, o, sigma))))
+        ver.add(f"Xi_{i + 1} negative definite", lam < 0,
+                f"max eig(Xi_{i + 1}) = {lam:.4g} (the LMI imposed -{o.margin:g} I on Xi balanced by diag(I, sqrt(sigma) I))")
     qn = float(np.linalg.norm(Q, 2))
     for i in range(g.h):
         if model.q:

@@ -26,7 +26,7 @@ class DetectionSettings:
     threshold: tuple[float, ...]
     release_ratio: float = 0.5
     hold_time: float = 0.3  # s
-    filter_tau: float = 0.005  # s
+    filter_tau: float = 0.002  # s
     warmup: float = 1.0  # s after a (re)start during which no flag rises (the estimate converges)
 
     def validate(self, p: int) -> None:
@@ -102,9 +102,9 @@ def filtered(t_ns: np.ndarray, f_hat: np.ndarray, tau: float) -> np.ndarray:
 
 
 def derive_thresholds(t_ns: np.ndarray, f_hat_fault_free: np.ndarray, settle: float = 2.0,
-                      safety: float = 1.5, filter_tau: float = 0.005) -> tuple[float, ...]:
+                      safety: float = 1.5, filter_tau: float | None = None) -> tuple[float, ...]:
     """threshold_j = safety * max |ε_j| over a fault-free record, after ``settle`` seconds."""
-    eps = filtered(t_ns, f_hat_fault_free, filter_tau)
+    eps = filtered(t_ns, f_hat_fault_free, DetectionSettings.filter_tau if filter_tau is None else filter_tau)
     sel = (t_ns - t_ns[0]) * 1e-9 >= settle
     if not np.any(sel):
         raise ValueError(f"the fault-free record is shorter than the settling time {settle} s")

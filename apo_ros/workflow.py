@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import datetime
 import platform
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -12,9 +12,10 @@ import numpy as np
 from . import __version__
 from .errors import ApoError
 from .design import ApoOptions, DesignResult, design_apo
-from .observer_gains import bandwidth, error_dynamics, fault_response
+from .observer_gains import error_dynamics
+from .tuning import dc_gain, response_at
 from .evaluator import DetectionSettings
-from .gains import GainsFile, RuntimeSettings, write_gains
+from .gains import GainsFile, ModelIdentity, RuntimeSettings, write_gains
 from .model import PlantModel, load_model
 from .pipo import PipoOptions, design_pipo
 from .scenario import load_scenario
@@ -23,7 +24,7 @@ from .simulation import CALIBRATION_SEED_OFFSET, calibrate_thresholds
 
 @dataclass
 class Calibration:
-    scenario: str | None = None  # None: the paper scenario
+    scenario: str | None = None  # None: scenario.default_scenario (the paper's for the circuit)
     noise_std: float = 0.01
     duration: float = 40.0
     safety: float = 1.5
@@ -42,24 +43,58 @@ def _fmt_vec(v) -> str:
     return "[" + ", ".join(f"{x:.4g}" for x in np.ravel(v)) + "]"
 
 
-def tuning_summary(res: DesignResult, omega: float | None = None) -> str:
-    """How fast the fault estimate is: poles of the (e, e_f) dynamics, bandwidth, response at ω."""
-    g = res.gains
+def tuning_summary(res: DesignResult, omega: float | None = None, sensor_noise: float = 0.01) -> str:
+    """What the fault estimate does: per fault channel the -3 dB bandwidth, the band where f̂
+    follows f within 10 %, the fault-free noise at the stated sensor noise, what limited the
+    speed; the crosstalk between channels; the (e, e_f) poles; the response at ω."""
+    g, tu = res.gains, res.tuning
+    faults = g.labels["faults"]
     lines = []
-    slow = max(float(np.max(np.linalg.eigvals(error_dynamics(g, i)).real)) for i in range(g.h))
-    fast = min(float(np.min(np.linalg.eigvals(error_dynamics(g, i)).real)) for i in range(g.h))
     if g.kind == "apo":
-        lines.append(f"  fault law (50): Gamma = {_fmt_vec(np.diag(g.Gamma))} (gain_scale {res.options['gain_scale']:g}), sigma = {g.sigma:g}")
+        if tu.mode == "raw":
+            lines.append(f"  fault law (50), raw knobs: Gamma = {_fmt_vec(np.diag(g.Gamma))} "
+                         f"(gain_scale {res.options['gain_scale'] or 10:g}), sigma = {_fmt_vec(g.sigma)}")
+        else:
+            lines.append(f"  {tu.mode} fault loops: f_hat_j/f_j = c_j (s + sigma_j) / (s^2 + 2 zeta w_j s + w_j^2), "
+                         f"zeta = {res.options['damping']:g}"
+                         if tu.mode == "decoupled" else
+                         f"  classic: the paper's LMI at sigma = {_fmt_vec(tu.sigma)}, Gamma = D (F^T Q F)^-1 D fitted to "
+                         "the bandwidths")
+            if tu.note:
+                lines.append(f"  (not decoupled: {tu.note})")
     else:
         lines.append(f"  PI fault law: decay rate {res.options['decay_rate']:g} 1/s")
+    w = max(len(f) for f in faults)
+    for j, lab in enumerate(faults):
+        parts = [f"bandwidth {tu.bandwidth[j]:7.3g} rad/s"]
+        if tu.tracking is not None:
+            parts.append(f"within 10 % up to {tu.tracking[j]:.3g} rad/s")
+        parts.append(f"fault-free noise {tu.noise_gain[j] * sensor_noise:.3g} RMS at sensor noise {sensor_noise:g} "
+                     f"(x {tu.noise_gain[j]:.3g})")
+        if tu.limited_by:
+            why = {"noise_limit": f"limited by the noise limit {res.options['noise_limit']:g}",
+                   "max_bandwidth": f"at the maximum {res.options['max_bandwidth']:g} rad/s",
+                   "bandwidth": "as asked"}[tu.limited_by[j]]
+            parts.append(why)
+        if tu.loops is not None:
+            parts.append(f"kappa {tu.loops.proportional[j]:.3g}, sigma {tu.loops.sigma[j]:.4g}, "
+                         f"alpha {tu.loops.alpha[j]:.4g}")
+        lines.append(f"  {lab:<{w}}  " + ", ".join(parts))
+    dc = dc_gain(g)
+    for j in np.flatnonzero(np.abs(dc - 1) > 0.02):
+        lines.append(f"  WARNING {faults[j]}: a constant fault converges to f_hat = {dc[j]:.3g} x f (T1 F != F: "
+                     "M = (T1 - I) F biases the estimate; this channel cannot be estimated without bias)")
+    lines.append(f"  crosstalk max |f_hat_j / f_k| (j != k, any frequency): {tu.crosstalk:.2g}"
+                 + ("" if g.pf > 1 else " (one channel)"))
+    slow = max(float(np.max(np.linalg.eigvals(error_dynamics(g, i)).real)) for i in range(g.h))
+    fast = min(float(np.min(np.linalg.eigvals(error_dynamics(g, i)).real)) for i in range(g.h))
     lines.append(f"  (e, e_f) error poles over the vertices: real parts from {fast:.4g} to {slow:.4g} 1/s")
-    bws = np.array([bandwidth(g, i) for i in range(g.h)])
-    lines.append(f"  f_hat/f bandwidth (-3 dB, worst vertex) per actuator: {_fmt_vec(bws.min(axis=0))} rad/s")
     if omega:
-        resp = np.array([fault_response(g, i, omega) for i in range(g.h)])
+        resp = response_at(g, omega)
         worst = np.argmax(np.abs(1 - resp), axis=0)
-        parts = [f"{abs(resp[worst[j], j]):.3f} / {np.degrees(np.angle(resp[worst[j], j])):+.1f} deg" for j in range(g.p)]
+        parts = [f"{abs(resp[worst[j], j]):.3f} / {np.degrees(np.angle(resp[worst[j], j])):+.1f} deg" for j in range(g.pf)]
         lines.append(f"  f_hat/f at {omega:g} rad/s (gain / phase, worst vertex): " + ", ".join(parts))
+    lines.append(f"  noise figures at {tu.rate:g} Hz, worst vertex (design --rate to state another sample rate)")
     return "\n".join(lines)
 
 
@@ -81,7 +116,7 @@ def run_design(model_path: str | Path, kind: str = "apo", apo: ApoOptions = ApoO
                                   floor=calibration.floor, duration=calibration.duration)
         detection = DetectionSettings(threshold=th)
         cal_text = (f"  {_fmt_vec(th)} = max({calibration.safety:g} x peak |eps| of a {calibration.duration:g} s fault-free run, "
-                    f"{calibration.floor:g}); scenario {calibration.scenario or 'paper'}, noise std {calibration.noise_std:g}, "
+                    f"{calibration.floor:g}); scenario {sc.name}, noise std {calibration.noise_std:g}, "
                     f"seed {sc.seed + CALIBRATION_SEED_OFFSET}")
     prov = {
         "tool": f"apo_ros {__version__}",
@@ -95,25 +130,42 @@ def run_design(model_path: str | Path, kind: str = "apo", apo: ApoOptions = ApoO
         "solver": res.solver,
         "options": res.options,
         "margins": res.gains.record["margins"],
+        "tuning": _tuning_record(res),
     }
     if calibration is not None:
-        prov["calibration"] = {"scenario": calibration.scenario or "paper", "noise_std": calibration.noise_std,
+        prov["calibration"] = {"scenario": calibration.scenario or sc.name, "noise_std": calibration.noise_std,
                                "duration": calibration.duration, "safety": calibration.safety, "floor": calibration.floor}
     rec = res.gains.record
     prov["Q" if kind == "apo" else "P"] = rec["Q" if kind == "apo" else "P"]
-    gf = GainsFile(res.gains, detection, runtime, prov)
+    gf = GainsFile(res.gains, detection, runtime, prov, ModelIdentity(model.name, model.digest))
     s = res.solver
     report = "\n".join([
         f"model {model_path}: {model.name}, n={model.n} m={model.m} p={model.p} q={model.q} l={model.l} h={model.h}",
         "checks:", res.checks.text(),
         f"T1 ({res.decoupling.t1_method}): max_i |T1 F_i - F_i| / |F_i| = {res.decoupling.t1f_residual:.2e}",
-        f"LMI ({'Theorem 1' if kind == 'apo' else 'PIPO decay rate'}): {s['name']} {s['status']} in {s['seconds']:.3f} s",
+        f"LMI ({'Theorem 1' if kind == 'apo' else 'PIPO decay rate'}): {s['name']} {s['status']} in {s['seconds']:.3f} s"
+        + (f" ({s['solves']} solves for the tuning)" if s.get("solves", 1) > 1 else ""),
         "verification (independent of the solver):", res.verification.text(),
         "margins: " + ", ".join(f"{k} = {v:.4g}" for k, v in rec["margins"].items()),
-        "tuning:", tuning_summary(res, omega),
+        "tuning:", tuning_summary(res, omega, apo.sensor_noise if kind == "apo" else calibration.noise_std
+                                  if calibration is not None else 0.01),
         "detection thresholds:", cal_text,
     ])
     return DesignRun(model, res, gf, report)
+
+
+def _tuning_record(res: DesignResult) -> dict:
+    """The tuning's figures as plain values for the gains file's provenance (design.tuning.*)."""
+    tu = res.tuning
+    out = {"mode": tu.mode, "bandwidth": tu.bandwidth.tolist(), "noise_gain": tu.noise_gain.tolist(),
+           "crosstalk": float(tu.crosstalk), "rate": float(tu.rate)}
+    if tu.tracking is not None:
+        out["tracking_10pct"] = tu.tracking.tolist()
+    if tu.limited_by:
+        out["limited_by"] = list(tu.limited_by)
+    if tu.note:
+        out["note"] = tu.note
+    return out
 
 
 def header_for(run: DesignRun) -> str:
@@ -127,3 +179,58 @@ def header_for(run: DesignRun) -> str:
 
 def write_design(run: DesignRun, out: str | Path) -> None:
     write_gains(out, run.gains_file, header_for(run))
+
+
+def tradeoff_table(run: DesignRun, apo: ApoOptions, plot: str | Path | None = None, points: int = 9) -> str:
+    """The bandwidth-noise curve of the plant for the design's loop shape: the tuned APO swept in
+    bandwidth (each channel's κ kept), the raw APO in gain_scale, the PIPO in decay rate; one
+    design per point. The design's own point is marked '*'. With ``plot``, a PNG of noise
+    against bandwidth per channel."""
+    res, model = run.result, run.model
+    g, tu = res.gains, res.tuning
+    faults = g.labels["faults"]
+    noise_std = apo.sensor_noise
+    rows = []  # (knob text, bandwidth (p_f,), noise (p_f,), chosen)
+    if g.kind == "pipo":
+        base = res.options["decay_rate"]
+        knobs = [("decay_rate", base * f) for f in np.geomspace(0.25, 4.0, points)]
+    elif tu.mode == "raw":
+        base = res.options["gain_scale"] or 10.0
+        knobs = [("gain_scale", base * f) for f in np.geomspace(0.1, 10.0, points)]
+    else:
+        top = float(np.max(tu.bandwidth))
+        knobs = [("bandwidth", top * f) for f in np.geomspace(0.1, 2.0, points)]
+    for name, value in knobs:
+        try:
+            if g.kind == "pipo":
+                r = design_pipo(model, replace(PipoOptions(**{k: v for k, v in res.options.items()
+                                                              if k in PipoOptions.__dataclass_fields__}),
+                                               decay_rate=value))
+            elif name == "gain_scale":
+                r = design_apo(model, replace(apo, gain_scale=value))
+            else:
+                kappa = tuple(tu.loops.proportional) if tu.loops is not None else None
+                r = design_apo(model, replace(apo, bandwidth=(value,), proportional=kappa,
+                                              structure="classic" if tu.mode == "classic" else apo.structure))
+        except ApoError as exc:
+            rows.append((f"{name} {value:.4g}", None, None, False, exc.message[:60]))
+            continue
+        rows.append((f"{name} {value:.4g}", r.tuning.bandwidth, r.tuning.noise(noise_std), False, ""))
+    rows.append(("this design", tu.bandwidth, tu.noise(noise_std), True, ""))
+    rows.sort(key=lambda r: -1 if r[1] is None else float(np.max(r[1])))
+    head = ["knob"] + [f"{lab}: bandwidth / noise RMS" for lab in faults]
+    lines = [" | ".join(head)]
+    for text, bw, nz, chosen, err in rows:
+        if bw is None:
+            lines.append(f"{text} | infeasible ({err})")
+            continue
+        cells = [f"{b:.3g} rad/s / {x:.3g}" for b, x in zip(bw, nz)]
+        lines.append(("* " if chosen else "  ") + text + " | " + " | ".join(cells))
+    lines.append(f"  (noise RMS of the fault-free f_hat at sensor noise std {noise_std:g}, {tu.rate:g} Hz)")
+    if plot:
+        from .plots import tradeoff_figure
+
+        tradeoff_figure(plot, faults, [(r[1], r[2], r[3]) for r in rows if r[1] is not None], noise_std,
+                        title=f"{model.name}: bandwidth against fault-free noise")
+        lines.append(f"  figure: {plot}")
+    return "\n".join(lines)
