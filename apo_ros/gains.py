@@ -22,7 +22,8 @@ from .errors import GainsError
 from .evaluator import DetectionSettings
 from .files import atomic_write_text, load_yaml
 
-GAINS_FORMAT = "apo_ros/gains/1"
+GAINS_FORMAT = "apo_ros/gains/2"
+READ_FORMATS = ("apo_ros/gains/1", GAINS_FORMAT)  # 1: before fault channels (p_f = p) and the model digest
 
 
 @dataclass(frozen=True)
@@ -31,12 +32,21 @@ class RuntimeSettings:
     reset_after: float = 1.0  # s: a longer gap between samples restarts the observer
 
 
+@dataclass(frozen=True)
+class ModelIdentity:
+    """What a gains file says about the model it was designed for (``model.*`` parameters)."""
+
+    name: str = ""
+    digest: str = ""  # PlantModel.digest: sha256 of the model's content ('' in a format-1 file)
+
+
 @dataclass
 class GainsFile:
     gains: ObserverGains
     detection: DetectionSettings | None
     runtime: RuntimeSettings
     provenance: dict
+    model: ModelIdentity = ModelIdentity()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -118,7 +128,8 @@ def gains_to_params(gf: GainsFile) -> dict:
     P: dict[str, Any] = {
         "format": GAINS_FORMAT,
         "observer_type": g.kind,
-        "dims": {"n": g.n, "m": g.m, "p": g.p, "l": int(g.theta_lo.size), "h": g.h},
+        "model": {"name": gf.model.name, "digest": gf.model.digest},
+        "dims": {"n": g.n, "m": g.m, "p": g.p, "p_f": g.pf, "l": int(g.theta_lo.size), "h": g.h},
         "labels": {k: _Flow(v) for k, v in g.labels.items() if v},
         "theta": {"min": _floats(g.theta_lo), "max": _floats(g.theta_hi)} if g.theta_lo.size else {},
     }
@@ -129,7 +140,7 @@ def gains_to_params(gf: GainsFile) -> dict:
     if g.kind == "apo":
         P["U"] = _mat(g.U)
         P["Gamma"] = _mat(g.Gamma)
-        P["sigma"] = _FloatStr(_float(g.sigma))
+        P["sigma"] = _floats(g.sigma)
     else:
         P["KI"] = _mat(g.KI)
     P["intersample"] = {k: _mat(getattr(g, k)) for k in ("Zp", "CV1", "CV2", "A21", "A22")}
@@ -252,15 +263,19 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
     file). Raises GainsError naming the parameter at fault."""
     P = _Params(flat, source)
     fmt = P.string("format", GAINS_FORMAT)
-    if fmt != GAINS_FORMAT:
+    if fmt not in READ_FORMATS:
         raise P.err(f"unsupported format {fmt!r}, expected {GAINS_FORMAT!r}", "format")
     kind = P.string("observer_type")
     if kind not in ("apo", "pipo"):
         raise P.err(f"must be 'apo' or 'pipo', got {kind!r}", "observer_type")
     n, m, p, l, h = (P.integer(f"dims.{k}") for k in ("n", "m", "p", "l", "h"))
+    pf = P.integer("dims.p_f") if fmt == GAINS_FORMAT else p
     for k, v in dict(n=n, m=m, p=p).items():
         if not 1 <= v <= 1024:
             raise P.err(f"must be in 1..1024, got {v}", f"dims.{k}")
+    if not 1 <= pf <= p:
+        raise P.err(f"must be in 1..p = 1..{p}, got {pf}", "dims.p_f")
+    identity = ModelIdentity(P.string("model.name", ""), P.string("model.digest", ""))
     if not 0 <= l <= 10 or h != 2 ** l:
         raise P.err(f"needs h = 2^l with l in 0..10, got l={l}, h={h}", "dims.h")
     lo = P.floats("theta.min", l) if l else np.zeros(0)
@@ -274,7 +289,16 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
         "outputs": P.strings("labels.outputs", m) if P.has("labels.outputs") else [f"y{i + 1}" for i in range(m)],
         "parameters": P.strings("labels.parameters", l) if P.has("labels.parameters") else [f"theta{i + 1}" for i in range(l)],
     }
-    shapes = dict(T1=(n, n), T2=(n, m), S=(m, m), C=(m, n), K=(h, n, m), N=(h, n, n), L=(h, n, m), G=(h, n, p), F=(h, n, p))
+    if P.has("labels.faults"):
+        labels["faults"] = P.strings("labels.faults", pf)
+        unknown = [f for f in labels["faults"] if f not in labels["inputs"]]
+        if unknown or len(set(labels["faults"])) != pf:
+            raise P.err(f"must name {pf} distinct inputs of {labels['inputs']}", "labels.faults")
+    elif pf == p:
+        labels["faults"] = list(labels["inputs"])
+    else:
+        raise P.err(f"missing: {pf} fault channels of {p} inputs need their names", "labels.faults")
+    shapes = dict(T1=(n, n), T2=(n, m), S=(m, m), C=(m, n), K=(h, n, m), N=(h, n, n), L=(h, n, m), G=(h, n, p), F=(h, n, pf))
     mats = {k: P.matrix(k, sh) for k, sh in shapes.items()}
     zp_shape = P.get("intersample.Zp.shape")
     r = zp_shape[0] if isinstance(zp_shape, (list, tuple)) and zp_shape and isinstance(zp_shape[0], int) else -1
@@ -285,14 +309,23 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
                  A22=P.matrix("intersample.A22", (h, n - r, n - r)))
     g = ObserverGains(kind=kind, theta_lo=lo, theta_hi=hi, labels=labels, **mats, **inter)
     if kind == "apo":
-        g.U = P.matrix("U", (h, p, m))
-        g.Gamma = P.matrix("Gamma", (p, p))
-        g.sigma = P.real("sigma", positive=True)
+        g.U = P.matrix("U", (h, pf, m))
+        g.Gamma = P.matrix("Gamma", (pf, pf))
+        if fmt == GAINS_FORMAT:  # one σ per fault channel
+            g.sigma = P.floats("sigma", pf)
+            if np.any(g.sigma <= 0):
+                raise P.err("must be > 0", "sigma")
+        else:
+            g.sigma = np.full(pf, P.real("sigma", positive=True))
         ev = np.linalg.eigvalsh((g.Gamma + g.Gamma.T) / 2)
         if not np.allclose(g.Gamma, g.Gamma.T, atol=1e-12 * max(1.0, np.abs(g.Gamma).max())) or ev.min() <= 0:
             raise P.err("must be symmetric positive definite", "Gamma.data")
+        if np.ptp(g.sigma) > 0:  # V = e^T Q e + e_f^T (Γ diag(σ))^-1 e_f needs Γ diag(σ) symmetric
+            GS = g.Gamma * g.sigma[None, :]
+            if not np.allclose(GS, GS.T, atol=1e-12 * max(1.0, np.abs(GS).max())):
+                raise P.err("with unequal sigma entries Gamma must be diagonal (Gamma diag(sigma) symmetric)", "Gamma.data")
     else:
-        g.KI = P.matrix("KI", (h, p, m))
+        g.KI = P.matrix("KI", (h, pf, m))
     # stability: refuse gains whose error dynamics are not stable at every vertex
     from .observer_gains import error_dynamics
 
@@ -314,19 +347,20 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
     runtime = RuntimeSettings(disc, P.real("observer.reset_after", 1.0, positive=True))
     detection = None
     if P.has("detection.threshold"):
+        d0 = DetectionSettings(threshold=())  # the defaults of what the file leaves out
         detection = DetectionSettings(
-            threshold=tuple(P.floats("detection.threshold", p)),
-            release_ratio=P.real("detection.release_ratio", 0.5, positive=True),
-            hold_time=P.real("detection.hold_time", 0.3, nonneg=True),
-            filter_tau=P.real("detection.filter_tau", 0.005, nonneg=True),
-            warmup=P.real("detection.warmup", 1.0, nonneg=True),
+            threshold=tuple(P.floats("detection.threshold", pf)),
+            release_ratio=P.real("detection.release_ratio", d0.release_ratio, positive=True),
+            hold_time=P.real("detection.hold_time", d0.hold_time, nonneg=True),
+            filter_tau=P.real("detection.filter_tau", d0.filter_tau, nonneg=True),
+            warmup=P.real("detection.warmup", d0.warmup, nonneg=True),
         )
         try:
-            detection.validate(p)
+            detection.validate(pf)
         except GainsError as exc:
             raise P.err(exc.message, exc.where) from None
     prov = {k[len("design."):]: v for k, v in flat.items() if k.startswith("design.")}
-    return GainsFile(g, detection, runtime, prov)
+    return GainsFile(g, detection, runtime, prov, identity)
 
 
 def _ros_params(doc: Any, source: str) -> dict:
@@ -350,3 +384,53 @@ def load_gains_text(text: str, source: str = "<gains>") -> GainsFile:
 def load_gains(path: str | Path) -> GainsFile:
     doc = load_yaml(path, GainsError)
     return gains_from_flat(_flatten(_ros_params(doc, str(path))), str(path))
+
+
+# ----------------------------------------------------------------------------------------------
+# gains against a model
+
+
+def model_mismatch(gf: GainsFile, model) -> list[str]:
+    """What differs between the model a gains file was designed for and ``model`` (a
+    ``PlantModel``): an empty list when they are the same model. Dims, labels and the θ box are
+    compared one by one (so the message says what differs); the digest catches every other
+    change (a matrix entry, the order of the vertices' R_i)."""
+    g = gf.gains
+    out = []
+    dims = dict(n=(g.n, model.n), m=(g.m, model.m), p=(g.p, model.p), p_f=(g.pf, model.pf), l=(g.theta_lo.size, model.l))
+    out += [f"{k} = {a} in the gains, {b} in the model" for k, (a, b) in dims.items() if a != b]
+    lab = model.labels
+    for key, theirs in (("states", lab.states), ("inputs", lab.inputs), ("outputs", lab.outputs),
+                        ("faults", lab.faults), ("parameters", tuple(q.name for q in model.parameters))):
+        ours = tuple(g.labels.get(key, ()))
+        if ours != tuple(theirs):
+            out.append(f"labels.{key} {list(ours)} in the gains, {list(theirs)} in the model")
+    if g.theta_lo.size == model.l and (not np.allclose(g.theta_lo, model.theta_lo, rtol=1e-12, atol=0)
+                                       or not np.allclose(g.theta_hi, model.theta_hi, rtol=1e-12, atol=0)):
+        out.append(f"theta box [{list(g.theta_lo)}, {list(g.theta_hi)}] in the gains, "
+                   f"[{list(model.theta_lo)}, {list(model.theta_hi)}] in the model")
+    if not gf.model.digest:
+        if not out:
+            out.append("the gains file records no model digest (format 1): it cannot show it was designed for this "
+                       "model; redesign it, or allow the mismatch")
+    elif gf.model.digest != model.digest and not out:
+        out.append(f"the model's content differs (digest {gf.model.digest[:12]} in the gains, {model.digest[:12]} in "
+                   "the model: a matrix entry, a constant or the order of the vertices)")
+    return out
+
+
+def require_model_match(gf: GainsFile, model, where: str, allow: bool = False, warn=None) -> None:
+    """Refuse (GainsError naming ``where``, the gains file) gains designed for another model;
+    with ``allow`` only warn (``warn(text)``)."""
+    diffs = model_mismatch(gf, model)
+    if not diffs:
+        return
+    name = f" '{gf.model.name}'" if gf.model.name else ""
+    text = (f"designed for model{name}, not for {model.source or model.name!r}: " + "; ".join(diffs))
+    structural = any(" in the gains, " in d and d.split(" = ")[0] in ("n", "m", "p", "p_f", "l") for d in diffs)
+    if structural:
+        raise GainsError(text + " (the dimensions differ: these gains cannot run against this model)", where)
+    if not allow:
+        raise GainsError(text + " (--allow-model-mismatch runs it anyway)", where)
+    if warn is not None:
+        warn(f"warning: {where}: {text}; running anyway (--allow-model-mismatch)")

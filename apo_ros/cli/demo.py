@@ -14,7 +14,10 @@ from .common import run_main
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="demo", description=__doc__)
     ap.add_argument("--gains", default=str(config_file("circuit_apo.yaml")), help="gains file (default: the shipped APO)")
-    ap.add_argument("--scenario", default="", help="scenario file (default: the paper scenario)")
+    ap.add_argument("--model", default="", help="plant model file (default: the package's circuit)")
+    ap.add_argument("--allow-model-mismatch", action="store_true",
+                    help="run gains designed for another model anyway (with a warning)")
+    ap.add_argument("--scenario", default="", help="scenario file (default: the paper scenario for the circuit)")
     ap.add_argument("--namespace", default="/apo")
     ap.add_argument("--rate", type=float, default=0.0, help="sample rate [Hz] (default: the scenario's, 1 kHz)")
     ap.add_argument("--duration", type=float, default=0.0, help="[s] (default: the scenario's, 40 s)")
@@ -25,7 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--allow-network", action="store_true",
                     help="run even outside a private network namespace (DDS then uses your real network)")
     a = ap.parse_args(argv)
-    res = run_demo(DemoOptions(gains=a.gains, scenario=a.scenario, namespace=a.namespace, rate=a.rate, duration=a.duration,
+    res = run_demo(DemoOptions(gains=a.gains, model=a.model, allow_model_mismatch=a.allow_model_mismatch,
+                               scenario=a.scenario, namespace=a.namespace, rate=a.rate, duration=a.duration,
                                noise_std=a.noise_std, speed=a.speed, log_dir=a.logs, executor=a.executor,
                                allow_network=a.allow_network))
     print(f"{res.samples} of {res.expected} samples estimated on the topics; metrics from the topics:")

@@ -13,8 +13,11 @@ import numpy as np
 import rclpy
 from rclpy.experimental import EventsExecutor
 
-from ..gains import load_gains
-from ..metrics import RunMetrics, compute_metrics, fault_windows_from_truth, metrics_table
+from ..gains import load_gains, require_model_match
+from ..model import load_model
+from ..paths import config_file
+from ..metrics import RunMetrics, compute_metrics, fault_windows_from_truth, metrics_table, seconds_from_start
+from ..simulation import channel_names
 from ..pipeline import LEVEL_NAMES
 from .collector import Collector, flags_from_diagnostics
 from .launch import NodeProcess, require_private_network, ros_env
@@ -26,7 +29,9 @@ DEMO_TOPICS = ("x", "f", "x_hat", "residual", "f_hat")  # what the metrics need 
 @dataclass
 class DemoOptions:
     gains: str
+    model: str = ""  # '' = the package's circuit
     scenario: str = ""
+    allow_model_mismatch: bool = False
     namespace: str = "/apo"
     rate: float = 0.0
     duration: float = 0.0
@@ -69,7 +74,10 @@ def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult:
     if not o.allow_network:
         require_private_network()
     gf = load_gains(o.gains)
-    labels = gf.gains.labels["inputs"]
+    model_path = o.model or str(config_file("circuit.yaml"))
+    require_model_match(gf, load_model(model_path), o.gains, o.allow_model_mismatch,
+                        lambda t: print(t, file=sys.stderr))
+    labels = gf.gains.labels["faults"]
     logs = Path(o.log_dir)
     logs.mkdir(parents=True, exist_ok=True)
     domain = o.domain_id if o.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
@@ -78,7 +86,8 @@ def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult:
     # start once the observer (on y) and this collector (on f) are listening
     plant_args = ["-r", f"__ns:={o.namespace}", "-p", "wait_for_subscribers:=1", "-p", "wait_topics:=['y', 'f']",
                   "-p", "wait_timeout:=30.0"]
-    for name, val in (("scenario", o.scenario), ("rate", o.rate), ("duration", o.duration), ("noise_std", o.noise_std)):
+    for name, val in (("model", model_path), ("scenario", o.scenario), ("rate", o.rate), ("duration", o.duration),
+                      ("noise_std", o.noise_std)):
         if (isinstance(val, str) and val) or (not isinstance(val, str) and val > 0 or (name == "noise_std" and val >= 0)):
             plant_args += ["-p", f"{name}:={float(val) if not isinstance(val, str) else val}"]
     if sim:
@@ -122,11 +131,11 @@ def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult:
         raise RuntimeError(f"plant exited {plant_rc}, observer {observer_rc}; logs in {logs}:\n"
                            + plant.output()[-2000:] + observer.output()[-2000:])
     got = col.collected(DEMO_TOPICS)
-    t = (got.t_ns - got.t_ns[0]) * 1e-9
+    t = seconds_from_start(got.t_ns)
     f = got.data["f"]
     flags = flags_from_diagnostics(col.diagnostics, labels, got.t_ns)
     windows = fault_windows_from_truth(t, f)
     met = compute_metrics(t, f, got.data["f_hat"], windows, flags, got.data["x"], got.data["x_hat"], got.data["residual"],
-                          [f"f{j + 1} ({lab})" for j, lab in enumerate(labels)])
+                          channel_names(labels))
     table = metrics_table({"APO (live)" if gf.gains.kind == "apo" else "PIPO (live)": met})
     return DemoResult(met, len(got.t_ns), col.counts["f"], plant_rc, observer_rc, table)

@@ -76,14 +76,15 @@ class ObserverNode(Node):
         self._seen_events = 0
         self._last_flags = None
         self.status_name = f"apo_ros observer: {self.get_namespace().rstrip('/') or '/'}"
-        self.hardware_id = str(gf.provenance.get("model_name", "plant"))
+        self.hardware_id = gf.model.name or str(gf.provenance.get("model_name", "plant"))
         self._last_reported = None
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self._param("diagnostics.period", 0.5), lambda: self.publish_diagnostics(force=True), clock=steady)
         kind = g.kind.upper()
         det = "thresholds " + ", ".join(f"{t:.4g}" for t in gf.detection.threshold) if gf.detection else "no thresholds"
-        self.get_logger().info(f"{kind} observer ready: n={g.n} m={g.m} p={g.p} h={g.h}, "
-                               f"{gf.runtime.discretization} discretisation, {det}")
+        self.get_logger().info(f"{kind} observer ready: n={g.n} m={g.m} p={g.p} p_f={g.pf} h={g.h}, "
+                               f"{gf.runtime.discretization} discretisation, {det}; designed for model "
+                               f"'{gf.model.name or '?'}' (digest {gf.model.digest[:12] or 'not recorded'})")
         self.publish_diagnostics(force=True)
 
     def _param(self, name: str, default):
