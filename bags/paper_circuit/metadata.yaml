@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 45999842143
+    nanoseconds: 45499957658
   starting_time:
-    nanoseconds_since_epoch: 1797288465798178246
-  message_count: 64098
+    nanoseconds_since_epoch: 1797364743688413508
+  message_count: 64097
   topics_with_message_count:
   - topic_metadata:
       name: /circuit/f_hat
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 98
+    message_count: 97
   - topic_metadata:
       name: /circuit/f
       type: sensor_msgs/msg/JointState
@@ -212,10 +212,10 @@ rosbag2_bagfile_information:
   files:
   - path: paper_circuit_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797288465798178246
+      nanoseconds_since_epoch: 1797364743688413508
     duration:
-      nanoseconds: 45999842143
-    message_count: 64098
+      nanoseconds: 45499957658
+    message_count: 64097
   custom_data:
     writer: apo_ros 0.1.0
     compression: zstd
