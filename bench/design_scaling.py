@@ -4,7 +4,7 @@ Clarabel against SCS in the same run. Target: n = 32, h = 16 verified in <= 30 s
 
     .venv/bin/python bench/design_scaling.py [--instances 3] [--n 4 8 16 32] [--h 4 8 16]
 
-Random model: a quarter of the states algebraic (E = diag(I, 0), A22 well conditioned), a
+Random model (apo_ros.synthetic.random_plant): a quarter of the states algebraic (E = diag(I, 0), A22 well conditioned), a
 stable, well-conditioned A(θ) (see random_model) with l = log2(h) parameters, p = 2 actuators,
 q = 1 disturbance, m = n_alg + p + q outputs; drawn again until every check of the design tool
 passes (the draws that fail are counted). SCS gets at most 120 s per solve. The problem's structure is used as in the tool: (34) solved by parametrisation, (35)
@@ -25,44 +25,13 @@ from apo_ros.decoupling import compute_decoupling
 from apo_ros.design import ApoOptions, design_apo
 from apo_ros.errors import ApoError
 from apo_ros.model import model_from_dict
-
-
-def _orthogonal(k: int, rng) -> np.ndarray:
-    q, r = np.linalg.qr(rng.standard_normal((k, k)))
-    return q * np.sign(np.diag(r))
+from apo_ros.synthetic import random_plant
 
 
 def random_model(n: int, h: int, rng: np.random.Generator, p: int = 2, q: int = 1):
-    """Differential part: a stable, well-conditioned A11 (random orthogonal similarity of a
-    diagonal with eigenvalues in [-5, -0.5], plus a small coupling); algebraic part: A22 = -2 I +
-    a small perturbation (index 1); couplings A12, A21 of norm ~0.5."""
-    l = int(round(np.log2(h)))
-    na = max(1, n // 4)
-    r = n - na
-    m = na + p + q
-    E = np.diag([1.0] * r + [0.0] * na)
-    Qo = _orthogonal(r, rng)
-    A0 = np.zeros((n, n))
-    A0[:r, :r] = Qo @ np.diag(-rng.uniform(0.5, 5.0, r)) @ Qo.T + 0.1 * rng.standard_normal((r, r)) / np.sqrt(r)
-    A0[:r, r:] = 0.5 * rng.standard_normal((r, na)) / np.sqrt(na)
-    A0[r:, :r] = 0.5 * rng.standard_normal((na, r)) / np.sqrt(r)
-    A0[r:, r:] = -2.0 * np.eye(na) + 0.3 * rng.standard_normal((na, na)) / np.sqrt(na)
-    terms = {"constant": A0.tolist()}
-    R = {"constant": rng.standard_normal((n, q)).tolist()}
-    params = []
-    for j in range(l):
-        Aj = np.zeros((n, n))
-        idx = rng.choice(r, size=min(3, r), replace=False)
-        Aj[idx, idx] = -0.5 * rng.random(len(idx))
-        terms[f"t{j}"] = Aj.tolist()
-        Rj = np.zeros((n, q))
-        Rj[rng.integers(0, n)] = rng.standard_normal(q)
-        R[f"t{j}"] = Rj.tolist()
-        params.append({"name": f"t{j}", "min": -1.0, "max": 1.0})
-    doc = dict(E=E.tolist(), A=terms, B=rng.standard_normal((n, p)).tolist(),
-               C=(rng.standard_normal((m, n)) / np.sqrt(n)).tolist(),
-               H=rng.standard_normal((m, q)).tolist(), R=R, parameters=params)
-    return model_from_dict(doc, f"random n={n} h={h}")
+    """``apo_ros.synthetic.random_plant`` (the generator the any-plant benchmark uses), as a model."""
+    doc = random_plant(n, h, rng, p=p, q=q, name=f"random n={n} h={h}")
+    return model_from_dict(doc, doc["name"])
 
 
 def draw(n, h, rng):
@@ -77,13 +46,23 @@ def draw(n, h, rng):
             pass
 
 
+def options(solver: str, formulation: str) -> ApoOptions:
+    """One LMI solve per design: the raw knobs (sigma 50, gain_scale 10), or for 'decoupled' a
+    fixed bandwidth and loop shape (the default tuning repeats such a solve 8-24 times while it
+    searches for the noise-limited bandwidths; see bench/any_plant.py for its design times)."""
+    if formulation == "decoupled":
+        return ApoOptions(solver=solver, structure="decoupled", bandwidth=(10.0,), proportional=0.35)
+    return ApoOptions(solver=solver, formulation=formulation, sigma=50.0, gain_scale=10.0)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--instances", type=int, default=3)
     ap.add_argument("--n", type=int, nargs="+", default=[4, 8, 16, 32])
     ap.add_argument("--h", type=int, nargs="+", default=[4, 8, 16])
-    ap.add_argument("--solvers", nargs="+", default=["CLARABEL/joint", "CLARABEL/eliminated", "SCS/joint"],
-                    help="SOLVER/FORMULATION pairs")
+    ap.add_argument("--solvers", nargs="+", default=["CLARABEL/joint", "CLARABEL/eliminated", "CLARABEL/decoupled",
+                                                     "SCS/joint"],
+                    help="SOLVER/FORMULATION pairs (decoupled: the joint form with the decoupling constraints)")
     ap.add_argument("--seed", type=int, default=5)
     a = ap.parse_args()
     warnings.filterwarnings("ignore")
@@ -101,7 +80,7 @@ def main():
                     t0 = time.perf_counter()
                     name, formulation = solver.split("/")
                     try:
-                        res = design_apo(model, ApoOptions(solver=name, formulation=formulation))
+                        res = design_apo(model, options(name, formulation))
                         ok = res.verification.ok
                         statuses.append(res.solver["status"])
                     except ApoError as exc:

@@ -12,7 +12,7 @@ def test_circuit_passes_every_check(circuit):
     rep = run_checks(circuit, compute_decoupling(circuit))
     assert rep.ok, rep.text()
     names = {c.name for c in rep.checks}
-    for name in ("pencil", "A1", "A2 (7)", "A2 (8)", "A4", "A5", "rank(S C F) = p", "fault-blindness"):
+    for name in ("pencil", "A1", "A2 (7)", "A2 (8)", "A4", "A5", "rank(S C F) = p_f", "fault-blindness"):
         assert name in names
     assert all(c.vertex for c in rep.checks if c.name in ("pencil", "A1", "A2 (7)"))
 
@@ -29,7 +29,7 @@ VIOLATIONS = {
     "A4": dict(C=[[1.0, 0.0], [0.0, 1.0]], H=[[1.0, 0.0], [0.0, 1.0]], R=[[0.0, 0.0], [1.0, 0.0]]),
     "A5": dict(E=[[1.0, 0.0], [0.0, 0.0]], A=[[-1.0, 1.0], [0.0, -1.0]], C=[[0.0, 1.0], [0.0, 1.0], [1.0, 0.0]],
                H=[[1.0], [1.0], [0.0]]),
-    "rank(S C F) = p": dict(C=[[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], H=[[1.0], [0.0], [1.0]]),
+    "rank(S C F) = p_f": dict(C=[[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], H=[[1.0], [0.0], [1.0]]),
 }
 
 

@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from apo_ros.gains import load_gains
+from apo_ros.model import load_model
 from apo_ros.workflow import Calibration, run_design
 from conftest import ROOT, edited
 
@@ -91,16 +92,18 @@ def test_papers_printed_gains_are_rejected():
     assert p.returncode == 4 and "N_2 is unstable" in p.stderr, p.stderr
 
 
-@pytest.mark.parametrize("path, kind, extra", [
-    ("config/circuit_apo.yaml", "apo", []),
-    ("config/circuit_pipo.yaml", "pipo", []),
+@pytest.mark.parametrize("path, kind, model", [
+    ("config/circuit_apo.yaml", "apo", "config/circuit.yaml"),
+    ("config/circuit_pipo.yaml", "pipo", "config/circuit.yaml"),
+    ("config/circuit3_apo.yaml", "apo", "config/circuit3.yaml"),
 ])
-def test_shipped_gains_are_reproducible(path, kind, extra):
+def test_shipped_gains_are_reproducible(path, kind, model):
     shipped = load_gains(ROOT / path)
-    assert shipped.provenance["command"].startswith("design config/circuit.yaml")
+    assert shipped.provenance["command"].startswith(f"design {model}")
     # the shipped file was designed from the model file as it is now
-    assert shipped.provenance["model_sha256"] == hashlib.sha256((ROOT / "config/circuit.yaml").read_bytes()).hexdigest()
-    again = run_design(ROOT / "config/circuit.yaml", kind, calibration=Calibration()).gains_file
+    assert shipped.provenance["model_sha256"] == hashlib.sha256((ROOT / model).read_bytes()).hexdigest()
+    assert shipped.model.digest == load_model(ROOT / model).digest
+    again = run_design(ROOT / model, kind, calibration=Calibration()).gains_file
     for name in ("K", "N", "L", "G", "T1", "T2", "S", "U" if kind == "apo" else "KI"):
         a, b = getattr(shipped.gains, name), getattr(again.gains, name)
         assert np.allclose(a, b, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(a).max())), name

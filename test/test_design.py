@@ -39,13 +39,13 @@ def test_verification_is_independent_and_catches_a_bad_solution(circuit, apo_des
     Q = g.record["Q"]
     W = Q @ g.K
     opts = ApoOptions()
-    assert verify_apo(circuit, g, Q, W, opts).ok
+    assert verify_apo(circuit, g, Q, W, opts, g.sigma).ok
     # a Q that is not a certificate: Xi fails, and says which vertex
-    ver = verify_apo(circuit, g, -Q, W, opts)
+    ver = verify_apo(circuit, g, -Q, W, opts, g.sigma)
     assert not ver.ok and any(n.startswith("Xi_") for n, _, _ in ver.failures)
     # gains that destabilise N_2
     g.N[1] = g.N[1] + 100 * np.eye(4)
-    ver = verify_apo(circuit, g, Q, W, opts)
+    ver = verify_apo(circuit, g, Q, W, opts, g.sigma)
     assert ("N_2 Hurwitz", False) in [(n, ok) for n, ok, _ in ver.items]
     with pytest.raises(DesignError, match="N_2 is unstable"):
         ver.raise_if_failed()
@@ -136,6 +136,8 @@ def test_eliminated_formulation_verifies_and_keeps_the_margin(circuit):
     opts = ApoOptions(formulation="eliminated")
     res = design_apo(circuit, opts)
     assert res.verification.ok, res.verification.text()
-    assert res.gains.record["margins"]["xi_max_eig"] <= -0.5 * opts.margin / opts.sigma * (1 - 1e-6)
+    assert res.tuning.mode == "classic" and "joint formulation" in res.tuning.note
+    sigma = float(np.max(res.gains.sigma))
+    assert res.gains.record["margins"]["xi_max_eig"] <= -0.5 * opts.margin / sigma * (1 - 1e-6)
     with pytest.raises(DesignError, match="formulation"):
         design_apo(circuit, ApoOptions(formulation="eliminated", equalities="relaxed"))

@@ -24,7 +24,7 @@ def test_round_trip(tmp_path, gains_file):
     for name in ("T1", "T2", "S", "C", "K", "N", "L", "G", "F", "Zp", "CV1", "CV2", "A21", "A22"):
         assert np.array_equal(getattr(g0, name), getattr(g1, name)), name
     if g0.kind == "apo":
-        assert np.array_equal(g0.U, g1.U) and np.array_equal(g0.Gamma, g1.Gamma) and g0.sigma == g1.sigma
+        assert np.array_equal(g0.U, g1.U) and np.array_equal(g0.Gamma, g1.Gamma) and np.array_equal(g0.sigma, g1.sigma)
     else:
         assert np.array_equal(g0.KI, g1.KI)
     assert back.detection == gains_file.detection and back.runtime == gains_file.runtime

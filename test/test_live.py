@@ -289,10 +289,37 @@ def test_demo_runs_the_paper_scenario_and_reports_metrics_from_the_topics(tmp_pa
         m = re.search(re.escape(label) + r"\s+([-+0-9.e]+)", out)
         assert m, (label, out)
         return float(m.group(1))
-    assert value("f1 (e1) [8, 14.995] s: RMSE / RMS(f)") < 10.0  # percent
-    assert value("f2 (e2) [20, 29.995] s: RMSE / RMS(f)") < 2.0
-    for f, w in (("f1 (e1)", "[8, 14.995]"), ("f2 (e2)", "[20, 29.995]")):
+    assert value("f1 (e1) [8, 15] s: RMSE / RMS(f)") < 10.0  # percent
+    assert value("f2 (e2) [20, 30] s: RMSE / RMS(f)") < 2.0
+    for f, w in (("f1 (e1)", "[8, 15]"), ("f2 (e2)", "[20, 30]")):
         assert 0 < value(f"{f} {w} s: detection delay [ms]") < 50.0
         assert value(f"{f} {w} s: back below 5 % after [s]") < 1.0
         assert value(f"fault-free stretches: false alarms, {f}") == 0
     assert re.search(r"t=\s*[0-9.]+ s \| f_e1 .* \| (OK|WARN|STALE): .* \| \d+ samples", out), out  # the status line
+
+
+def test_subset_of_actuators_end_to_end_over_topics(tmp_path):
+    """A plant with three inputs of which two are fault channels (config/circuit3.yaml): its
+    plant node publishes 3 inputs and 2 true faults, the observer 2 fault estimates, each named
+    after its actuator, and the live f_hat equals the offline core's."""
+    model = ROOT / "config" / "circuit3.yaml"
+    gains = ROOT / "config" / "circuit3_apo.yaml"
+    n = 400
+    with ros_test(tmp_path) as rt:
+        col = rt.add(Collector("/c3", topics=("u", "y", "theta", "f", "f_hat"), context=rt.context))
+        obs = rt.observer(gains, "/c3", ["-p", "use_sim_time:=true"])
+        rt.spin_until(lambda: col.matched(["f_hat"]), 30, "the observer's outputs")
+        plant = rt.plant("/c3", {"model": str(model), "rate": 200.0, "duration": n / 200.0, "publish_clock": "true",
+                                 "realtime_factor": 2.0, "wait_for_subscribers": 2})
+        rt.spin_until(lambda: col.counts["f_hat"] >= n or not plant.running() and col.counts["f_hat"] >= col.counts["f"],
+                      60, "the f_hat samples")
+        assert plant.wait(10) == 0, plant.output()
+        assert "designed for model 'circuit3'" in obs.output()
+        assert obs.stop() == 0
+    assert col.labels["u"] == ["e1", "e2", "e3"] and col.labels["f"] == ["e1", "e3"]
+    assert col.labels["f_hat"] == ["e1", "e3"]
+    got = col.collected(("u", "y", "theta", "f_hat"))
+    assert len(got.t_ns) == n
+    gf = load_gains(gains)
+    _, _, fh = ObserverCore(gf.gains).run(got.t_ns, got.data["u"], got.data["y"], got.data["theta"])
+    assert np.abs(fh - got.data["f_hat"]).max() <= 1e-9

@@ -42,7 +42,7 @@ def test_f_hat_returns_below_5_percent_within_1_s(noise_free):
     for j, (a, b), amp in ((0, F1_WINDOW, 0.35 * 12.0), (1, F2_WINDOW, 1.25)):
         after = (t >= b + 1.0) & (t <= b + 5.0)
         assert np.abs(fh[after, j]).max() < 0.05 * amp
-    fm = {m.actuator: m for m in res.runs["APO"].metrics.faults}
+    fm = {m.channel: m for m in res.runs["APO"].metrics.faults}
     assert fm[0].recovery < 1.0 and fm[1].recovery < 1.0
 
 
