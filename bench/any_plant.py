@@ -1,6 +1,6 @@
 """Benchmark 7 - the default tuning on plants other than the circuit (issue 9 acceptance).
 
-Seeded random plants (``apo_ros.synthetic.draw_plant``): n in {4, 6, 8} in turn, a quarter of
+Seeded random plants (``apo_ros.sim.synthetic.draw_plant``): n in {4, 6, 8} in turn, a quarter of
 the states algebraic (singular E), h = 4 vertices, 3 inputs of which 2 are fault channels,
 faults visible (sigma_min(S C F) >= 0.2, condition <= 10). For each plant the LMI finds
 feasible: the default design with thresholds calibrated on a fault-free run at sensor noise
@@ -20,12 +20,12 @@ import warnings
 import numpy as np
 
 from common import save
-from apo_ros.design import ApoOptions, design_apo
+from apo_ros.core.design import ApoOptions, design_apo
 from apo_ros.errors import ApoError
-from apo_ros.model import model_from_dict
-from apo_ros.scenario import scenario_from_dict
-from apo_ros.simulation import simulate
-from apo_ros.synthetic import draw_plant, fault_scenario, fault_visibility
+from apo_ros.core.model import model_from_dict
+from apo_ros.sim.scenario import scenario_from_dict
+from apo_ros.sim.simulation import simulate
+from apo_ros.sim.synthetic import draw_plant, fault_scenario, fault_visibility
 
 
 def evaluate(model, doc, options):

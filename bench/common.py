@@ -56,7 +56,7 @@ class Tap:
         self.records: dict[str, list[tuple[int, int, int]]] = {t: [] for t in topics}  # (stamp, source, received)
 
     def spin(self, seconds: float) -> None:
-        from apo_ros.cdr import header_stamp_ns
+        from apo_ros.io.cdr import header_stamp_ns
         from apo_ros.ros.take import drain
 
         end = time.monotonic() + seconds

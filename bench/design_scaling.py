@@ -4,7 +4,7 @@ Clarabel against SCS in the same run. Target: n = 32, h = 16 verified in <= 30 s
 
     .venv/bin/python bench/design_scaling.py [--instances 3] [--n 4 8 16 32] [--h 4 8 16]
 
-Random model (apo_ros.synthetic.random_plant): a quarter of the states algebraic (E = diag(I, 0), A22 well conditioned), a
+Random model (apo_ros.sim.synthetic.random_plant): a quarter of the states algebraic (E = diag(I, 0), A22 well conditioned), a
 stable, well-conditioned A(θ) (see random_model) with l = log2(h) parameters, p = 2 actuators,
 q = 1 disturbance, m = n_alg + p + q outputs; drawn again until every check of the design tool
 passes (the draws that fail are counted). SCS gets at most 120 s per solve. The problem's structure is used as in the tool: (34) solved by parametrisation, (35)
@@ -20,16 +20,16 @@ import warnings
 import numpy as np
 
 from common import save
-from apo_ros.checks import run_checks
-from apo_ros.decoupling import compute_decoupling
-from apo_ros.design import ApoOptions, design_apo
+from apo_ros.core.checks import run_checks
+from apo_ros.core.decoupling import compute_decoupling
+from apo_ros.core.design import ApoOptions, design_apo
 from apo_ros.errors import ApoError
-from apo_ros.model import model_from_dict
-from apo_ros.synthetic import random_plant
+from apo_ros.core.model import model_from_dict
+from apo_ros.sim.synthetic import random_plant
 
 
 def random_model(n: int, h: int, rng: np.random.Generator, p: int = 2, q: int = 1):
-    """``apo_ros.synthetic.random_plant`` (the generator the any-plant benchmark uses), as a model."""
+    """``apo_ros.sim.synthetic.random_plant`` (the generator the any-plant benchmark uses), as a model."""
     doc = random_plant(n, h, rng, p=p, q=q, name=f"random n={n} h={h}")
     return model_from_dict(doc, doc["name"])
 
@@ -66,7 +66,7 @@ def main():
     ap.add_argument("--seed", type=int, default=5)
     a = ap.parse_args()
     warnings.filterwarnings("ignore")
-    from apo_ros import design
+    from apo_ros.core import design
 
     design.SOLVER_SETTINGS["SCS"] = dict(time_limit_secs=120.0)
     rng = np.random.default_rng(a.seed)

@@ -14,11 +14,11 @@ import time
 from pathlib import Path
 
 from common import ROOT, save
-from apo_ros.bag import BagReader
-from apo_ros.gains import load_gains
-from apo_ros.observer import ObserverCore
-from apo_ros.offline import _clean_inputs, _decode_inputs, run_offline
-from apo_ros.pipeline import EstimatorPipeline
+from apo_ros.io.bag import BagReader
+from apo_ros.io.gains import load_gains
+from apo_ros.core.observer import ObserverCore
+from apo_ros.jobs.offline import _clean_inputs, _decode_inputs, run_offline
+from apo_ros.core.pipeline import EstimatorPipeline
 
 
 def main():

@@ -12,13 +12,13 @@ import warnings
 import numpy as np
 
 from common import ROOT, RESULTS, save
-from apo_ros.design import ApoOptions, design_apo
+from apo_ros.core.design import ApoOptions, design_apo
 from apo_ros.errors import ApoError
-from apo_ros.model import load_model
-from apo_ros.observer import ObserverCore
-from apo_ros.pipo import PipoOptions, design_pipo
-from apo_ros.scenario import load_scenario, run_plant
-from apo_ros.simulation import VALIDATION_SEED_OFFSET
+from apo_ros.core.model import load_model
+from apo_ros.core.observer import ObserverCore
+from apo_ros.core.pipo import PipoOptions, design_pipo
+from apo_ros.sim.scenario import load_scenario, run_plant
+from apo_ros.sim.simulation import VALIDATION_SEED_OFFSET
 
 
 def point(gains, faulty, free):

@@ -38,7 +38,7 @@ class Case:
 def _model_case(edit):
     def run(tmp):
         from apo_ros.errors import ApoError
-        from apo_ros.workflow import run_design, write_design
+        from apo_ros.jobs.design import run_design, write_design
 
         doc = yaml.safe_load(CIRCUIT.read_text())
         text = edit(doc)
@@ -84,7 +84,7 @@ def _small(**kw):
 def _gains_case(edit):
     def run(tmp):
         from apo_ros.errors import GainsError
-        from apo_ros.gains import load_gains_text
+        from apo_ros.io.gains import load_gains_text
 
         doc = yaml.safe_load(GAINS.read_text())
         res = edit(doc["/**"]["ros__parameters"])
@@ -112,8 +112,8 @@ def _gamma_not_spd(P):
 def _scenario_case(doc):
     def run(tmp):
         from apo_ros.errors import ScenarioError
-        from apo_ros.model import load_model
-        from apo_ros.scenario import scenario_from_dict
+        from apo_ros.core.model import load_model
+        from apo_ros.sim.scenario import scenario_from_dict
 
         try:
             scenario_from_dict(doc, load_model(CIRCUIT))
@@ -128,8 +128,8 @@ def _scenario_case(doc):
 
 
 def _pipeline():
-    from apo_ros.gains import load_gains
-    from apo_ros.pipeline import EstimatorPipeline
+    from apo_ros.io.gains import load_gains
+    from apo_ros.core.pipeline import EstimatorPipeline
 
     gf = load_gains(GAINS)
     return EstimatorPipeline(gf.gains, gf.detection, gf.runtime.discretization, gf.runtime.reset_after)
@@ -169,7 +169,7 @@ def _message_case(inject, resume=21):
 
 def _raw(topic, data):
     def inject(p):
-        from apo_ros.cdr import CdrError, decode_joint_state
+        from apo_ros.io.cdr import CdrError, decode_joint_state
 
         try:
             stamp, values, names = decode_joint_state(data)
@@ -216,7 +216,7 @@ def _bag_case(damage, must_read=False):
     def run(tmp):
         import shutil
 
-        from apo_ros.bag import BagReader
+        from apo_ros.io.bag import BagReader
         from apo_ros.errors import BagError
 
         folder = tmp / "bag"
@@ -273,7 +273,7 @@ def _meta_edit(fn):
 def _overwrite(tmp):
     import shutil
 
-    from apo_ros.bag import BagWriter
+    from apo_ros.io.bag import BagWriter
     from apo_ros.errors import BagError
 
     folder = tmp / "keep"

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from apo_ros.design import ApoOptions, design_apo
-from apo_ros.files import load_yaml
-from apo_ros.model import load_model, model_from_dict
-from apo_ros.pipo import PipoOptions, design_pipo
+from apo_ros.core.design import ApoOptions, design_apo
+from apo_ros.io.files import load_yaml
+from apo_ros.core.model import load_model, model_from_dict
+from apo_ros.core.pipo import PipoOptions, design_pipo
 
 ROOT = Path(__file__).resolve().parents[1]
 CIRCUIT = ROOT / "config" / "circuit.yaml"

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 import yaml
 
-from apo_ros.design import ApoOptions, design_apo
+from apo_ros.core.design import ApoOptions, design_apo
 from apo_ros.errors import GainsError, ModelError, ScenarioError
-from apo_ros.gains import load_gains, model_mismatch, require_model_match
-from apo_ros.model import load_model, model_from_dict
-from apo_ros.observer import ObserverCore
-from apo_ros.scenario import run_plant, scenario_from_dict
-from apo_ros.simulation import simulate
-from apo_ros.synthetic import draw_plant, fault_scenario
-from apo_ros.tuning import fault_loops, noise_gains
+from apo_ros.io.gains import load_gains, model_mismatch, require_model_match
+from apo_ros.core.model import load_model, model_from_dict
+from apo_ros.core.observer import ObserverCore
+from apo_ros.sim.scenario import run_plant, scenario_from_dict
+from apo_ros.sim.simulation import simulate
+from apo_ros.sim.synthetic import draw_plant, fault_scenario
+from apo_ros.core.tuning import fault_loops, noise_gains
 from conftest import CIRCUIT, ROOT
 
 CIRCUIT3 = ROOT / "config" / "circuit3.yaml"

@@ -9,11 +9,11 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 
-from apo_ros.bag import BagReader, BagWriter, message_definition, recover, type_hash
-from apo_ros.cdr import decode_joint_state, encode_joint_state
+from apo_ros.io.bag import BagReader, BagWriter, message_definition, recover, type_hash
+from apo_ros.io.cdr import decode_joint_state, encode_joint_state
 from apo_ros.errors import BagError
-from apo_ros.offline import run_offline
-from apo_ros.report import make_report
+from apo_ros.jobs.offline import run_offline
+from apo_ros.jobs.report import make_report
 from conftest import ROOT
 
 REFERENCE = ROOT / "bags" / "paper_circuit"
@@ -153,8 +153,8 @@ def test_offline_run_reproduces_the_recorded_live_f_hat(tmp_path):
 def test_offline_counts_gaps_as_the_live_pipeline_does(tmp_path):
     """Five samples cut out of the reference inputs: the offline run reports the gap, and its
     counters and f_hat are those of the live node's pipeline fed message by message."""
-    from apo_ros.gains import load_gains
-    from apo_ros.pipeline import EstimatorPipeline
+    from apo_ros.io.gains import load_gains
+    from apo_ros.core.pipeline import EstimatorPipeline
 
     reader = BagReader(REFERENCE)
     inputs = [m for m in reader.messages(["/circuit/u", "/circuit/y", "/circuit/theta"])]

@@ -1,9 +1,9 @@
 """Each assumption, violated by a minimal model, fails by name with its number."""
 import pytest
 
-from apo_ros.checks import check_pencil, check_pencil_inside_box, run_checks
-from apo_ros.decoupling import compute_decoupling
-from apo_ros.design import ApoOptions, design_apo
+from apo_ros.core.checks import check_pencil, check_pencil_inside_box, run_checks
+from apo_ros.core.decoupling import compute_decoupling
+from apo_ros.core.design import ApoOptions, design_apo
 from apo_ros.errors import AssumptionError, DesignError, ModelError
 from conftest import small_model
 

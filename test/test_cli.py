@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import yaml
 
-from apo_ros.gains import load_gains
-from apo_ros.model import load_model
-from apo_ros.workflow import Calibration, run_design
+from apo_ros.io.gains import load_gains
+from apo_ros.core.model import load_model
+from apo_ros.jobs.design import Calibration, run_design
 from conftest import ROOT, edited
 
 PY = sys.executable

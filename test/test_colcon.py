@@ -52,8 +52,8 @@ def test_layout(workspace):
 def test_found_like_ros2_run_and_imports_the_installed_copy(workspace):
     env = _installed_env(workspace)
     code = ("from ament_index_python.packages import get_package_prefix, get_package_share_directory;"
-            "import apo_ros, apo_ros.paths;"
-            "print(get_package_prefix('apo_ros')); print(apo_ros.__file__); print(apo_ros.paths.config_file('circuit.yaml'))")
+            "import apo_ros, apo_ros.io.paths;"
+            "print(get_package_prefix('apo_ros')); print(apo_ros.__file__); print(apo_ros.io.paths.config_file('circuit.yaml'))")
     p = subprocess.run([sys.executable, "-c", code], env=env, cwd=workspace, capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
     prefix, module, config = p.stdout.split()

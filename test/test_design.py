@@ -4,14 +4,14 @@ import copy
 import numpy as np
 import pytest
 
-from apo_ros import paper
-from apo_ros.decoupling import compute_decoupling
-from apo_ros.design import ApoOptions, _xi, design_apo, verify_apo, verify_printed_gains
-from apo_ros.observer_gains import bandwidth, error_dynamics, fault_response
+from apo_ros.sim import paper
+from apo_ros.core.decoupling import compute_decoupling
+from apo_ros.core.design import ApoOptions, _xi, design_apo, verify_apo, verify_printed_gains
+from apo_ros.core.observer_gains import bandwidth, error_dynamics, fault_response
 from apo_ros.errors import DesignError
-from apo_ros.model import AffineMatrix
-from apo_ros.observer import ObserverCore
-from apo_ros.scenario import load_scenario, run_plant
+from apo_ros.core.model import AffineMatrix
+from apo_ros.core.observer import ObserverCore
+from apo_ros.sim.scenario import load_scenario, run_plant
 
 
 def test_circuit_design_verifies(circuit, apo_design):

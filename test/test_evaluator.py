@@ -3,7 +3,7 @@ warm-up and the low-pass filter, on synthetic f_hat records with known crossing 
 import numpy as np
 import pytest
 
-from apo_ros.evaluator import DetectionSettings, ResidualEvaluator, derive_thresholds
+from apo_ros.core.evaluator import DetectionSettings, ResidualEvaluator, derive_thresholds
 from apo_ros.errors import GainsError
 
 RATE = 1000.0

@@ -5,8 +5,8 @@ import pytest
 import yaml
 
 from apo_ros.errors import GainsError
-from apo_ros.evaluator import DetectionSettings
-from apo_ros.gains import GainsFile, RuntimeSettings, gains_to_yaml, load_gains, load_gains_text, write_gains
+from apo_ros.core.evaluator import DetectionSettings
+from apo_ros.io.gains import GainsFile, RuntimeSettings, gains_to_yaml, load_gains, load_gains_text, write_gains
 
 
 @pytest.fixture(params=["apo", "pipo"])
@@ -117,7 +117,7 @@ def test_a_writer_killed_mid_write_leaves_the_old_file_whole(tmp_path):
     before = target.read_bytes()
     child = subprocess.Popen(
         [sys.executable, "-c",
-         "import sys; from apo_ros.files import atomic_write_bytes; data = b'x' * (300 << 20); "
+         "import sys; from apo_ros.io.files import atomic_write_bytes; data = b'x' * (300 << 20); "
          "print('ready', flush=True); atomic_write_bytes(sys.argv[1], data)", str(target)],
         stdout=subprocess.PIPE, text=True)
     try:

@@ -6,12 +6,12 @@ import yaml
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from apo_ros.gains import load_gains
-from apo_ros.observer import ObserverCore
-from apo_ros.pipeline import OK, STALE, WARN
+from apo_ros.io.gains import load_gains
+from apo_ros.core.observer import ObserverCore
+from apo_ros.core.pipeline import OK, STALE, WARN
 from apo_ros.ros.collector import Collector, flags_from_diagnostics
 from apo_ros.ros.messages import VECTOR_QOS, to_msg
-from apo_ros.scenario import load_scenario, run_plant
+from apo_ros.sim.scenario import load_scenario, run_plant
 from conftest import ROOT
 from rosharness import ros_test
 

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 import yaml
 
-from apo_ros import paper
+from apo_ros.sim import paper
 from apo_ros.errors import ModelError
-from apo_ros.model import load_model, model_from_dict
+from apo_ros.core.model import load_model, model_from_dict
 from conftest import edited
 
 
@@ -93,7 +93,7 @@ def test_model_file_round_trips_through_yaml(circuit_doc, tmp_path):
 def test_the_run_time_blend_is_the_models_rho(l):
     """The observer (which has only the gains) blends its vertices with the weights the model
     builds the vertices with, for the float path (l <= 4) and the numpy paths."""
-    from apo_ros.observer import blend_weights, blend_weights_many
+    from apo_ros.core.observer import blend_weights, blend_weights_many
 
     rng = np.random.default_rng(l)
     lo = -rng.uniform(0.5, 2, l)

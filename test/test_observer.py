@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from apo_ros.observer import ObserverCore, StampError
-from apo_ros.scenario import load_scenario, run_plant
+from apo_ros.core.observer import ObserverCore, StampError
+from apo_ros.sim.scenario import load_scenario, run_plant
 
 SMALLEST_FAULT = 0.25 * 5.0  # f2 = 0.25 u2
 
@@ -75,7 +75,7 @@ def test_missing_samples_integrate_over_the_true_dt(circuit, apo_design):
     """With the plant's inputs constant, an observer that misses samples integrates over the true
     dt and stays with one that saw them all (the intra-sample output model uses the estimate, so
     the two differ only while the estimate error is nonzero)."""
-    from apo_ros.scenario import scenario_from_dict
+    from apo_ros.sim.scenario import scenario_from_dict
 
     sc = scenario_from_dict(dict(duration=0.6, rate=1000.0, inputs={"e1": [{"constant": 3.0}], "e2": [{"constant": 5.0}]},
                                  theta={"theta1": [{"constant": 0.2}], "theta2": [{"constant": -0.3}]},

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from apo_ros.scenario import load_scenario
-from apo_ros.simulation import simulate
+from apo_ros.sim.scenario import load_scenario
+from apo_ros.sim.simulation import simulate
 
 F1_WINDOW, F2_WINDOW = (8.0, 15.0), (20.0, 30.0)
 SMALLEST_FAULT = 1.25  # f2 = 0.25 * 5

@@ -4,8 +4,8 @@ import itertools
 import numpy as np
 import pytest
 
-from apo_ros.pipeline import ERROR, OK, STALE, WARN, EstimatorPipeline, PipelineSettings
-from apo_ros.scenario import load_scenario, run_plant
+from apo_ros.core.pipeline import ERROR, OK, STALE, WARN, EstimatorPipeline, PipelineSettings
+from apo_ros.sim.scenario import load_scenario, run_plant
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +22,7 @@ class FakeClock:
 
 
 def _pipeline(apo_design, clock=None, **kw):
-    from apo_ros.evaluator import DetectionSettings
+    from apo_ros.core.evaluator import DetectionSettings
 
     return EstimatorPipeline(apo_design.gains, DetectionSettings((0.3, 0.3)), settings=PipelineSettings(**kw),
                              clock=clock or FakeClock())

@@ -10,8 +10,8 @@ from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from apo_ros.bag import BagReader
-from apo_ros.cdr import decode_joint_state, encode_joint_state
+from apo_ros.io.bag import BagReader
+from apo_ros.io.cdr import decode_joint_state, encode_joint_state
 from apo_ros.ros.collector import Collector
 from apo_ros.ros.launch import NodeProcess
 from apo_ros.ros.messages import VECTOR_QOS, to_msg
@@ -100,7 +100,7 @@ def test_sigkill_loses_at_most_a_tenth_of_a_percent(tmp_path):
     lost = sum(len(sent[t] - got.get(t, set())) for t in sent)
     assert total > 20000 and lost <= 0.001 * total, (lost, total)
     # after `recover`, an independent reader sees the same
-    from apo_ros.bag import recover
+    from apo_ros.io.bag import recover
 
     recover(folder)
     back = read_rosbags(folder)
@@ -162,7 +162,7 @@ def test_play_keeps_the_original_timing_scaled_by_rate_and_the_recorded_qos(tmp_
     recorded QoS."""
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-    from apo_ros.bag import BagWriter
+    from apo_ros.io.bag import BagWriter
     from apo_ros.ros.messages import qos_to_dict
 
     offered = qos_to_dict(QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT,

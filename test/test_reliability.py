@@ -45,7 +45,7 @@ FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCh
 @FUZZ
 @given(doc=yaml_values)
 def test_fuzz_model_documents(doc):
-    from apo_ros.model import model_from_dict
+    from apo_ros.core.model import model_from_dict
 
     try:
         model_from_dict(doc, "fuzz")
@@ -57,7 +57,7 @@ def test_fuzz_model_documents(doc):
 @given(data=st.data())
 def test_fuzz_mutated_circuit_model(data):
     """The real model with one field replaced by anything."""
-    from apo_ros.model import model_from_dict
+    from apo_ros.core.model import model_from_dict
 
     doc = yaml.safe_load((ROOT / "config" / "circuit.yaml").read_text())
     key = data.draw(st.sampled_from(sorted(doc)))
@@ -74,7 +74,7 @@ GAINS_FLAT = None
 def _flat_gains():
     global GAINS_FLAT
     if GAINS_FLAT is None:
-        from apo_ros.gains import _flatten
+        from apo_ros.io.gains import _flatten
 
         GAINS_FLAT = _flatten(yaml.safe_load(GAINS.read_text())["/**"]["ros__parameters"])
     return dict(GAINS_FLAT)
@@ -83,7 +83,7 @@ def _flat_gains():
 @FUZZ
 @given(data=st.data())
 def test_fuzz_gains_parameters(data):
-    from apo_ros.gains import gains_from_flat
+    from apo_ros.io.gains import gains_from_flat
 
     flat = _flat_gains()
     for _ in range(data.draw(st.integers(1, 3))):
@@ -98,7 +98,7 @@ def test_fuzz_gains_parameters(data):
 @FUZZ
 @given(text=st.text(max_size=300))
 def test_fuzz_gains_text(text):
-    from apo_ros.gains import load_gains_text
+    from apo_ros.io.gains import load_gains_text
 
     try:
         load_gains_text(text, "fuzz")
@@ -109,7 +109,7 @@ def test_fuzz_gains_text(text):
 @FUZZ
 @given(data=st.binary(max_size=200))
 def test_fuzz_cdr_decoder(data):
-    from apo_ros.cdr import CdrError, decode_joint_state
+    from apo_ros.io.cdr import CdrError, decode_joint_state
 
     try:
         decode_joint_state(data)
@@ -125,7 +125,7 @@ MCAP_BYTES = None
 def test_fuzz_bag_reader(tmp_path_factory, data):
     """The reference bag with its MCAP file cut and scribbled on, its metadata mangled."""
     global MCAP_BYTES
-    from apo_ros.bag import BagReader
+    from apo_ros.io.bag import BagReader
 
     if MCAP_BYTES is None:
         MCAP_BYTES = (REFERENCE / "paper_circuit_0.mcap").read_bytes()

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..bag import recover
-from ..offline import run_offline, text_progress
-from ..paths import config_file
-from ..report import make_report
+from ..io.bag import recover
+from ..jobs.offline import run_offline, text_progress
+from ..io.paths import config_file
+from ..jobs.report import make_report
 from .common import run_main
 
 

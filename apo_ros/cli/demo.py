@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..paths import config_file
+from ..io.paths import config_file
 from ..ros.demo import DemoOptions, run_demo
 from .common import run_main
 

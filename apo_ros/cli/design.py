@@ -5,13 +5,13 @@ import argparse
 import shlex
 import sys
 
-from ..design import ApoOptions, verify_printed_gains
-from ..decoupling import compute_decoupling
+from ..core.design import ApoOptions, verify_printed_gains
+from ..core.decoupling import compute_decoupling
 from ..errors import DesignError
-from ..gains import RuntimeSettings
-from ..model import load_model
-from ..pipo import PipoOptions
-from ..workflow import Calibration, run_design, tradeoff_table, write_design
+from ..io.gains import RuntimeSettings
+from ..core.model import load_model
+from ..core.pipo import PipoOptions
+from ..jobs.design import Calibration, run_design, tradeoff_table, write_design
 from .common import run_main
 
 
@@ -79,7 +79,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.check_paper_gains:
-        from .. import paper
+        from ..sim import paper
 
         model = load_model(args.model)
         dec = compute_decoupling(model, args.t1)

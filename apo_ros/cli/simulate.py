@@ -6,17 +6,17 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..design import ApoOptions
+from ..core.design import ApoOptions
 from ..errors import ApoError, error_line
-from ..gains import load_gains, require_model_match
-from ..metrics import metrics_table
-from ..model import load_model
-from ..paths import config_file
-from ..pipo import PipoOptions
-from ..plots import paper_figures
-from ..scenario import load_scenario
-from ..simulation import simulate
-from ..workflow import run_design
+from ..io.gains import load_gains, require_model_match
+from ..sim.metrics import metrics_table
+from ..core.model import load_model
+from ..io.paths import config_file
+from ..core.pipo import PipoOptions
+from ..sim.plots import paper_figures
+from ..sim.scenario import load_scenario
+from ..sim.simulation import simulate
+from ..jobs.design import run_design
 from .common import run_main
 
 OBSERVERS = ("apo", "pipo")

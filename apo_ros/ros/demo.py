@@ -13,12 +13,12 @@ import numpy as np
 import rclpy
 from rclpy.experimental import EventsExecutor
 
-from ..gains import load_gains, require_model_match
-from ..model import load_model
-from ..paths import config_file
-from ..metrics import RunMetrics, compute_metrics, fault_windows_from_truth, metrics_table, seconds_from_start
-from ..simulation import channel_names
-from ..pipeline import LEVEL_NAMES
+from ..io.gains import load_gains, require_model_match
+from ..core.model import load_model
+from ..io.paths import config_file
+from ..sim.metrics import RunMetrics, compute_metrics, fault_windows_from_truth, metrics_table, seconds_from_start
+from ..sim.simulation import channel_names
+from ..core.pipeline import LEVEL_NAMES
 from .collector import Collector, flags_from_diagnostics
 from .launch import NodeProcess, require_private_network, ros_env
 

@@ -15,8 +15,8 @@ import time
 from pathlib import Path
 
 from ..errors import ApoError
+from ..io.paths import SOURCE_ROOT
 
-SOURCE_ROOT = Path(__file__).resolve().parents[2]
 
 
 def network_is_private() -> bool:

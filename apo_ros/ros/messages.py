@@ -33,8 +33,8 @@ from builtin_interfaces.msg import Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from ..cdr import JointStateEncoder
-from ..pipeline import OUTPUT_TOPICS
+from ..io.cdr import JointStateEncoder
+from ..core.pipeline import OUTPUT_TOPICS
 
 VECTOR_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
@@ -67,7 +67,7 @@ def from_msg(msg: JointState) -> tuple[int, np.ndarray, list[str]]:
 
 
 class VectorPublisher:
-    """Publishes one labelled vector topic of fixed size as CDR bytes encoded by apo_ros.cdr
+    """Publishes one labelled vector topic of fixed size as CDR bytes encoded by apo_ros.io.cdr
     (byte-identical to what rclpy would send; skips building a message object per sample)."""
 
     def __init__(self, node, topic: str, labels, qos=VECTOR_QOS):

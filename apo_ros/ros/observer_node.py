@@ -32,9 +32,9 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from ..errors import GainsError, error_line
-from ..gains import gains_from_flat
-from ..pipeline import LEVEL_NAMES, EstimatorPipeline, PipelineSettings
-from ..cdr import JointStateEncoder, decode_joint_state
+from ..io.gains import gains_from_flat
+from ..core.pipeline import LEVEL_NAMES, EstimatorPipeline, PipelineSettings
+from ..io.cdr import JointStateEncoder, decode_joint_state
 from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
 from .spinning import spin_events
 

@@ -40,9 +40,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from ..errors import ApoError, error_line
-from ..model import load_model
-from ..paths import config_file
-from ..scenario import ScenarioStream, load_scenario
+from ..core.model import load_model
+from ..io.paths import config_file
+from ..sim.scenario import ScenarioStream, load_scenario
 from .messages import PLANT_TOPICS, VectorPublisher, ns_to_stamp
 from .spinning import spin_events
 

@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from ..bag import BagReader
+from ..io.bag import BagReader
 from ..errors import ApoError, error_line
 from .messages import ns_to_stamp, qos_from_dicts
 from .recorder import msg_class

@@ -23,8 +23,8 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from ..bag import BagWriter
-from ..cdr import JOINT_STATE
+from ..io.bag import BagWriter
+from ..io.cdr import JOINT_STATE
 from .messages import DIAGNOSTICS_QOS, OBSERVER_TOPICS, PLANT_TOPICS, qos_to_dict
 from .take import drain
 

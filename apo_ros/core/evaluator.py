@@ -30,7 +30,7 @@ class DetectionSettings:
     warmup: float = 1.0  # s after a (re)start during which no flag rises (the estimate converges)
 
     def validate(self, p: int) -> None:
-        from .errors import GainsError
+        from ..errors import GainsError
 
         if len(self.threshold) != p or not all(np.isfinite(t) and t > 0 for t in self.threshold):
             raise GainsError(f"needs {p} positive finite thresholds, got {list(self.threshold)}", "detection.threshold")

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from .errors import ApoError
+from ..errors import ApoError
 from .scenario import generic_document
 
 __all__ = ["random_plant", "draw_plant", "fault_scenario", "fault_visibility"]
@@ -74,7 +74,7 @@ def random_plant(n: int, h: int, rng: np.random.Generator, p: int = 2, pf: int |
 def fault_visibility(model) -> np.ndarray:
     """Singular values of S C F (largest first): how strongly each fault direction shows in the
     decoupled outputs. Their ratio is the conditioning the fault estimate's noise suffers from."""
-    from .decoupling import compute_decoupling
+    from ..core.decoupling import compute_decoupling
 
     dec = compute_decoupling(model)
     return np.linalg.svd(dec.S @ model.C @ model.polytope().F[0], compute_uv=False)
@@ -88,9 +88,9 @@ def draw_plant(n: int, h: int, rng: np.random.Generator, max_tries: int = 500, m
     factor ``max_condition`` of each other. A plant whose faults barely show in its outputs is
     a different test: its estimate is noisy at any tuning (``design`` then reports a low
     noise-limited bandwidth)."""
-    from .checks import run_checks
-    from .decoupling import compute_decoupling
-    from .model import model_from_dict
+    from ..core.checks import run_checks
+    from ..core.decoupling import compute_decoupling
+    from ..core.model import model_from_dict
 
     for tries in range(1, max_tries + 1):
         doc = random_plant(n, h, rng, **kw)

@@ -22,8 +22,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .errors import ModelError
-from .files import file_sha256, load_yaml
+from ..errors import ModelError
+from ..io.files import file_sha256, load_yaml
 
 MODEL_FORMAT = "apo_ros/model/1"
 MAX_PARAMETERS = 10

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .observer_gains import ObserverGains
-from .errors import GainsError
-from .evaluator import DetectionSettings
+from ..core.observer_gains import ObserverGains
+from ..errors import GainsError
+from ..core.evaluator import DetectionSettings
 from .files import atomic_write_text, load_yaml
 
 GAINS_FORMAT = "apo_ros/gains/2"
@@ -327,7 +327,7 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
     else:
         g.KI = P.matrix("KI", (h, pf, m))
     # stability: refuse gains whose error dynamics are not stable at every vertex
-    from .observer_gains import error_dynamics
+    from ..core.observer_gains import error_dynamics
 
     for i in range(h):
         if kind == "apo":

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .bag import BagReader
-from .cdr import CdrError, decode_joint_state
-from .errors import BagError
-from .metrics import RunMetrics, compute_metrics, fault_windows_from_truth, metrics_table, seconds_from_start
-from .simulation import channel_names
-from .plots import paper_figures
+from ..io.bag import BagReader
+from ..io.cdr import CdrError, decode_joint_state
+from ..errors import BagError
+from ..sim.metrics import RunMetrics, compute_metrics, fault_windows_from_truth, metrics_table, seconds_from_start
+from ..sim.simulation import channel_names
+from ..sim.plots import paper_figures
 
 
 @dataclass

@@ -34,8 +34,8 @@ from mcap.records import Channel, Footer, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from . import __version__
-from .errors import BagError
+from .. import __version__
+from ..errors import BagError
 from .files import atomic_write_text, load_yaml
 
 BAG_VERSION = 9

@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from .decoupling import RANK_RTOL
-from .errors import ModelError
-from .model import PlantModel
+from ..core.decoupling import RANK_RTOL
+from ..errors import ModelError
+from ..core.model import PlantModel
 
 
 class DescriptorPlant:

@@ -12,7 +12,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from .decoupling import RANK_RTOL, Decoupling, augmented_matrix, rank, sigma_min
-from .errors import AssumptionError, ModelError
+from ..errors import AssumptionError, ModelError
 from .model import PlantModel
 
 

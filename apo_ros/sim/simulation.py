@@ -6,11 +6,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .observer_gains import ObserverGains
-from .evaluator import DetectionSettings, ResidualEvaluator, derive_thresholds
+from ..core.observer_gains import ObserverGains
+from ..core.evaluator import DetectionSettings, ResidualEvaluator, derive_thresholds
 from .metrics import RunMetrics, compute_metrics
-from .model import PlantModel
-from .observer import ObserverCore
+from ..core.model import PlantModel
+from ..core.observer import ObserverCore
 from .scenario import PlantRecord, Scenario, run_plant
 
 CALIBRATION_SEED_OFFSET = 1000  # the fault-free calibration run never reuses the test noise

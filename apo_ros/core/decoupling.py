@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import AssumptionError
+from ..errors import AssumptionError
 from .model import PlantModel
 
 RANK_RTOL = 1e-9

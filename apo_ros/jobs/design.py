@@ -9,17 +9,17 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .errors import ApoError
-from .design import ApoOptions, DesignResult, design_apo
-from .observer_gains import error_dynamics
-from .tuning import dc_gain, response_at
-from .evaluator import DetectionSettings
-from .gains import GainsFile, ModelIdentity, RuntimeSettings, write_gains
-from .model import PlantModel, load_model
-from .pipo import PipoOptions, design_pipo
-from .scenario import load_scenario
-from .simulation import CALIBRATION_SEED_OFFSET, calibrate_thresholds
+from .. import __version__
+from ..errors import ApoError
+from ..core.design import ApoOptions, DesignResult, design_apo
+from ..core.observer_gains import error_dynamics
+from ..core.tuning import dc_gain, response_at
+from ..core.evaluator import DetectionSettings
+from ..io.gains import GainsFile, ModelIdentity, RuntimeSettings, write_gains
+from ..core.model import PlantModel, load_model
+from ..core.pipo import PipoOptions, design_pipo
+from ..sim.scenario import load_scenario
+from ..sim.simulation import CALIBRATION_SEED_OFFSET, calibrate_thresholds
 
 
 @dataclass
@@ -228,7 +228,7 @@ def tradeoff_table(run: DesignRun, apo: ApoOptions, plot: str | Path | None = No
         lines.append(("* " if chosen else "  ") + text + " | " + " | ".join(cells))
     lines.append(f"  (noise RMS of the fault-free f_hat at sensor noise std {noise_std:g}, {tu.rate:g} Hz)")
     if plot:
-        from .plots import tradeoff_figure
+        from ..sim.plots import tradeoff_figure
 
         tradeoff_figure(plot, faults, [(r[1], r[2], r[3]) for r in rows if r[1] is not None], noise_std,
                         title=f"{model.name}: bandwidth against fault-free noise")

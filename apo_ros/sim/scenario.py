@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError
-from .files import load_yaml
-from .model import PlantModel
+from ..errors import ScenarioError
+from ..io.files import load_yaml
+from ..core.model import PlantModel
 from .plant import DescriptorPlant
 
 SCENARIO_FORMAT = "apo_ros/scenario/1"

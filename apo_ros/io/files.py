@@ -9,7 +9,7 @@ from typing import Any, Type
 
 import yaml
 
-from .errors import ApoError
+from ..errors import ApoError
 
 
 def load_yaml(path: str | os.PathLike, error: Type[ApoError] = ApoError) -> Any:

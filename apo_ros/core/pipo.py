@@ -23,7 +23,7 @@ from .decoupling import RANK_RTOL, compute_decoupling
 from .design import DesignResult, Verification, _solve, base_gains, decoupling_residuals, EQ_RTOL
 from .observer_gains import error_dynamics
 from .tuning import analyse
-from .errors import DesignError
+from ..errors import DesignError
 from .model import PlantModel
 
 

@@ -28,7 +28,7 @@ import scipy.linalg as sla
 
 from .checks import CheckReport, run_checks
 from .decoupling import RANK_RTOL, Decoupling, compute_decoupling
-from .errors import AssumptionError, DesignError
+from ..errors import AssumptionError, DesignError
 from .model import PlantModel
 from .observer_gains import ObserverGains
 from .tuning import (TuningReport, analyse, bandwidths, crosstalk, dc_gain, fault_loops, loop_tracking_bandwidth,

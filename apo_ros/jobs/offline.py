@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .bag import INFINITE_TIME, BagReader, BagWriter
-from .cdr import JOINT_STATE, CdrError, JointStateEncoder, decode_joint_state
-from .errors import BagError
-from .gains import load_gains
-from .pipeline import OUTPUT_TOPICS, TOPICS, EstimatorPipeline, beyond_box
+from ..io.bag import INFINITE_TIME, BagReader, BagWriter
+from ..io.cdr import JOINT_STATE, CdrError, JointStateEncoder, decode_joint_state
+from ..errors import BagError
+from ..io.gains import load_gains
+from ..core.pipeline import OUTPUT_TOPICS, TOPICS, EstimatorPipeline, beyond_box
 
 OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
                "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",

@@ -1,0 +1,1 @@
+"""Simulation and evaluation: the plant, scenarios, runs, metrics and figures."""
