@@ -34,6 +34,26 @@ class BagError(ApoError):
     """A bag folder or MCAP file is missing, truncated or corrupted."""
 
 
+class ParameterError(ApoError):
+    """A node parameter or a command-line argument is wrong; ``where`` names it."""
+
+
+# exit codes of every command and node (docs/nodes.md, README)
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2  # a file, field, parameter or argument is wrong (also an unusable pencil)
+EXIT_ASSUMPTION = 3  # the model violates an assumption of the paper
+EXIT_DESIGN = 4  # infeasible LMI, solver failure, or the result did not verify
+
+
+def exit_code(exc: ApoError) -> int:
+    """The documented exit code of a project error."""
+    if isinstance(exc, AssumptionError):
+        return EXIT_ASSUMPTION
+    if isinstance(exc, DesignError):
+        return EXIT_DESIGN
+    return EXIT_BAD_INPUT
+
+
 def error_line(exc: ApoError) -> str:
     """The one line every command and node prints for a project error: 'error (<kind>): <where>: <what>'."""
     return f"error ({type(exc).__name__.replace('Error', ' error').lower()}): {exc}"

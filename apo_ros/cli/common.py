@@ -4,20 +4,7 @@ from __future__ import annotations
 import sys
 from typing import Callable
 
-from ..errors import ApoError, AssumptionError, DesignError, error_line
-
-EXIT_OK = 0
-EXIT_BAD_INPUT = 2  # a file, field, parameter or argument is wrong
-EXIT_ASSUMPTION = 3  # the model violates an assumption of the paper
-EXIT_DESIGN = 4  # infeasible LMI, solver failure, or the result did not verify
-
-
-def exit_code(exc: ApoError) -> int:
-    if isinstance(exc, AssumptionError):
-        return EXIT_ASSUMPTION
-    if isinstance(exc, DesignError):
-        return EXIT_DESIGN
-    return EXIT_BAD_INPUT
+from ..errors import ApoError, error_line, exit_code
 
 
 def run_main(fn: Callable[[list[str] | None], int], argv: list[str] | None = None) -> int:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 from collections import OrderedDict, deque
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -60,6 +61,35 @@ class Output:
     f_hat: np.ndarray
     flags: np.ndarray
     event: str  # core event: start, ok, reset
+
+
+@dataclass
+class Step:
+    """What one message did: the samples it completed (zero or one, flags evaluated) and whether
+    the health status should be published now (an event was reported, or the flags changed)."""
+
+    outputs: Sequence[Output]
+    report: bool
+
+
+_NOTHING = Step((), False)
+
+
+@dataclass
+class OutputBlock:
+    """The outputs of many samples (an offline run): per sample its stamp and the log time of
+    the message that completed it [ns], x_hat (N, n), r (N, m), f_hat (N, p_f), flags (N, p_f)."""
+
+    stamp_ns: np.ndarray
+    log_ns: np.ndarray
+    x_hat: np.ndarray
+    r: np.ndarray
+    f_hat: np.ndarray
+    flags: np.ndarray
+    batch: bool  # computed by the batch core (the record was clean), not message by message
+
+    def __len__(self) -> int:
+        return len(self.stamp_ns)
 
 
 @dataclass
@@ -157,23 +187,32 @@ class EstimatorPipeline:
         self.event_count += 1
 
     # -- input ----------------------------------------------------------------------------------
-    def add(self, topic: str, stamp_ns: int, values, names=(), evaluate: bool = True) -> list[Output]:
-        """One message. Returns the outputs of the samples it completed (zero or one). With
-        ``evaluate=False`` the fault flags are left for ``evaluate(out)`` (the node publishes
-        the estimate first)."""
+    def push(self, topic: str, stamp_ns: int, values, names=()) -> Step:
+        """One message (``topic`` one of u, y, theta; ``values`` its position[]; ``names`` its
+        name[], () when known to be the expected labels). Returns the samples it completed, with
+        their fault flags, and whether /diagnostics is due. Never raises: anything unexpected is
+        counted as an error and reported."""
+        events, flags = self.event_count, self._flags
         try:
-            return self._add(topic, int(stamp_ns), values, names, evaluate)
+            outs = self._add(topic, int(stamp_ns), values, names)
         except Exception as exc:  # never let one message take the node down
             self.counters.errors += 1
             self._event(ERROR, "error", f"{topic} @ {stamp_ns}: {type(exc).__name__}: {exc}")
-            return []
+            outs = []
+        if not outs and events == self.event_count:
+            return _NOTHING
+        return Step(outs, events != self.event_count or self._flags is not flags)
+
+    def add(self, topic: str, stamp_ns: int, values, names=()) -> list[Output]:
+        """``push`` for callers that only want the outputs."""
+        return self.push(topic, stamp_ns, values, names).outputs
 
     def reject(self, topic: str, why: str) -> None:
         """A message that could not even be decoded: counted and reported like a bad one."""
         self.counters.rejected += 1
         self._event(ERROR, "rejected", f"rejected {topic}: {why}")
 
-    def _add(self, topic: str, stamp_ns: int, values, names, evaluate: bool) -> list[Output]:
+    def _add(self, topic: str, stamp_ns: int, values, names) -> list[Output]:
         vec, why = self.checker.check(topic, values, names)
         if vec is None:
             self.counters.rejected += 1
@@ -205,15 +244,94 @@ class EstimatorPipeline:
         else:
             for old in [s for s in self.pending if s < stamp_ns]:
                 self._missing(old, self.pending.pop(old), "newer sample complete")
-        return [self._process(Sample(stamp_ns, slot["u"], slot["y"], slot["theta"]), evaluate)]
+        return [self._process(Sample(stamp_ns, slot["u"], slot["y"], slot["theta"]))]
 
     def _missing(self, stamp_ns: int, parts: dict, why: str) -> None:
         self.counters.missing += 1
         lacking = [t for t in TOPICS if t not in parts]
         self._event(WARN, "missing", f"sample {stamp_ns * 1e-9:.6f} s incomplete (no {', '.join(lacking)}; {why}): dropped")
 
+    # -- a whole record (offline) -----------------------------------------------------------------
+    def run_decoded(self, decoded: Sequence[tuple]) -> OutputBlock:
+        """Decoded input messages in log-time order - (topic, log_ns, stamp_ns, values, names),
+        or (topic, log_ns, exception) for one that did not decode - through the same rules as
+        ``push``, with the same outputs and counters. When the record is clean (``_clean``) and
+        the pipeline fresh, the batch core (``ObserverCore.run_batch``) computes it at once."""
+        clean = None
+        if self.last_stamp is None and not self.pending and self.core.discretization == "vertex":
+            clean = self._clean(decoded)
+        if clean is not None:
+            t, u, y, th, log = clean
+            X, R, F = self.core.run_batch(t, u, y, th)
+            flags = (self.evaluator.run(t, F)[0] if self.evaluator is not None
+                     else np.zeros(F.shape, dtype=bool))
+            self._after_batch(t, X, R, F, flags)
+            return OutputBlock(t, log, X, R, F, flags, True)
+        rows: list[tuple[int, Output]] = []
+        for topic, log, *msg in decoded:
+            if len(msg) == 1:
+                self.reject(topic, f"undecodable message ({msg[0]})")
+                continue
+            rows += [(log, o) for o in self.add(topic, *msg)]
+        g = self.g
+        return OutputBlock(np.array([o.stamp_ns for _, o in rows], dtype=np.int64),
+                           np.array([lg for lg, _ in rows], dtype=np.int64),
+                           np.array([o.x_hat for _, o in rows]).reshape(len(rows), g.n),
+                           np.array([o.r for _, o in rows]).reshape(len(rows), g.m),
+                           np.array([o.f_hat for _, o in rows]).reshape(len(rows), g.pf),
+                           np.array([o.flags for _, o in rows], dtype=bool).reshape(len(rows), g.pf), False)
+
+    def _clean(self, decoded: Sequence[tuple]) -> tuple | None:
+        """(t_ns, u, y, theta, log_ns) when pushing these messages one by one would pair them one
+        to one and report nothing, else None: every message decodes and passes the checker; u, y
+        and θ carry the same strictly increasing stamps; the arrival order never leaves more than
+        ``max_pending`` stamps waiting; no gap by the gap rule (every period within
+        ``gap_factor`` of the shortest); θ inside its box (within THETA_TOL)."""
+        g = self.g
+        idx = {t: i for i, t in enumerate(TOPICS)}
+        cols: dict[str, list] = {k: [] for k in TOPICS}
+        stamps: dict[str, list] = {k: [] for k in TOPICS}
+        logs: dict[str, list] = {k: [] for k in TOPICS}
+        order = []
+        for topic, log, *msg in decoded:
+            if len(msg) == 1:  # undecodable
+                return None
+            stamp, values, names = msg
+            vec, _ = self.checker.check(topic, values, names)
+            if vec is None:
+                return None
+            cols[topic].append(vec)
+            stamps[topic].append(stamp)
+            logs[topic].append(log)
+            order.append(idx[topic])
+        t = np.array(stamps["u"], dtype=np.int64)
+        if t.size == 0 or any(not np.array_equal(t, np.array(stamps[k], dtype=np.int64)) for k in ("y", "theta")):
+            return None
+        dt = np.diff(t)
+        if np.any(dt <= 0) or (dt.size and dt.max() > self.s.gap_factor * dt.min()):
+            return None
+        counts = np.cumsum(np.eye(len(TOPICS), dtype=np.int64)[np.array(order)], axis=0)  # messages per topic so far
+        if int((counts.max(axis=1) - counts.min(axis=1)).max()) > self.s.max_pending:
+            return None  # one topic ran so far ahead that the pairing buffer would drop samples
+        size = self.checker.sizes
+        u, y, th = (np.array(cols[k], dtype=float).reshape(len(t), size[k]) for k in TOPICS)
+        if th.size and np.any(beyond_box(th, g.theta_lo, g.theta_hi)):
+            return None
+        log = np.max(np.array([logs[k] for k in TOPICS], dtype=np.int64), axis=0)
+        return t, u, y, np.clip(th, g.theta_lo, g.theta_hi), log
+
+    def _after_batch(self, t, X, R, F, flags) -> None:
+        """Leave the pipeline as pushing the same samples would have."""
+        self.counters.samples += len(t)
+        self.last_stamp = int(t[-1])
+        self._dts.extend(np.diff(t[-17:]).tolist())
+        self.nominal_dt = int(np.median(self._dts)) if self._dts else None
+        self._flags = flags[-1].copy()
+        self.last_output = Output(int(t[-1]), X[-1], R[-1], F[-1], self._flags, "ok")
+        self.last_sample_time = self.clock()
+
     # -- processing -----------------------------------------------------------------------------
-    def _process(self, s: Sample, evaluate: bool = True) -> Output:
+    def _process(self, s: Sample) -> Output:
         g = self.g
         th = s.theta
         if th.size and ((th < g.theta_lo).any() or (th > g.theta_hi).any()):
@@ -243,20 +361,12 @@ class EstimatorPipeline:
         self.last_sample_time = self.clock()
         out = Output(s.stamp_ns, res.x_hat, res.r, res.f_hat, self._no_flags, res.event)
         self.last_output = out
-        if evaluate:
-            self.evaluate(out)
-        return out
-
-    def evaluate(self, out: Output) -> np.ndarray:
-        """The fault flags of one output (in order: call it for every output). The array is
-        shared by consecutive outputs with the same flags (do not modify it): a different
-        object means the flags changed."""
         if self.evaluator is not None:
             flags = self.evaluator.step(out.stamp_ns, out.f_hat)
             if not np.array_equal(flags, self._flags):
-                self._flags = flags.copy()  # a new object only when the flags change
+                self._flags = flags.copy()  # outputs share one flags array until the flags change
             out.flags = self._flags
-        return out.flags
+        return out
 
     def reset(self, keep_counters: bool = False) -> None:
         self.core.reset()

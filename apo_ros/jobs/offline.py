@@ -17,13 +17,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from ..io.bag import INFINITE_TIME, BagReader, BagWriter
 from ..io.cdr import JOINT_STATE, CdrError, JointStateEncoder, decode_joint_state
 from ..errors import BagError
 from ..io.gains import load_gains
-from ..core.pipeline import OUTPUT_TOPICS, TOPICS, EstimatorPipeline, beyond_box
+from ..core.pipeline import OUTPUT_TOPICS, TOPICS, EstimatorPipeline
 
 OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
                "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
@@ -62,39 +61,6 @@ def _decode_inputs(msgs, inputs: dict) -> list[tuple]:
     return out
 
 
-def _clean_inputs(decoded: list[tuple], pipe: EstimatorPipeline) -> tuple | None:
-    """(t_ns, u, y, theta, log_ns) when the pipeline would pair the samples one to one and
-    report nothing: every message passes its checks, u, y and θ carry the same strictly
-    increasing stamps with no gap (the pipeline's gap rule, against the shortest period), and
-    θ stays in its box. Then the batch core gives the same result. None otherwise."""
-    g = pipe.g
-    cols: dict[str, list] = {k: [] for k in TOPICS}
-    stamps: dict[str, list] = {k: [] for k in TOPICS}
-    logs: dict[str, list] = {k: [] for k in TOPICS}
-    for topic, log, *msg in decoded:
-        if len(msg) == 1:  # undecodable
-            return None
-        stamp, values, names = msg
-        vec, _ = pipe.checker.check(topic, values, names)
-        if vec is None:
-            return None
-        cols[topic].append(vec)
-        stamps[topic].append(stamp)
-        logs[topic].append(log)
-    t = np.array(stamps["u"], dtype=np.int64)
-    if t.size == 0 or any(not np.array_equal(t, np.array(stamps[k], dtype=np.int64)) for k in ("y", "theta")):
-        return None
-    dt = np.diff(t)
-    if np.any(dt <= 0) or (dt.size and dt.max() > pipe.s.gap_factor * dt.min()):
-        return None
-    size = pipe.checker.sizes
-    u, y, th = (np.array(cols[k], dtype=float).reshape(len(t), size[k]) for k in TOPICS)
-    if th.size and np.any(beyond_box(th, g.theta_lo, g.theta_hi)):
-        return None
-    log = np.max(np.array([logs[k] for k in TOPICS], dtype=np.int64), axis=0)
-    return t, u, y, np.clip(th, g.theta_lo, g.theta_hi), log
-
-
 def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namespace: str | None = None,
                 outputs_only: bool = False, compression: str = "none", progress=None) -> OfflineResult:
     reader = BagReader(bag)
@@ -120,21 +86,7 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
         if progress is not None and len(msgs) % 20000 == 0:
             progress(len(msgs), total)
     msgs.sort(key=lambda m: m.log_time)  # stable (equal log times keep file order); linear when already sorted
-    decoded = _decode_inputs(msgs, inputs)
-    outputs: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []  # (log, stamp, x_hat, r, f_hat)
-    clean = _clean_inputs(decoded, pipe) if gf.runtime.discretization == "vertex" else None
-    if clean is not None:  # the batch core: same numbers, several times faster
-        t, u, y, th, log = clean
-        X, R, F = pipe.core.run_batch(t, u, y, th)
-        pipe.counters.samples = len(t)
-        outputs = list(zip(log.tolist(), t.tolist(), X, R, F))
-    else:  # message by message through the live node's pipeline
-        for topic, log, *msg in decoded:
-            if len(msg) == 1:
-                pipe.reject(f"{namespace}/{topic}", f"undecodable message ({msg[0]})")
-                continue
-            for o in pipe.add(topic, *msg):
-                outputs.append((log, o.stamp_ns, o.x_hat, o.r, o.f_hat))
+    block = pipe.run_decoded(_decode_inputs(msgs, inputs))
     core_seconds = time.perf_counter() - t0
     writer = BagWriter(out, compression=compression, metadata_every=0, crash_safe=False)
     try:
@@ -148,17 +100,18 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
                 if info is not None:
                     writer.add_topic(m.topic, info.type, info.qos)  # registers once
                     writer.write(m.topic, m.data, m.log_time, m.publish_time)
-        for j, (log, stamp, x, r, f) in enumerate(outputs):
-            for name, vec in (("x_hat", x), ("residual", r), ("f_hat", f)):
+        for j in range(len(block)):
+            stamp, log = int(block.stamp_ns[j]), int(block.log_ns[j])
+            for name, vec in (("x_hat", block.x_hat[j]), ("residual", block.r[j]), ("f_hat", block.f_hat[j])):
                 writer.write(out_topics[name], encoders[name].encode(stamp, vec), log, log)
             if progress is not None and j % 10000 == 0:
-                progress(len(msgs) + (total - len(msgs)) * j // max(1, len(outputs)), total)
+                progress(len(msgs) + (total - len(msgs)) * j // max(1, len(block)), total)
     finally:
         writer.close()
     if progress is not None:
         progress(total, total)
     return OfflineResult(pipe.counters.samples, len(msgs), time.perf_counter() - t0, pipe.counters, reader.damage,
-                         core_seconds, clean is not None)
+                         core_seconds, block.batch)
 
 
 def text_progress(stream=sys.stderr):

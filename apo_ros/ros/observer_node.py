@@ -25,18 +25,17 @@ import sys
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterTypeException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from ..errors import GainsError, error_line
+from ..errors import ParameterError
 from ..io.gains import gains_from_flat
 from ..core.pipeline import LEVEL_NAMES, EstimatorPipeline, PipelineSettings
 from ..io.cdr import JointStateEncoder, decode_joint_state
 from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
-from .spinning import spin_events
+from .spinning import run_node, spin_events
 
 NODE_PARAMS = {"pairing.max_pending", "diagnostics.period", "diagnostics.hold", "stale_after", "executor", "use_sim_time"}
 
@@ -73,8 +72,6 @@ class ObserverNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         for topic in ("u", "y", "theta"):
             self.create_subscription(JointState, topic, self._callback(topic), VECTOR_QOS, raw=True)
-        self._seen_events = 0
-        self._last_flags = None
         self.status_name = f"apo_ros observer: {self.get_namespace().rstrip('/') or '/'}"
         self.hardware_id = gf.model.name or str(gf.provenance.get("model_name", "plant"))
         self._last_reported = None
@@ -92,7 +89,7 @@ class ObserverNode(Node):
             self.declare_parameter(name, default)
         value = self.get_parameter(name).value
         if type(value) is not type(default):
-            raise GainsError(f"must be {type(default).__name__}, got {value!r}", f"parameter '{name}'")
+            raise ParameterError(f"must be {type(default).__name__}, got {value!r}", f"parameter '{name}'")
         return value
 
     def _callback(self, topic: str):
@@ -112,16 +109,12 @@ class ObserverNode(Node):
                 pipeline.reject(topic, f"unreadable message ({exc})")
                 self.publish_diagnostics()
                 return
-            for out in pipeline.add(topic, stamp, values, names, evaluate=False):
+            step = pipeline.push(topic, stamp, values, names)
+            for out in step.outputs:
                 self.pub_f.publish(out.stamp_ns, out.f_hat)  # the estimate first: it is what users wait for
                 self.pub_r.publish(out.stamp_ns, out.r)
                 self.pub_x.publish(out.stamp_ns, out.x_hat)
-                flags = pipeline.evaluate(out)
-                if flags is not self._last_flags:  # a new object only when they changed
-                    self._last_flags = flags
-                    self.publish_diagnostics()
-            if pipeline.event_count != self._seen_events:  # something to report
-                self._seen_events = pipeline.event_count
+            if step.report:
                 self.publish_diagnostics()
         return cb
 
@@ -157,34 +150,16 @@ def spin(node: Node, executor_name: str) -> None:
                 raise  # a shutdown in the middle of a callback is a shutdown, anything else is not
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = sys.argv if argv is None else argv
-    try:
-        rclpy.init(args=args)
-    except Exception as exc:  # e.g. a params file that does not parse
-        print(f"error (gains error): cannot start: {exc}", file=sys.stderr)
-        return 2
-    node = None
-    try:
-        node = ObserverNode()
-        executor = node._param("executor", "events")
-        if executor not in ("single", "events"):
-            raise GainsError(f"must be 'single' or 'events', got {executor!r}", "parameter 'executor'")
-        spin(node, executor)
-    except GainsError as exc:
-        print(error_line(exc), file=sys.stderr)
-        return 2
-    except InvalidParameterTypeException as exc:
-        print(f"error (gains error): parameter has the wrong type: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+def _run(node: ObserverNode) -> int:
+    executor = node._param("executor", "events")
+    if executor not in ("single", "events"):
+        raise ParameterError(f"must be 'single' or 'events', got {executor!r}", "parameter 'executor'")
+    spin(node, executor)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(sys.argv if argv is None else argv, ObserverNode, _run)
 
 
 if __name__ == "__main__":

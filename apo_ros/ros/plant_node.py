@@ -33,18 +33,16 @@ import time
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterTypeException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from ..errors import ApoError, error_line
+from ..errors import ParameterError
 from ..core.model import load_model
 from ..io.paths import config_file
 from ..sim.scenario import ScenarioStream, load_scenario
 from .messages import PLANT_TOPICS, VectorPublisher, ns_to_stamp
-from .spinning import spin_events
+from .spinning import run_node, spin_events
 
 BLOCK = 64
 
@@ -70,7 +68,7 @@ class PlantNode(Node):
         self.publish_clock = bool(p["publish_clock"])
         self.factor = float(p["realtime_factor"]) if self.publish_clock else 1.0
         if not self.factor > 0:
-            raise ApoError(f"must be > 0, got {self.factor}", "parameter 'realtime_factor'")
+            raise ParameterError(f"must be > 0, got {self.factor}", "parameter 'realtime_factor'")
         self.clock_start_ns = int(round(p["clock_start"] * 1e9))
         self.wait_for = int(p["wait_for_subscribers"])
         self.wait_timeout = float(p["wait_timeout"])
@@ -148,37 +146,18 @@ class PlantNode(Node):
         self.k += 1
 
 
-def main(argv: list[str] | None = None) -> int:
-    try:
-        rclpy.init(args=sys.argv if argv is None else argv)
-    except Exception as exc:  # e.g. a parameter override that does not parse
-        print(f"error (bad argument): cannot start: {exc}", file=sys.stderr)
-        return 2
-    node = None
-    code = 0
-    try:
-        node = PlantNode()
-        spin_events(node, lambda: not (node.done and node.exit_when_done) and not node.failed)
-        code = node.failed
-        if node.done:  # let the last samples reach every reliable reader before leaving
-            from rclpy.duration import Duration
+def _run(node: PlantNode) -> int:
+    spin_events(node, lambda: not (node.done and node.exit_when_done) and not node.failed)
+    if node.done:  # let the last samples reach every reliable reader before leaving
+        from rclpy.duration import Duration
 
-            for pub in node.pub.values():
-                pub.pub.wait_for_all_acked(Duration(seconds=2.0))
-    except ApoError as exc:
-        print(error_line(exc), file=sys.stderr)
-        code = 2
-    except InvalidParameterTypeException as exc:
-        print(f"error (bad parameter): {exc} (write floats with a decimal point, e.g. 4.0)", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+        for pub in node.pub.values():
+            pub.pub.wait_for_all_acked(Duration(seconds=2.0))
+    return node.failed
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(sys.argv if argv is None else argv, PlantNode, _run)
 
 
 if __name__ == "__main__":

@@ -21,9 +21,10 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from ..io.bag import BagReader
-from ..errors import ApoError, error_line
+from ..errors import ApoError, ParameterError, error_line
 from .messages import ns_to_stamp, qos_from_dicts
 from .recorder import msg_class
+from .spinning import run_node
 
 
 class Player(Node):
@@ -81,55 +82,44 @@ class Player(Node):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="play", description=__doc__.split("\n\n")[0])
     ap.add_argument("bag", help="bag folder")
-    ap.add_argument("--rate", type=float, default=1.0)
-    ap.add_argument("--loop", action="store_true")
-    ap.add_argument("--start-offset", type=float, default=0.0, help="[s] skip this much of the start")
-    ap.add_argument("--topics", nargs="+", help="only these topics")
-    ap.add_argument("--clock", action="store_true", help="publish /clock with the bag time")
-    ap.add_argument("--wait-for-subscribers", type=int, default=0)
-    ap.add_argument("--wait-timeout", type=float, default=30.0)
+    ap.add_argument("--rate", type=float, default=1.0, help="time scale: 2.0 plays twice as fast (default 1.0)")
+    ap.add_argument("--loop", action="store_true", help="start again at the end (the stamps go back: an observer resets)")
+    ap.add_argument("--start-offset", type=float, default=0.0, help="[s] skip this much of the start (default 0)")
+    ap.add_argument("--topics", nargs="+", help="only these topics (default: all)")
+    ap.add_argument("--clock", action="store_true", help="publish /clock with the bag time (for use_sim_time)")
+    ap.add_argument("--wait-for-subscribers", type=int, default=0,
+                    help="start once every played topic has this many subscribers (default 0: at once)")
+    ap.add_argument("--wait-timeout", type=float, default=30.0,
+                    help="[s] give up waiting for subscribers (exit 1) after this long (default 30)")
     args, ros_args = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
     if not args.rate > 0:
-        print("error: --rate must be > 0", file=sys.stderr)
+        print(error_line(ParameterError(f"must be > 0, got {args.rate}", "--rate")), file=sys.stderr)
         return 2
     try:
         reader = BagReader(args.bag)
     except ApoError as exc:
         print(error_line(exc), file=sys.stderr)
         return 2
-    rclpy.init(args=["play", *ros_args])
-    code = 0
-    node = None
-    try:
-        node = Player(reader, args.topics, args.clock)
+
+    def run(node: Player) -> int:
         if args.wait_for_subscribers and not node.wait_for(args.wait_for_subscribers, args.wait_timeout):
             print(f"error: not every topic had {args.wait_for_subscribers} subscriber(s) after {args.wait_timeout:g} s",
                   file=sys.stderr)
-            code = 1
-        else:
-            while node.play_once(args.rate, args.start_offset) and args.loop:
-                pass
-            from rclpy.duration import Duration
+            return 1
+        while node.play_once(args.rate, args.start_offset) and args.loop:
+            pass
+        from rclpy.duration import Duration
 
-            for p in node.pubs.values():  # let reliable readers get the last messages
-                p.wait_for_all_acked(Duration(seconds=2.0))
+        for p in node.pubs.values():  # let reliable readers get the last messages
+            p.wait_for_all_acked(Duration(seconds=2.0))
         if reader.damage:
             print(f"warning: {reader.damage} (played what is intact)", file=sys.stderr)
-    except ApoError as exc:
-        print(error_line(exc), file=sys.stderr)
-        code = 2
-    except KeyboardInterrupt:
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise  # otherwise SIGINT/SIGTERM shut the context down between the check and a publish
-    finally:
-        if node is not None:
-            print(f"published {node.published} messages", file=sys.stderr)
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+        return 0
+
+    def finish(node: Player) -> None:
+        print(f"published {node.published} messages", file=sys.stderr)
+
+    return run_node(["play", *ros_args], lambda: Player(reader, args.topics, args.clock), run, finish)
 
 
 if __name__ == "__main__":

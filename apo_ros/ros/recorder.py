@@ -15,6 +15,7 @@ mends it.
 """
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
 import time
@@ -23,9 +24,11 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
+from ..errors import ApoError, error_line
 from ..io.bag import BagWriter
 from ..io.cdr import JOINT_STATE
 from .messages import DIAGNOSTICS_QOS, OBSERVER_TOPICS, PLANT_TOPICS, qos_to_dict
+from .spinning import run_node
 from .take import drain
 
 APO_NAMES = set(PLANT_TOPICS + OBSERVER_TOPICS)
@@ -96,37 +99,30 @@ class Recorder(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    from ..errors import ApoError
-
     ap = argparse.ArgumentParser(prog="record", description=__doc__.split("\n\n")[0])
     ap.add_argument("-o", "--output", required=True, help="bag folder to create (must not exist, or be empty)")
     ap.add_argument("--topics", nargs="+", help="exactly these topics (default: every apo topic and /diagnostics)")
-    ap.add_argument("--namespace", default="", help="only the apo topics of this namespace")
-    ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: at SIGINT)")
+    ap.add_argument("--namespace", default="", help="only the apo topics of this namespace (default: every one)")
+    ap.add_argument("--duration", type=float, default=0.0, help="[s] stop after this long (default 0: at SIGINT)")
     ap.add_argument("--compression", choices=("none", "zstd", "lz4"), default="none",
                     help="compress the file when the recording ends cleanly (default none)")
     args, ros_args = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
     try:
         writer = BagWriter(args.output, compression=args.compression)
     except ApoError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(error_line(exc), file=sys.stderr)
         return 2
-    rclpy.init(args=["record", *ros_args])
-    node = Recorder(writer, args.topics, args.namespace)
-    try:
-        node.run(args.duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
+
+    def finish(node: Recorder) -> None:
         writer.close()
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    counts = ", ".join(f"{t.name} {t.count}" for t in writer.topics.values())
-    print(f"recorded {writer.count} messages into {args.output}: {counts}", file=sys.stderr)
-    return 0
+        counts = ", ".join(f"{t.name} {t.count}" for t in writer.topics.values())
+        print(f"recorded {writer.count} messages into {args.output}: {counts}", file=sys.stderr)
+
+    code = run_node(["record", *ros_args], lambda: Recorder(writer, args.topics, args.namespace),
+                    lambda node: node.run(args.duration), finish)
+    if not writer.closed:  # rclpy never started: the empty bag is still closed properly
+        writer.close()
+    return code
 
 
 if __name__ == "__main__":
