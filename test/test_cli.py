@@ -124,3 +124,29 @@ def test_simulate_bad_scenario_names_the_field(tmp_path):
     sc.write_text("format: apo_ros/scenario/1\ninputs:\n  e1: [{sine: {amplitude: 1.0}}]\n")
     p = run("simulate", "--scenario", sc, "--no-plots")
     assert p.returncode == 2 and "inputs.e1[0].sine" in p.stderr and "omega" in p.stderr
+
+
+def test_the_example_runs_on_the_public_api(tmp_path):
+    """examples/design_and_simulate.py uses only `import apo_ros`: design, simulate, plot."""
+    text = (ROOT / "examples" / "design_and_simulate.py").read_text()
+    assert "from apo_ros" not in text and "apo_ros." in text
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = tmp_path / "example.png"
+    p = subprocess.run([PY, str(ROOT / "examples" / "design_and_simulate.py"), "--out", str(out)], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300, env=env)
+    assert p.returncode == 0, p.stderr
+    assert "f1 (e1): RMSE" in p.stdout and "detected after" in p.stdout and out.stat().st_size > 10_000
+
+
+def test_help_shows_the_documented_api():
+    p = subprocess.run([PY, "-c", "import apo_ros; help(apo_ros)"], capture_output=True, text=True, timeout=60,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT), PAGER="cat"))
+    assert p.returncode == 0, p.stderr
+    import apo_ros
+
+    for name in ("load_model", "design_apo", "ObserverCore", "EstimatorPipeline", "simulate", "run_offline"):
+        assert name in apo_ros.__all__ and name in p.stdout
+    for name in apo_ros.__all__:  # every exported name is documented
+        obj = getattr(apo_ros, name)
+        if name != "__version__":
+            assert (obj.__doc__ or "").strip(), name

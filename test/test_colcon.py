@@ -12,7 +12,9 @@ from conftest import ROOT
 from rosharness import require_network_rule
 
 VENV = Path(sys.executable).parent.parent
-EXECUTABLES = ("design", "simulate", "plant", "observer", "demo")
+from apo_ros.cli.commands import COMMANDS  # noqa: E402
+
+EXECUTABLES = tuple(COMMANDS)
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +49,40 @@ def test_layout(workspace):
     assert (prefix / "share" / "apo_ros" / "package.xml").is_file()
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "apo_ros").is_file()
     assert (prefix / "share" / "apo_ros" / "config" / "circuit_apo.yaml").is_file()
+    assert (prefix / "share" / "apo_ros" / "config" / "observer_node.yaml").is_file()
+
+
+def test_launch_files_are_installed_and_name_only_what_the_install_has(workspace):
+    """launch/launch_ros are not installable here, so the launch files cannot run; what can be
+    checked: each is installed, compiles, and every executable and share file it names exists
+    in the install."""
+    import ast
+    import py_compile
+
+    prefix = workspace / "install" / "apo_ros"
+    installed = sorted((prefix / "share" / "apo_ros" / "launch").glob("*.launch.py"))
+    assert [p.name for p in installed] == ["demo.launch.py", "observer.launch.py"]
+    for path in installed:
+        py_compile.compile(str(path), doraise=True)
+        tree = ast.parse(path.read_text())
+        consts = {n.targets[0].id: n.value.value for n in tree.body
+                  if isinstance(n, ast.Assign) and isinstance(n.value, ast.Constant) and isinstance(n.targets[0], ast.Name)}
+        exes, files = set(), set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.keyword) and node.arg == "executable":
+                exes.add(node.value.value if isinstance(node.value, ast.Constant) else consts[node.value.id])
+            if isinstance(node, ast.keyword) and node.arg == "package":
+                pkg = node.value.value if isinstance(node.value, ast.Constant) else consts[node.value.id]
+                assert pkg == "apo_ros", path.name
+            if (isinstance(node, ast.Call) and getattr(node.func, "id", "") == "PathJoinSubstitution"
+                    and isinstance(node.args[0], ast.List)):
+                parts = [e.value for e in node.args[0].elts[1:] if isinstance(e, ast.Constant)]
+                files.add("/".join(parts))
+        assert exes, path.name
+        for exe in exes:
+            assert (prefix / "lib" / "apo_ros" / exe).is_file(), (path.name, exe)
+        for f in files:
+            assert (prefix / "share" / "apo_ros" / f).is_file(), (path.name, f)
 
 
 def test_found_like_ros2_run_and_imports_the_installed_copy(workspace):

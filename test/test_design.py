@@ -6,7 +6,7 @@ import pytest
 
 from apo_ros.sim import paper
 from apo_ros.core.decoupling import compute_decoupling
-from apo_ros.core.design import ApoOptions, _xi, design_apo, verify_apo, verify_printed_gains
+from apo_ros.core.design import ApoOptions, design_apo, verify_apo, verify_printed_gains
 from apo_ros.core.observer_gains import bandwidth, error_dynamics, fault_response
 from apo_ros.errors import DesignError
 from apo_ros.core.model import AffineMatrix

@@ -119,7 +119,8 @@ class Injector(Node):
             self.send("theta", st, r.theta[k])
         if k == 450:  # a complete sample 0.5 s in the past: stamps went backwards
             back = int(st - 500_000_000)
-            self.send("u", back, r.u[k]); self.send("y", back, r.y[k]); self.send("theta", back, r.theta[k])
+            for topic in ("u", "y", "theta"):
+                self.send(topic, back, getattr(r, topic)[k])
         self.k += 1
 
 
@@ -235,7 +236,6 @@ def test_clean_shutdown(tmp_path, executor, sig):
 def test_observer_killed_and_restarted_recovers_within_2_s(tmp_path):
     """SIGKILL the observer mid-run while a fault is active, start a new one: its f_hat is back
     within tolerance within 2 s of its first output."""
-    import time
 
     from apo_ros.ros.launch import shm_clean
 

@@ -1,8 +1,6 @@
 """The reliability catalogue (test/catalogue.py), loaders under fuzzing, safe YAML only."""
 import re
-from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings

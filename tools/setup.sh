@@ -1,13 +1,20 @@
 #!/usr/bin/env bash
-# Create (once) or refresh the project venv .venv with the pinned dependency set.
-# ROS 2 Jazzy comes from the ros-jazzy-* wheels: nothing needs to be sourced.
+# Create (once) or refresh the project venv .venv: the pinned dependency set (requirements.txt +
+# constraints.txt), then apo_ros itself, editable (`import apo_ros` and the `apo_ros` command work
+# from any folder). ROS 2 Jazzy comes from the ros-jazzy-* wheels: nothing needs to be sourced.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 stamp=.venv/.apo_installed
-if [ ! -x .venv/bin/python ] || [ ! -f "$stamp" ] || [ requirements.txt -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
+if [ ! -x .venv/bin/python ] || [ ! -f "$stamp" ] || [ requirements.txt -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ] \
+   || [ setup.py -nt "$stamp" ]; then
   echo "setting up .venv (pinned: requirements.txt + constraints.txt)" >&2
   "$PY" -m venv .venv
   .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt -c constraints.txt
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+  # the wheels of apo_ros's own dependencies, for the test that installs apo_ros into a fresh venv
+  # inside the network namespace (no index reachable there)
+  .venv/bin/python -m pip download --quiet --disable-pip-version-check --no-build-isolation -d .venv/wheelhouse \
+    -c constraints.txt .
   touch "$stamp"
 fi

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from .decoupling import RANK_RTOL, Decoupling, augmented_matrix, rank, sigma_min
+from .decoupling import RANK_RTOL, Decoupling, augmented_matrix, compute_decoupling, rank, sigma_min
 from ..errors import AssumptionError, ModelError
 from .model import PlantModel
 
@@ -137,7 +137,7 @@ def check_pencil_inside_box(model: PlantModel, per_axis: int = 5, max_points: in
 def check_a2_observability(model: PlantModel) -> list[Check]:
     """(7): rank [sE - A_i; C] = n at every finite generalized eigenvalue s of (A_i, E)."""
     out = []
-    E, C, n = model.E, model.C, model.n
+    E, C = model.E, model.C
     for i, A in enumerate(model.polytope().A, start=1):
         alpha, beta = sla.eigvals(A, E, homogeneous_eigvals=True)
         finite = np.abs(beta) > 1e-10 * np.maximum(1.0, np.abs(alpha))
@@ -156,8 +156,30 @@ def check_a2_observability(model: PlantModel) -> list[Check]:
     return out
 
 
-def run_checks(model: PlantModel, dec: Decoupling | None) -> CheckReport:
-    """All checks; the ones that need T1, T2, S are skipped when ``dec`` is None (A5 failed)."""
+_AUTO = object()
+
+
+def run_checks(model: PlantModel, dec: Decoupling | None = _AUTO) -> CheckReport:
+    """Every check the design needs, each with the number it measured.
+
+    Parameters
+    ----------
+    model : PlantModel
+    dec : Decoupling or None, optional
+        T1, T2, S (``compute_decoupling``); computed when not given. None skips the checks that
+        need them (when (27) has no solution, A5 reports why).
+
+    Returns
+    -------
+    CheckReport
+        ``.ok``, ``.failed``, ``.text()``; ``.raise_if_failed()`` raises the first failure as
+        ModelError (the pencil: the model is unusable) or AssumptionError.
+    """
+    if dec is _AUTO:
+        try:
+            dec = compute_decoupling(model)
+        except AssumptionError:
+            dec = None
     rep = CheckReport()
     rep.checks += check_pencil(model)
     if all(c.passed for c in rep.checks):

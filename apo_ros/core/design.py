@@ -487,9 +487,31 @@ def _decouplable(model: PlantModel, dec: Decoupling, o: ApoOptions) -> str:
 
 
 def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignResult:
-    """Checks, T1/T2/S, the Theorem 1 LMI with the tuning (``ApoOptions``), and the independent
-    verification. Raises AssumptionError (a check failed) or DesignError (infeasible / not
-    verified)."""
+    """Design the APO: checks, T1/T2/S (27)-(29), the Theorem 1 LMIs (33)-(35) with the tuning,
+    and the verification of the result, independent of the solver.
+
+    Parameters
+    ----------
+    model : PlantModel
+    options : ApoOptions
+        The tuning (default: each fault channel as fast as the noise limit allows) or the raw
+        knobs, and the LMI settings.
+
+    Returns
+    -------
+    DesignResult
+        ``.gains`` (ObserverGains: K_i, N_i, L_i, G_i, U_i (h, p_f, m), Γ (p_f, p_f), σ (p_f,),
+        ...), ``.checks``, ``.verification`` (check ``.ok`` or call ``.raise_if_failed()``),
+        ``.tuning`` (TuningReport: bandwidth (p_f,) rad/s, noise gain, crosstalk, ...),
+        ``.solver``, ``.options``, ``.decoupling``.
+
+    Raises
+    ------
+    ModelError, AssumptionError
+        A check failed (its name and number in the message).
+    DesignError
+        The LMIs are infeasible or the solver failed.
+    """
     o = options
     o.validate(model.pf)
     try:

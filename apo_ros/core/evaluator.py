@@ -17,12 +17,44 @@ time (``derive_thresholds``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 
+class Detection(NamedTuple):
+    """The evaluator over a record of N samples (unpacks as ``flags, eps``).
+
+    Attributes
+    ----------
+    flags : ndarray of bool, shape (N, p_f)
+        Fault flag per sample and fault channel.
+    eps : ndarray, shape (N, p_f)
+        The evaluation signal: f̂ low-pass filtered (``filter_tau``), compared with the threshold.
+    """
+
+    flags: np.ndarray
+    eps: np.ndarray
+
+
 @dataclass(frozen=True)
 class DetectionSettings:
+    """How the residual evaluator turns f̂ into fault flags (``detection.*`` parameters).
+
+    Attributes
+    ----------
+    threshold : tuple of float, length p_f
+        Per fault channel [input units]: a flag rises when |ε_j| exceeds it.
+    release_ratio : float
+        A flag may fall once |ε_j| < release_ratio * threshold_j (hysteresis), in (0, 1].
+    hold_time : float
+        [s] ... for this long without interruption.
+    filter_tau : float
+        [s] time constant of the first-order low-pass that makes ε from f̂ (0: none).
+    warmup : float
+        [s] after a (re)start no flag rises while the estimate converges.
+    """
+
     threshold: tuple[float, ...]
     release_ratio: float = 0.5
     hold_time: float = 0.3  # s
@@ -45,6 +77,13 @@ class DetectionSettings:
 
 
 class ResidualEvaluator:
+    """Per-channel fault flags from f̂ with a threshold and hysteresis (see the module docstring).
+
+    Parameters
+    ----------
+    settings : DetectionSettings
+    """
+
     def __init__(self, settings: DetectionSettings):
         self.s = settings
         self.on = np.asarray(settings.threshold, dtype=float)
@@ -85,14 +124,14 @@ class ResidualEvaluator:
         self.flags &= ~fall
         return self.flags
 
-    def run(self, t_ns: np.ndarray, f_hat: np.ndarray):
-        """(flags, eps) arrays over a record."""
+    def run(self, t_ns: np.ndarray, f_hat: np.ndarray) -> Detection:
+        """``step`` over a record: t_ns (N,) [ns], f_hat (N, p_f) -> Detection (flags, eps)."""
         F = np.empty(f_hat.shape, dtype=bool)
         E = np.empty(f_hat.shape)
         for k in range(len(t_ns)):
             F[k] = self.step(int(t_ns[k]), f_hat[k])
             E[k] = self.eps
-        return F, E
+        return Detection(F, E)
 
 
 def filtered(t_ns: np.ndarray, f_hat: np.ndarray, tau: float) -> np.ndarray:

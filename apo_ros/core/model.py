@@ -347,7 +347,9 @@ def _fault_labels(raw: Any, inputs: tuple[str, ...]) -> tuple[str, ...] | None:
 
 
 def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> PlantModel:
-    """Build and validate a model from a parsed model document; errors name the field."""
+    """A model from a parsed model document (the YAML of docs/formats.md as Python objects).
+
+    Raises ModelError naming the field at fault (``.where``, e.g. "A.theta1[0][2]")."""
     if not isinstance(doc, dict):
         raise ModelError("a model file must be a YAML mapping", source)
     fmt = doc.get("format", MODEL_FORMAT)
@@ -463,7 +465,24 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
 
 
 def load_model(path: str | Path) -> PlantModel:
-    """Load a model file; a ModelError names the file and the field at fault."""
+    """Load a plant model file (YAML, format ``apo_ros/model/1``, docs/formats.md).
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    PlantModel
+        E (n, n), C (m, n), H (m, q) and the affine A(θ), B(θ), F(θ), R(θ); ``.polytope()``
+        the 2^l vertices in the paper's ρ order, ``.rho(θ)`` their weights; dims n, m, p
+        (inputs), p_f (fault channels), q, l, h; labels; ``.digest`` of its content.
+
+    Raises
+    ------
+    ModelError
+        Naming the file and the field at fault.
+    """
     doc = load_yaml(path, ModelError)
     try:
         return model_from_dict(doc, source=str(path), sha256=file_sha256(path))

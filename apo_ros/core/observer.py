@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg as sla
@@ -46,10 +47,30 @@ class StampError(ValueError):
 
 @dataclass
 class StepResult:
+    """The observer's outputs at one sample."""
+
+    x_hat: np.ndarray  # (n,) state estimate x̂ = z + T2 y [state units]
+    r: np.ndarray  # (m,) residual r = S (y - C x̂) [output units]
+    f_hat: np.ndarray  # (p_f,) fault estimate (50) [input units]
+    event: str  # "start", "ok", "reset" (after a gap longer than reset_after)
+
+
+class Estimates(NamedTuple):
+    """The observer's outputs over a record of N samples (unpacks as ``x_hat, r, f_hat``).
+
+    Attributes
+    ----------
+    x_hat : ndarray, shape (N, n)
+        State estimate x̂ = z + T2 y (9), in the model's state units.
+    r : ndarray, shape (N, m)
+        Residual r = S (y - C x̂) (9), in output units; ~0 without a fault.
+    f_hat : ndarray, shape (N, p_f)
+        Fault estimate (50) per fault channel, in input units.
+    """
+
     x_hat: np.ndarray
     r: np.ndarray
     f_hat: np.ndarray
-    event: str  # "start", "ok", "gap" (integrated over a long dt), "reset"
 
 
 def blend_weights(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -66,6 +87,27 @@ def blend_weights(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarr
 
 
 class ObserverCore:
+    """The APO (9) + (50) or the PIPO in discrete time, sample by sample or over a record.
+
+    Parameters
+    ----------
+    gains : ObserverGains
+        From ``design_apo``/``design_pipo`` (``.gains``) or a gains file (``load_gains(p).gains``).
+    discretization : {"vertex", "exact"}
+        "vertex": each vertex's exact ZOH discretisation blended with ρ(θ_k) (fast, batchable);
+        "exact": the interval's matrices at θ_k, one matrix exponential per sample.
+    reset_after : float
+        [s] a gap between samples longer than this restarts the observer from the new sample.
+    vertex_cache_size : int
+        How many distinct sample periods keep their per-vertex step matrices.
+
+    Notes
+    -----
+    Inputs per sample: stamp t_ns [int ns, strictly increasing], u (p,) [input units],
+    y (m,) [output units], θ (l,) inside its box (the caller clips). See the module docstring
+    for the discretisation and its error.
+    """
+
     def __init__(self, gains: ObserverGains, discretization: str = "vertex", reset_after: float = 1.0,
                  vertex_cache_size: int = 16):
         if discretization not in ("exact", "vertex"):
@@ -266,8 +308,9 @@ class ObserverCore:
         return x_hat, r, f_hat
 
     def step(self, t_ns: int, u: np.ndarray, y: np.ndarray, theta: np.ndarray) -> StepResult:
-        """One sample: propagate from the previous sample, then output at this one.
-        θ must already be inside its box (the caller clips and reports)."""
+        """One sample: propagate from the previous sample over the true dt, then output at this
+        one. t_ns [int ns] after the previous stamp (else StampError), u (p,), y (m,), theta (l,)
+        inside its box (the caller clips and reports)."""
         event = "ok"
         if self.t_ns is None:
             event = "start"
@@ -291,8 +334,9 @@ class ObserverCore:
         x_hat, r, f_hat = self._outputs(self._y, rho)
         return StepResult(x_hat, r, f_hat, event)
 
-    def run_batch(self, t_ns: np.ndarray, u: np.ndarray, y: np.ndarray, theta: np.ndarray):
-        """``run`` for a whole record at once, for the ``vertex`` scheme: the per-sample maps
+    def run_batch(self, t_ns: np.ndarray, u: np.ndarray, y: np.ndarray, theta: np.ndarray) -> Estimates:
+        """``run`` for a whole record at once (t_ns (N,), u (N, p), y (N, m), theta (N, l)) for
+        the ``vertex`` scheme (the ``exact`` one falls back to ``run``): the per-sample maps
         ξ_{k+1} = A_k ξ_k + b_k (A_k, b_k blended for every sample in one product) are built
         vectorised, the recursion is a blocked prefix scan (_affine_scan) and the outputs are
         vectorised again. Same result as ``run`` (to rounding), tens of times faster. Starts
@@ -304,7 +348,7 @@ class ObserverCore:
         n, p, m, nx, h = self.n, self.p, self.m, self.nx, self.h
         g = self.g
         if N == 0:
-            return np.empty((0, n)), np.empty((0, m)), np.empty((0, self.pf))
+            return Estimates(np.empty((0, n)), np.empty((0, m)), np.empty((0, self.pf)))
         dt = np.diff(t_ns)
         if np.any(dt <= 0):
             k = int(np.flatnonzero(dt <= 0)[0]) + 1
@@ -346,10 +390,11 @@ class ObserverCore:
         self.xi = xi[-1].copy()
         self.t_ns = int(t_ns[-1])
         self._u, self._y, self._rho = u[-1].copy(), y[-1].copy(), rho[-1].copy()
-        return x_hat, r, f_hat
+        return Estimates(x_hat, r, f_hat)
 
-    def run(self, t_ns: np.ndarray, u: np.ndarray, y: np.ndarray, theta: np.ndarray):
-        """The same step over a whole record; returns (x_hat, r, f_hat) arrays."""
+    def run(self, t_ns: np.ndarray, u: np.ndarray, y: np.ndarray, theta: np.ndarray) -> Estimates:
+        """``step`` over a whole record, sample by sample: t_ns (N,) [ns], u (N, p), y (N, m),
+        theta (N, l) -> Estimates (x_hat (N, n), r (N, m), f_hat (N, p_f))."""
         N = len(t_ns)
         X = np.empty((N, self.n))
         R = np.empty((N, self.m))
@@ -357,7 +402,7 @@ class ObserverCore:
         for k in range(N):
             res = self.step(int(t_ns[k]), u[k], y[k], theta[k])
             X[k], R[k], Fh[k] = res.x_hat, res.r, res.f_hat
-        return X, R, Fh
+        return Estimates(X, R, Fh)
 
 
 def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, block: int = 2048) -> np.ndarray:

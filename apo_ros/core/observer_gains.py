@@ -70,7 +70,7 @@ def error_dynamics(g: ObserverGains, i: int) -> np.ndarray:
     APO:  e' = N e + F e_f,  e_f' = -Γ U S C e' - Γ diag(σ) U S C e       (21), (40)
     PIPO: e' = N e + F e_f,  e_f' = -KI S C e"""
     N, F, SC = g.N[i], g.F[i], g.S @ g.C
-    n, p = g.n, g.pf
+    p = g.pf
     if g.kind == "apo":
         GU = g.Gamma @ g.U[i] @ SC
         GSU = g.Gamma @ (np.asarray(g.sigma)[:, None] * g.U[i]) @ SC

@@ -157,6 +157,23 @@ class InputChecker:
 
 
 class EstimatorPipeline:
+    """The observer's run-time rules between messages and the core, shared by the live node and
+    the offline run (see the module docstring): input checks, pairing by stamp, the core step,
+    the evaluator, counters, events and the health status.
+
+    Parameters
+    ----------
+    gains : ObserverGains
+    detection : DetectionSettings or None
+        None: estimate without flags.
+    discretization : {"vertex", "exact"}
+    reset_after : float
+        [s] a longer gap restarts the observer.
+    settings : PipelineSettings
+    clock : callable
+        Monotonic seconds, for the health status.
+    """
+
     def __init__(self, gains: ObserverGains, detection: DetectionSettings | None, discretization: str = "vertex",
                  reset_after: float = 1.0, settings: PipelineSettings = PipelineSettings(), clock=time.monotonic):
         self.g = gains

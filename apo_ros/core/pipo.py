@@ -48,6 +48,10 @@ class PipoOptions:
 
 
 def design_pipo(model: PlantModel, options: PipoOptions = PipoOptions()) -> DesignResult:
+    """Design the PI polytopic observer baseline (decay-rate LMI, see the module docstring).
+
+    Returns a DesignResult like ``design_apo`` (``.gains.KI`` (h, p_f, m) instead of U, Γ, σ);
+    raises AssumptionError or DesignError."""
     options.validate()
     dec = compute_decoupling(model, options.t1_method)
     rep = run_checks(model, dec)

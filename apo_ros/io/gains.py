@@ -163,6 +163,9 @@ def gains_to_yaml(gf: GainsFile, header: str = "") -> str:
 
 
 def write_gains(path: str | Path, gf: GainsFile, header: str = "") -> None:
+    """Write a gains file (a ROS 2 parameter file for the observer node) atomically: readers
+    see the old file or the whole new one; what could not be read back is never written.
+    ``header`` becomes its leading comment lines."""
     text = gains_to_yaml(gf, header)
     load_gains_text(text, str(path))  # never write what we could not read back
     atomic_write_text(path, text)
@@ -382,6 +385,21 @@ def load_gains_text(text: str, source: str = "<gains>") -> GainsFile:
 
 
 def load_gains(path: str | Path) -> GainsFile:
+    """Load and validate a gains file (format ``apo_ros/gains/2``, or 1).
+
+    Returns
+    -------
+    GainsFile
+        ``.gains`` (ObserverGains), ``.detection`` (DetectionSettings or None without
+        thresholds), ``.runtime`` (discretisation, reset_after), ``.provenance`` (the design
+        record), ``.model`` (name and digest of the model it was designed for).
+
+    Raises
+    ------
+    GainsError
+        Naming the file and the parameter at fault (wrong shape, integer where a float
+        belongs, unstable gains, ...).
+    """
     doc = load_yaml(path, GainsError)
     return gains_from_flat(_flatten(_ros_params(doc, str(path))), str(path))
 

@@ -63,6 +63,26 @@ def _decode_inputs(msgs, inputs: dict) -> list[tuple]:
 
 def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namespace: str | None = None,
                 outputs_only: bool = False, compression: str = "none", progress=None) -> OfflineResult:
+    """The observer over a bag's u, y, θ of one namespace, into a new bag.
+
+    Parameters
+    ----------
+    bag, out : str or Path
+        The input bag folder and the new one (must not exist, or be empty).
+    gains_path : str or Path
+        A gains file.
+    namespace : str, optional
+        Whose u, y, θ (default: the only namespace that has them).
+    outputs_only : bool
+        Write only x_hat, residual, f_hat (default: also a copy of every other input message).
+    compression : {"none", "zstd", "lz4"}
+    progress : callable(done, total), optional
+
+    Returns
+    -------
+    OfflineResult
+        samples, messages in, seconds, the pipeline's counters, the damage found in the input.
+    """
     reader = BagReader(bag)
     names = namespaces_in(reader)
     if namespace is None:

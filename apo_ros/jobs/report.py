@@ -68,6 +68,9 @@ def _diagnostic_flags(reader: BagReader, namespace: str, inputs: list[str], t_ns
 
 
 def make_report(bag: str | Path, out_dir: str | Path, namespaces: list[str] | None = None) -> Report:
+    """Figures 2-5 (PNG, one column per observer namespace) and, where the true f was recorded,
+    the metrics table, from a bag with f_hat and residual topics. Returns a Report (files,
+    metrics per namespace, table text, damage found)."""
     reader = BagReader(bag)
     found = sorted({t.rsplit("/", 1)[0] for t in reader.topics if t.endswith("/f_hat")})
     namespaces = [n.rstrip("/") for n in namespaces] if namespaces else found

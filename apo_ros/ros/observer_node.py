@@ -3,17 +3,9 @@
     ros2 run apo_ros observer --ros-args --params-file config/circuit_apo.yaml [-r __ns:=/plant1]
 
 The gains come from the parameters (a gains file written by ``design``); they are validated at
-start-up and a bad one ends the process with exit code 2 and the parameter's name. Node
-parameters besides the gains file's (all optional):
-
-  pairing.max_pending   (int, 64)     stamps waiting for their other topics
-  diagnostics.period    (float, 0.5)  s between periodic /diagnostics (also sent on every change)
-  diagnostics.hold      (float, 1.0)  s an input anomaly keeps the status at WARN/ERROR
-  stale_after           (float, 0.5)  s without a complete sample -> STALE
-  executor              (str, events) "events" (EventsExecutor, driven by spin_once in our own
-                        loop so that SIGINT/SIGTERM stop it) or "single" (SingleThreadedExecutor;
-                        measured here, bench/max_rate.py: zero drops up to 2 kHz against 4 kHz
-                        for the EventsExecutor, and a higher latency)
+start-up and a bad one ends the process with exit code 2 and the parameter's name. The node's
+own parameters: the table OBSERVER_PARAMS in apo_ros/ros/params.py (``observer --help``,
+config/observer_node.yaml, docs/nodes.md).
 
 Every message is handled inside the pipeline's guard: a bad message is rejected and reported,
 never fatal. Health timers run on the steady clock, so STALE is reported under use_sim_time too.
@@ -35,9 +27,10 @@ from ..io.gains import gains_from_flat
 from ..core.pipeline import LEVEL_NAMES, EstimatorPipeline, PipelineSettings
 from ..io.cdr import JointStateEncoder, decode_joint_state
 from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
+from .params import OBSERVER_PARAMS, help_text, wants_help
 from .spinning import run_node, spin_events
 
-NODE_PARAMS = {"pairing.max_pending", "diagnostics.period", "diagnostics.hold", "stale_after", "executor", "use_sim_time"}
+NODE_PARAMS = {p.name for p in OBSERVER_PARAMS} | {"use_sim_time"}  # not part of the gains
 
 
 def _param_values(node: Node) -> dict:
@@ -59,10 +52,11 @@ class ObserverNode(Node):
         gf = gains_from_flat(_param_values(self))
         self.gains_file = gf
         g = gf.gains
+        self.options = {p.name: self._param(p.name, p.default) for p in OBSERVER_PARAMS}
         settings = PipelineSettings(
-            max_pending=self._param("pairing.max_pending", 64),
-            event_hold=self._param("diagnostics.hold", 1.0),
-            stale_after=self._param("stale_after", 0.5),
+            max_pending=self.options["pairing.max_pending"],
+            event_hold=self.options["diagnostics.hold"],
+            stale_after=self.options["stale_after"],
         )
         self.pipeline = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, settings)
         out = self.pipeline.output_labels
@@ -76,7 +70,7 @@ class ObserverNode(Node):
         self.hardware_id = gf.model.name or str(gf.provenance.get("model_name", "plant"))
         self._last_reported = None
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(self._param("diagnostics.period", 0.5), lambda: self.publish_diagnostics(force=True), clock=steady)
+        self.create_timer(self.options["diagnostics.period"], lambda: self.publish_diagnostics(force=True), clock=steady)
         kind = g.kind.upper()
         det = "thresholds " + ", ".join(f"{t:.4g}" for t in gf.detection.threshold) if gf.detection else "no thresholds"
         self.get_logger().info(f"{kind} observer ready: n={g.n} m={g.m} p={g.p} p_f={g.pf} h={g.h}, "
@@ -151,7 +145,7 @@ def spin(node: Node, executor_name: str) -> None:
 
 
 def _run(node: ObserverNode) -> int:
-    executor = node._param("executor", "events")
+    executor = node.options["executor"]
     if executor not in ("single", "events"):
         raise ParameterError(f"must be 'single' or 'events', got {executor!r}", "parameter 'executor'")
     spin(node, executor)
@@ -159,7 +153,11 @@ def _run(node: ObserverNode) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node(sys.argv if argv is None else argv, ObserverNode, _run)
+    argv = sys.argv if argv is None else argv
+    if wants_help(argv):
+        print(help_text("observer"))
+        return 0
+    return run_node(argv, ObserverNode, _run)
 
 
 if __name__ == "__main__":

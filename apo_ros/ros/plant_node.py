@@ -2,25 +2,7 @@
 
     ros2 run apo_ros plant [--ros-args -p scenario:=my.yaml -p rate:=1000.0 -p publish_clock:=true]
 
-Parameters (all optional):
-  model                (str)    plant model file (default: the package's config/circuit.yaml)
-  scenario             (str)    scenario file ('' = the paper scenario)
-  rate                 (float)  sample rate [Hz] (0 = the scenario's)
-  duration             (float)  [s] (0 = the scenario's, < 0 = run until stopped)
-  seed                 (int)    (-1 = the scenario's)
-  noise_std            (float)  sensor noise std on y (< 0 = the scenario's)
-  d_amplitude          (float)  amplitude of d (< 0 = the scenario's)
-  publish_clock        (bool)   drive /clock: stamps are sim time from clock_start, and the
-                                whole graph can run on use_sim_time faster than real time
-  clock_start          (float)  [s] first sim-time stamp (default 1.0)
-  realtime_factor      (float)  with publish_clock: samples per wall second = rate * factor
-  wait_for_subscribers (int)    start once each of wait_topics has this many subscribers
-  wait_topics          (str[])  default [u, y, theta]
-  wait_timeout         (float)  [s] give up waiting (exit 1); 0 = wait forever
-  start_delay          (float)  [s] after the subscribers are matched, before the first sample
-                                (default 0.5: matching completes on the readers' side a little
-                                after the writers see them; samples sent before are lost)
-  exit_when_done       (bool)   exit after the last sample (default true)
+Parameters: the table PLANT_PARAMS in apo_ros/ros/params.py (``plant --help``, docs/nodes.md).
 
 Without /clock the stamps are wall time, evenly spaced: t0 + k / rate. Samples are produced
 against the steady clock (several per timer tick when the timer is late), so the average rate
@@ -31,7 +13,6 @@ from __future__ import annotations
 import sys
 import time
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
@@ -42,6 +23,7 @@ from ..core.model import load_model
 from ..io.paths import config_file
 from ..sim.scenario import ScenarioStream, load_scenario
 from .messages import PLANT_TOPICS, VectorPublisher, ns_to_stamp
+from .params import PLANT_PARAMS, help_text, wants_help
 from .spinning import run_node, spin_events
 
 BLOCK = 64
@@ -50,10 +32,7 @@ BLOCK = 64
 class PlantNode(Node):
     def __init__(self, **kw):
         super().__init__("plant", **kw)
-        p = {name: self.declare_parameter(name, default).value for name, default in dict(
-            model="", scenario="", rate=0.0, duration=0.0, seed=-1, noise_std=-1.0, d_amplitude=-1.0,
-            publish_clock=False, clock_start=1.0, realtime_factor=1.0, wait_for_subscribers=0,
-            wait_timeout=30.0, exit_when_done=True, wait_topics=["u", "y", "theta"], start_delay=0.5).items()}
+        p = {q.name: self.declare_parameter(q.name, q.default).value for q in PLANT_PARAMS}
         model_path = p["model"] or str(config_file("circuit.yaml"))
         self.model = load_model(model_path)
         sc = load_scenario(p["scenario"] or None, self.model)
@@ -157,7 +136,11 @@ def _run(node: PlantNode) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node(sys.argv if argv is None else argv, PlantNode, _run)
+    argv = sys.argv if argv is None else argv
+    if wants_help(argv):
+        print(help_text("plant"))
+        return 0
+    return run_node(argv, PlantNode, _run)
 
 
 if __name__ == "__main__":

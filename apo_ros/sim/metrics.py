@@ -69,6 +69,7 @@ def compute_metrics(t: np.ndarray, f: np.ndarray, f_hat: np.ndarray, windows: li
     p = f.shape[1]
     labels = labels or [f"f{j + 1}" for j in range(p)]
     faults = []
+    windows = [(j, a, b) for j, a, b in windows if np.any((t >= a) & (t <= b))]  # outside the record: no figures
     for j, a, b in windows:
         a_rel, b_rel = a, b
         inside = (t >= a_rel) & (t <= b_rel)

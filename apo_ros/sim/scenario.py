@@ -316,7 +316,8 @@ def default_scenario(model: PlantModel) -> Scenario:
 
 
 def load_scenario(path: str | Path | None, model: PlantModel) -> Scenario:
-    """A scenario file, or ``default_scenario(model)`` when ``path`` is None."""
+    """A scenario file (format ``apo_ros/scenario/1``, docs/formats.md) for ``model``, or
+    ``default_scenario(model)`` when ``path`` is None. Raises ScenarioError naming the field."""
     if path is None:
         return default_scenario(model)
     doc = load_yaml(path, ScenarioError)
@@ -387,4 +388,6 @@ class ScenarioStream:
 
 
 def run_plant(model: PlantModel, sc: Scenario) -> PlantRecord:
+    """The plant over the whole scenario: a PlantRecord with t_ns (N,) [int ns], u (N, p),
+    f (N, p_f), d (N, q), theta (N, l), x (N, n), y (N, m) (y with the sensor noise)."""
     return ScenarioStream(model, sc).next_block(sc.n_samples)

@@ -52,7 +52,7 @@ def calibrate_thresholds(model: PlantModel, gains: ObserverGains, sc: Scenario, 
                          record: PlantRecord | None = None) -> tuple[float, ...]:
     """Thresholds from a fault-free run of the scenario: max(safety * peak |eps|, floor)."""
     ff = record if record is not None else calibration_record(model, sc, duration)
-    _, _, f_hat = ObserverCore(gains, discretization).run(ff.t_ns, ff.u, ff.y, ff.theta)
+    f_hat = ObserverCore(gains, discretization).run_batch(ff.t_ns, ff.u, ff.y, ff.theta).f_hat
     th = derive_thresholds(ff.t_ns, f_hat, settle=settle, safety=safety, filter_tau=filter_tau)
     return tuple(max(t, floor) for t in th)
 
@@ -64,7 +64,7 @@ def channel_names(faults) -> list[str]:
 
 def run_observer(name: str, gains: ObserverGains, rec: PlantRecord, sc: Scenario, detection: DetectionSettings,
                  discretization: str = "vertex") -> ObserverRun:
-    X, R, Fh = ObserverCore(gains, discretization).run(rec.t_ns, rec.u, rec.y, rec.theta)
+    X, R, Fh = ObserverCore(gains, discretization).run_batch(rec.t_ns, rec.u, rec.y, rec.theta)
     flags, _ = ResidualEvaluator(detection).run(rec.t_ns, Fh)
     met = compute_metrics(rec.t, rec.f, Fh, sc.windows, flags, rec.x, X, R, channel_names(gains.labels["faults"]))
     return ObserverRun(name, X, R, Fh, flags, detection, met)
@@ -72,7 +72,26 @@ def run_observer(name: str, gains: ObserverGains, rec: PlantRecord, sc: Scenario
 
 def simulate(model: PlantModel, sc: Scenario, observers: dict[str, tuple[ObserverGains, DetectionSettings | None]],
              discretization: str = "vertex", validate: bool = True) -> SimulationResult:
-    """Run the plant once and every observer over the same samples. Observers without detection
+    """Run the plant once and every observer over the same samples.
+
+    Parameters
+    ----------
+    model : PlantModel
+    sc : Scenario
+    observers : dict
+        name -> (ObserverGains, DetectionSettings or None).
+    discretization : {"vertex", "exact"}
+    validate : bool
+
+    Returns
+    -------
+    SimulationResult
+        ``.record`` (the PlantRecord), ``.runs[name]`` (ObserverRun: x_hat (N, n), r (N, m),
+        f_hat (N, p_f), flags (N, p_f), detection, metrics, fault_free metrics).
+
+    Notes
+    -----
+    Observers without detection
     settings get thresholds calibrated on a fault-free run; with ``validate`` a third, fault-free
     run (another seed) counts false alarms and measures the fault-free f_hat."""
     rec = run_plant(model, sc)

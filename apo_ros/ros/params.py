@@ -1,0 +1,177 @@
+"""The nodes' parameters, in one table each: the nodes declare their parameters from it,
+``--help`` prints it, ``config/observer_node.yaml`` and docs/nodes.md are generated from it
+(``python -m apo_ros.ros.params --write``; a test keeps them equal). No rclpy import: the
+tables are read without ROS.
+
+The observer's gains (matrices, dims, labels) come from the gains file and are documented with
+its format (docs/formats.md); the run-time settings a gains file carries (``observer.*``,
+``detection.*``) are in OBSERVER_GAINS_RUNTIME, with the defaults that apply when the file
+leaves them out.
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..core.evaluator import DetectionSettings
+from ..io.gains import RuntimeSettings
+
+_D = DetectionSettings(threshold=())  # the defaults a gains file's detection.* fall back to
+_R = RuntimeSettings()
+
+
+@dataclass(frozen=True)
+class NodeParam:
+    name: str
+    type: type  # bool, int, float, str, list (of str), tuple (of float)
+    default: object
+    unit: str  # '' when none
+    meaning: str
+    live: bool = False  # may be changed on the running node (set_parameters)
+
+    @property
+    def type_name(self) -> str:
+        return {bool: "bool", int: "int", float: "double", str: "string", list: "string[]", tuple: "double[]"}[self.type]
+
+    def default_text(self) -> str:
+        if self.type is str:
+            return f"'{self.default}'"
+        if self.type is list:
+            return "[" + ", ".join(f"'{x}'" for x in self.default) + "]"
+        if self.type is tuple:
+            return "[" + ", ".join(repr(float(x)) for x in self.default) + "]"
+        if self.type is bool:
+            return "true" if self.default else "false"
+        return repr(self.default)
+
+
+OBSERVER_PARAMS = (
+    NodeParam("pairing.max_pending", int, 64, "stamps",
+              "stamps waiting for their other topics (u, y, theta) before the oldest is dropped as missing"),
+    NodeParam("diagnostics.period", float, 0.5, "s", "/diagnostics is published on every change and at least this often"),
+    NodeParam("diagnostics.hold", float, 1.0, "s", "an input anomaly keeps the status at WARN/ERROR for this long"),
+    NodeParam("stale_after", float, 0.5, "s", "without a complete sample for this long the status is STALE"),
+    NodeParam("executor", str, "events", "",
+              "'events' (EventsExecutor in our own loop: zero drops up to 4 kHz here) or 'single' "
+              "(SingleThreadedExecutor: up to 2 kHz, higher latency)"),
+)
+
+OBSERVER_GAINS_RUNTIME = (  # carried by the gains file; -p name:=value overrides the file
+    NodeParam("observer.discretization", str, _R.discretization, "",
+              "'vertex' (blended per-vertex ZOH, fast) or 'exact' (one matrix exponential per sample)"),
+    NodeParam("observer.reset_after", float, _R.reset_after, "s", "a longer gap between samples restarts the observer"),
+    NodeParam("detection.threshold", tuple, (), "input units",
+              "one per fault channel: a flag rises when the filtered f_hat exceeds it; none: no flags"),
+    NodeParam("detection.release_ratio", float, _D.release_ratio, "",
+              "a flag may fall once |eps| < release_ratio * threshold ..."),
+    NodeParam("detection.hold_time", float, _D.hold_time, "s", "... for this long without interruption"),
+    NodeParam("detection.filter_tau", float, _D.filter_tau, "s", "time constant of the low-pass from f_hat to eps (0: none)"),
+    NodeParam("detection.warmup", float, _D.warmup, "s", "after a (re)start no flag rises for this long"),
+)
+
+PLANT_PARAMS = (
+    NodeParam("model", str, "", "", "plant model file ('' = the package's config/circuit.yaml)"),
+    NodeParam("scenario", str, "", "", "scenario file ('' = the paper scenario for the circuit, else the generic one)"),
+    NodeParam("rate", float, 0.0, "Hz", "sample rate (0 = the scenario's)"),
+    NodeParam("duration", float, 0.0, "s", "(0 = the scenario's, < 0 = run until stopped)"),
+    NodeParam("seed", int, -1, "", "random seed of d and the sensor noise (-1 = the scenario's)"),
+    NodeParam("noise_std", float, -1.0, "output units", "sensor noise std on y (< 0 = the scenario's)"),
+    NodeParam("d_amplitude", float, -1.0, "", "amplitude of the uniform disturbance d (< 0 = the scenario's)"),
+    NodeParam("publish_clock", bool, False, "",
+              "drive /clock: stamps are sim time from clock_start, and the graph can run on use_sim_time"),
+    NodeParam("clock_start", float, 1.0, "s", "first sim-time stamp"),
+    NodeParam("realtime_factor", float, 1.0, "", "with publish_clock: samples per wall second = rate * factor"),
+    NodeParam("wait_for_subscribers", int, 0, "", "start once each of wait_topics has this many subscribers (0: at once)"),
+    NodeParam("wait_topics", list, ["u", "y", "theta"], "", "the topics wait_for_subscribers counts"),
+    NodeParam("wait_timeout", float, 30.0, "s", "give up waiting (exit 1); 0 = wait forever"),
+    NodeParam("start_delay", float, 0.5, "s",
+              "after the subscribers are matched, before the first sample (readers match a little later)"),
+    NodeParam("exit_when_done", bool, True, "", "exit after the last sample"),
+)
+
+NODES = {"observer": (OBSERVER_PARAMS, OBSERVER_GAINS_RUNTIME), "plant": (PLANT_PARAMS, ())}
+
+
+def help_text(node: str) -> str:
+    """What ``<node> --help`` prints: usage and every parameter (name, type, default, meaning)."""
+    own, runtime = NODES[node]
+    usage = {"observer": "observer --ros-args --params-file GAINS.yaml [--params-file config/observer_node.yaml] "
+                         "[-r __ns:=/plant1] [-p name:=value ...]",
+             "plant": "plant [--ros-args [-r __ns:=/plant1] [-p name:=value ...]]"}[node]
+    lines = [f"usage: {usage}", "", "parameters (name, type, default, unit: meaning):"]
+    for p in own:
+        unit = f" [{p.unit}]" if p.unit else ""
+        lines.append(f"  {p.name} ({p.type_name}, default {p.default_text()}){unit}: {p.meaning}")
+    if runtime:
+        lines += ["", "from the gains file (override with -p name:=value):"]
+        for p in runtime:
+            unit = f" [{p.unit}]" if p.unit else ""
+            lines.append(f"  {p.name} ({p.type_name}, default {p.default_text()}){unit}: {p.meaning}")
+    lines += ["", "Floats need a decimal point (-p rate:=200.0). Docs: docs/nodes.md."]
+    return "\n".join(lines)
+
+
+def wants_help(argv: list[str]) -> bool:
+    """-h/--help before any --ros-args."""
+    args = argv[1:]
+    if "--ros-args" in args:
+        args = args[:args.index("--ros-args")]
+    return "-h" in args or "--help" in args
+
+
+def _yaml_value(p: NodeParam) -> str:
+    if p.type is float:
+        return repr(float(p.default))
+    return p.default_text()
+
+
+def observer_node_yaml() -> str:
+    """config/observer_node.yaml: every observer node parameter with its meaning, unit and
+    default, in the style of robot_localization's params/ekf.yaml."""
+    out = ["# apo_ros observer: the node's own parameters, each with its default. Generated from",
+           "# apo_ros/ros/params.py (python -m apo_ros.ros.params --write); a test keeps them equal.",
+           "#",
+           "#   ros2 run apo_ros observer --ros-args --params-file GAINS.yaml --params-file config/observer_node.yaml",
+           "#",
+           "# The gains (matrices, dims, labels) are in the gains file `design` writes (docs/formats.md);",
+           "# so are its run-time settings, listed at the end of this file as comments with their",
+           "# defaults (they apply when the gains file leaves them out; -p name:=value overrides).",
+           "/**:", "  ros__parameters:"]
+    groups: dict[str, list[NodeParam]] = {}
+    for p in OBSERVER_PARAMS:
+        head, _, _ = p.name.rpartition(".")
+        groups.setdefault(head, []).append(p)
+    for head, params in groups.items():
+        indent = "    "
+        if head:
+            out.append(f"{indent}{head}:")
+            indent += "  "
+        for p in params:
+            unit = f" [{p.unit}]" if p.unit else ""
+            out.append(f"{indent}# {p.meaning}{unit}. Default {p.default_text()}.")
+            out.append(f"{indent}{p.name.rpartition('.')[2]}: {_yaml_value(p)}")
+    out.append("    # From the gains file:")
+    for p in OBSERVER_GAINS_RUNTIME:
+        unit = f" [{p.unit}]" if p.unit else ""
+        out.append(f"    #   {p.name} ({p.type_name}, default {p.default_text()}){unit}: {p.meaning}")
+    return "\n".join(out) + "\n"
+
+
+def nodes_markdown_table(node: str) -> str:
+    """The parameter table of docs/nodes.md for one node."""
+    own, runtime = NODES[node]
+    rows = ["| parameter | type | default | unit | meaning |", "| --- | --- | --- | --- | --- |"]
+    for p in own + runtime:
+        rows.append(f"| `{p.name}` | {p.type_name} | `{p.default_text()}` | {p.unit} | {p.meaning} |")
+    return "\n".join(rows)
+
+
+OBSERVER_NODE_YAML = Path(__file__).resolve().parents[2] / "config" / "observer_node.yaml"
+
+if __name__ == "__main__":
+    if "--write" in sys.argv:
+        OBSERVER_NODE_YAML.write_text(observer_node_yaml())
+        print(f"wrote {OBSERVER_NODE_YAML}")
+    else:
+        print(observer_node_yaml(), end="")

@@ -1,0 +1,30 @@
+# apo_ros observer: the node's own parameters, each with its default. Generated from
+# apo_ros/ros/params.py (python -m apo_ros.ros.params --write); a test keeps them equal.
+#
+#   ros2 run apo_ros observer --ros-args --params-file GAINS.yaml --params-file config/observer_node.yaml
+#
+# The gains (matrices, dims, labels) are in the gains file `design` writes (docs/formats.md);
+# so are its run-time settings, listed at the end of this file as comments with their
+# defaults (they apply when the gains file leaves them out; -p name:=value overrides).
+/**:
+  ros__parameters:
+    pairing:
+      # stamps waiting for their other topics (u, y, theta) before the oldest is dropped as missing [stamps]. Default 64.
+      max_pending: 64
+    diagnostics:
+      # /diagnostics is published on every change and at least this often [s]. Default 0.5.
+      period: 0.5
+      # an input anomaly keeps the status at WARN/ERROR for this long [s]. Default 1.0.
+      hold: 1.0
+    # without a complete sample for this long the status is STALE [s]. Default 0.5.
+    stale_after: 0.5
+    # 'events' (EventsExecutor in our own loop: zero drops up to 4 kHz here) or 'single' (SingleThreadedExecutor: up to 2 kHz, higher latency). Default 'events'.
+    executor: 'events'
+    # From the gains file:
+    #   observer.discretization (string, default 'vertex'): 'vertex' (blended per-vertex ZOH, fast) or 'exact' (one matrix exponential per sample)
+    #   observer.reset_after (double, default 1.0) [s]: a longer gap between samples restarts the observer
+    #   detection.threshold (double[], default []) [input units]: one per fault channel: a flag rises when the filtered f_hat exceeds it; none: no flags
+    #   detection.release_ratio (double, default 0.5): a flag may fall once |eps| < release_ratio * threshold ...
+    #   detection.hold_time (double, default 0.3) [s]: ... for this long without interruption
+    #   detection.filter_tau (double, default 0.002) [s]: time constant of the low-pass from f_hat to eps (0: none)
+    #   detection.warmup (double, default 1.0) [s]: after a (re)start no flag rises for this long
