@@ -148,6 +148,26 @@ def test_offline_run_reproduces_the_recorded_live_f_hat(tmp_path):
     for _, s, v in offline["/circuit/f_hat"]:
         assert np.abs(v - live[s]).max() <= 1e-9
     assert len(offline["/circuit/u"]) == 8000  # the input topics are copied
+    # fault_state, read by rosbags (a strict CDR reader): eps, thresholds and flags per sample,
+    # equal to an independent evaluator over the offline f_hat
+    from apo_ros.core.evaluator import ResidualEvaluator
+    from apo_ros.io.gains import load_gains
+
+    det = load_gains(GAINS).detection
+    states = []
+    with RosbagsReader(out) as r:
+        conns = [c for c in r.connections if c.topic == "/circuit/fault_state"]
+        for conn, t, raw in r.messages(connections=conns):
+            m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+            states.append((m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, np.array(m.position),
+                           np.array(m.velocity), np.array(m.effort), list(m.name)))
+    assert len(states) == 8000 and states[0][4] == ["e1", "e2"]
+    t_ns = np.array([s[0] for s in states])
+    f_hat = np.array([v for _, _, v in sorted(offline["/circuit/f_hat"], key=lambda r: r[1])])
+    flags, eps = ResidualEvaluator(det).run(t_ns, f_hat)
+    assert np.abs(np.array([s[1] for s in states]) - eps).max() < 1e-12
+    assert np.allclose(np.array([s[2] for s in states]), det.threshold)
+    assert np.array_equal(np.array([s[3] for s in states]), flags.astype(float)) and flags.any()
 
 
 def test_offline_counts_gaps_as_the_live_pipeline_does(tmp_path):

@@ -30,7 +30,7 @@ def _levels_at(diags, t_ns):
 def paper_live(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("paper_live")
     with ros_test(tmp) as rt:
-        col = rt.add(Collector("/circuit", topics=("u", "y", "theta", "f", "f_hat"), context=rt.context))
+        col = rt.add(Collector("/circuit", topics=("u", "y", "theta", "f", "f_hat", "fault_state"), context=rt.context))
         obs = rt.observer(GAINS, "/circuit", ["-p", "use_sim_time:=true"])
         rt.spin_until(lambda: col.matched(["f_hat"]), 30, "the observer's outputs")
         plant = rt.plant("/circuit", {"rate": PAPER_RATE, "publish_clock": "true", "realtime_factor": 2.0,
@@ -64,6 +64,23 @@ def test_live_f_hat_equals_offline_core_and_meets_tolerances(paper_live):
         assert np.abs(f_hat[after, j]).max() < 0.05 * amp
     quiet = (t >= 2.0) & (t < 8.0)
     assert np.abs(f_hat[quiet]).max() < 0.0125
+
+
+def test_fault_state_carries_the_evaluator_per_sample(paper_live):
+    """fault_state: position = eps (the filtered f_hat), velocity = thresholds, effort = flags;
+    equal to an independent evaluator over the f_hat the observer published."""
+    from apo_ros.core.evaluator import ResidualEvaluator
+
+    col, n = paper_live
+    got = col.collected(("f_hat", "fault_state"))
+    assert len(got.t_ns) == n and col.labels["fault_state"] == ["e1", "e2"]
+    det = load_gains(GAINS).detection
+    flags, eps = ResidualEvaluator(det).run(got.t_ns, got.data["f_hat"])
+    assert np.abs(got.data["fault_state"] - eps).max() < 1e-12
+    th = np.array([col.fault_state[k][0] for k in got.t_ns])
+    fl = np.array([col.fault_state[k][1] for k in got.t_ns])
+    assert np.allclose(th, det.threshold) and np.array_equal(fl, flags.astype(float))
+    assert fl[:, 0].any() and fl[:, 1].any()
 
 
 def test_diagnostics_warn_inside_fault_windows_ok_outside(paper_live):

@@ -27,6 +27,7 @@ from .observer import ObserverCore
 
 TOPICS = ("u", "y", "theta")
 OUTPUT_TOPICS = ("x_hat", "residual", "f_hat")
+FAULT_STATE = "fault_state"  # per sample, with detection thresholds: eps, threshold and flag per fault channel
 THETA_TOL = 1e-9  # relative to the box width: beyond it a theta is clipped and reported
 
 
@@ -55,12 +56,16 @@ class Sample:
 
 @dataclass
 class Output:
+    """One sample's outputs: stamp [ns], x_hat (n,), r (m,), f_hat (p_f,), flags (p_f,) and
+    eps (p_f,) the evaluation signal (both empty-valued without detection settings)."""
+
     stamp_ns: int
     x_hat: np.ndarray
     r: np.ndarray
     f_hat: np.ndarray
     flags: np.ndarray
     event: str  # core event: start, ok, reset
+    eps: np.ndarray | None = None
 
 
 @dataclass
@@ -86,6 +91,7 @@ class OutputBlock:
     r: np.ndarray
     f_hat: np.ndarray
     flags: np.ndarray
+    eps: np.ndarray  # (N, p_f) the evaluation signal (zeros without detection settings)
     batch: bool  # computed by the batch core (the record was clean), not message by message
 
     def __len__(self) -> int:
@@ -280,10 +286,12 @@ class EstimatorPipeline:
         if clean is not None:
             t, u, y, th, log = clean
             X, R, F = self.core.run_batch(t, u, y, th)
-            flags = (self.evaluator.run(t, F)[0] if self.evaluator is not None
-                     else np.zeros(F.shape, dtype=bool))
+            if self.evaluator is not None:
+                flags, eps = self.evaluator.run(t, F)
+            else:
+                flags, eps = np.zeros(F.shape, dtype=bool), np.zeros(F.shape)
             self._after_batch(t, X, R, F, flags)
-            return OutputBlock(t, log, X, R, F, flags, True)
+            return OutputBlock(t, log, X, R, F, flags, eps, True)
         rows: list[tuple[int, Output]] = []
         for topic, log, *msg in decoded:
             if len(msg) == 1:
@@ -296,7 +304,9 @@ class EstimatorPipeline:
                            np.array([o.x_hat for _, o in rows]).reshape(len(rows), g.n),
                            np.array([o.r for _, o in rows]).reshape(len(rows), g.m),
                            np.array([o.f_hat for _, o in rows]).reshape(len(rows), g.pf),
-                           np.array([o.flags for _, o in rows], dtype=bool).reshape(len(rows), g.pf), False)
+                           np.array([o.flags for _, o in rows], dtype=bool).reshape(len(rows), g.pf),
+                           np.array([o.eps if o.eps is not None else np.zeros(g.pf) for _, o in rows]).reshape(
+                               len(rows), g.pf), False)
 
     def _clean(self, decoded: Sequence[tuple]) -> tuple | None:
         """(t_ns, u, y, theta, log_ns) when pushing these messages one by one would pair them one
@@ -383,6 +393,7 @@ class EstimatorPipeline:
             if not np.array_equal(flags, self._flags):
                 self._flags = flags.copy()  # outputs share one flags array until the flags change
             out.flags = self._flags
+            out.eps = self.evaluator.eps.copy()
         return out
 
     def reset(self, keep_counters: bool = False) -> None:

@@ -34,7 +34,18 @@ def _string(buf: bytearray, text: str) -> None:
     buf += raw
 
 
-def encode_joint_state(stamp_ns: int, values, labels, frame_id: str = "") -> bytes:
+def _doubles(buf: bytearray, values) -> None:
+    vals = np.ascontiguousarray(values, dtype="<f8")
+    _pad(buf, 4)
+    buf += _U32.pack(vals.size)
+    if vals.size:
+        _pad(buf, 8)
+        buf += vals.tobytes()
+
+
+def encode_joint_state(stamp_ns: int, values, labels, frame_id: str = "", velocity=(), effort=()) -> bytes:
+    """CDR of a JointState: header (stamp, frame_id), name[] = labels, position[] = values,
+    velocity[] and effort[] (empty unless given)."""
     buf = bytearray(_CDR_LE)
     buf += _STAMP.pack(int(stamp_ns // 1_000_000_000), int(stamp_ns % 1_000_000_000))
     _string(buf, frame_id)
@@ -42,14 +53,41 @@ def encode_joint_state(stamp_ns: int, values, labels, frame_id: str = "") -> byt
     buf += _U32.pack(len(labels))
     for lab in labels:
         _string(buf, lab)
-    vals = np.ascontiguousarray(values, dtype="<f8")
-    _pad(buf, 4)
-    buf += _U32.pack(vals.size)
-    if vals.size:
-        _pad(buf, 8)
-        buf += vals.tobytes()
-    buf += b"\x00\x00\x00\x00\x00\x00\x00\x00"  # velocity[], effort[]: empty sequences
+    for seq in (values, velocity, effort):
+        _doubles(buf, seq)
     return bytes(buf)
+
+
+class FaultStateEncoder:
+    """The ``fault_state`` message per sample: name[] the fault channels, position[] the
+    evaluation signal ε, velocity[] the thresholds (constant: encoded once), effort[] the flags
+    (1.0 flagged, 0.0 not)."""
+
+    def __init__(self, labels, thresholds, frame_id: str = ""):
+        p = self.p = len(labels)
+        buf = bytearray(_CDR_LE)
+        buf += _STAMP.pack(0, 0)
+        _string(buf, frame_id)
+        _pad(buf, 4)
+        buf += _U32.pack(p)
+        for lab in labels:
+            _string(buf, lab)
+        _pad(buf, 4)
+        buf += _U32.pack(p)
+        _pad(buf, 8)
+        self.head = bytes(buf[12:])  # frame_id, names, position's count and padding
+        mid = bytearray(buf + bytes(8 * p))  # the offsets below continue from here
+        start = len(mid)
+        _doubles(mid, np.asarray(thresholds, dtype=float))
+        _pad(mid, 4)
+        mid += _U32.pack(p)
+        _pad(mid, 8)
+        self.middle = bytes(mid[start:])  # velocity[] = thresholds, effort's count and padding
+
+    def encode(self, stamp_ns: int, eps: np.ndarray, flags: np.ndarray) -> bytes:
+        return b"".join((_CDR_LE, _STAMP.pack(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000), self.head,
+                         eps.astype("<f8", copy=False).tobytes(), self.middle,
+                         flags.astype("<f8").tobytes()))
 
 
 class JointStateEncoder:

@@ -19,10 +19,10 @@ from pathlib import Path
 
 
 from ..io.bag import INFINITE_TIME, BagReader, BagWriter
-from ..io.cdr import JOINT_STATE, CdrError, JointStateEncoder, decode_joint_state
+from ..io.cdr import JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state
 from ..errors import BagError
 from ..io.gains import load_gains
-from ..core.pipeline import OUTPUT_TOPICS, TOPICS, EstimatorPipeline
+from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, TOPICS, EstimatorPipeline
 
 OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
                "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
@@ -98,6 +98,11 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     inputs = {f"{namespace}/{t}": t for t in TOPICS}
     out_topics = {t: f"{namespace}/{t}" for t in OUTPUT_TOPICS}
     encoders = {t: JointStateEncoder(lab, len(lab)) for t, lab in pipe.output_labels.items()}
+    replaced = {f"{namespace}/{t}" for t in OUTPUT_TOPICS + (FAULT_STATE,)}
+    state = None
+    if gf.detection is not None:  # the evaluator per sample, as the live node publishes it
+        out_topics[FAULT_STATE] = f"{namespace}/{FAULT_STATE}"
+        state = FaultStateEncoder(pipe.output_labels["f_hat"], gf.detection.threshold)
     t0 = time.perf_counter()
     total = 2 * max(1, sum(t.count for t in reader.topics.values()))  # read every message, then write
     msgs = []
@@ -114,7 +119,7 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
             writer.add_topic(tname, JOINT_STATE, OUTPUT_QOS)
         if not outputs_only:
             for m in msgs:
-                if m.topic in out_topics.values():
+                if m.topic in replaced:
                     continue  # the old estimates are replaced by the new ones
                 info = reader.topics.get(m.topic)
                 if info is not None:
@@ -124,6 +129,8 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
             stamp, log = int(block.stamp_ns[j]), int(block.log_ns[j])
             for name, vec in (("x_hat", block.x_hat[j]), ("residual", block.r[j]), ("f_hat", block.f_hat[j])):
                 writer.write(out_topics[name], encoders[name].encode(stamp, vec), log, log)
+            if state is not None:
+                writer.write(out_topics[FAULT_STATE], state.encode(stamp, block.eps[j], block.flags[j]), log, log)
             if progress is not None and j % 10000 == 0:
                 progress(len(msgs) + (total - len(msgs)) * j // max(1, len(block)), total)
     finally:

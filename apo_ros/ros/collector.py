@@ -37,6 +37,7 @@ class Collector(Node):
         self.labels: dict[str, list[str]] = {}
         self.counts = {t: 0 for t in topics}
         self.diagnostics: list[DiagRecord] = []
+        self.fault_state: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # stamp -> (thresholds, flags)
         self.subscriptions_by_topic = {t: self.create_subscription(JointState, t, self._cb(t), VECTOR_QOS) for t in topics}
         self.create_subscription(DiagnosticArray, "/diagnostics", self._diag, DIAGNOSTICS_QOS)
 
@@ -46,6 +47,8 @@ class Collector(Node):
         def cb(msg: JointState) -> None:
             stamp, values, names = from_msg(msg)
             store[stamp] = values
+            if topic == "fault_state":  # eps in position[], thresholds in velocity[], flags in effort[]
+                self.fault_state[stamp] = (np.asarray(msg.velocity, float), np.asarray(msg.effort, float))
             self.counts[topic] += 1
             if topic not in self.labels:
                 self.labels[topic] = names

@@ -11,10 +11,13 @@ Per plant namespace:          published by     labels
   y        outputs                plant        labels.outputs
   theta    scheduling parameters  plant        labels.parameters
   x        true state (evaluation)  plant      labels.states
-  f        true fault (evaluation)  plant      labels.inputs
+  f        true fault (evaluation)  plant      labels.faults
   x_hat    state estimate         observer     labels.states
   residual r = S (y - C x_hat)    observer     r1 .. rm
-  f_hat    fault estimate         observer     labels.inputs
+  f_hat    fault estimate         observer     labels.faults
+  fault_state  evaluator per sample  observer  labels.faults: position[] = eps (the filtered
+           f_hat the flags compare), velocity[] = thresholds, effort[] = flag (1.0 / 0.0);
+           published only when the gains have detection thresholds
 /diagnostics  diagnostic_msgs/DiagnosticArray   observer
 /clock        rosgraph_msgs/Clock               plant, when it drives sim time
 
@@ -34,14 +37,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from ..io.cdr import JointStateEncoder
-from ..core.pipeline import OUTPUT_TOPICS
+from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS
 
 VECTOR_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 PLANT_TOPICS = ("u", "y", "theta", "x", "f")
-OBSERVER_TOPICS = OUTPUT_TOPICS
+OBSERVER_TOPICS = OUTPUT_TOPICS + (FAULT_STATE,)
 
 
 def stamp_to_ns(stamp) -> int:

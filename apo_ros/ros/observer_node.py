@@ -24,8 +24,8 @@ from sensor_msgs.msg import JointState
 
 from ..errors import ParameterError
 from ..io.gains import gains_from_flat
-from ..core.pipeline import LEVEL_NAMES, EstimatorPipeline, PipelineSettings
-from ..io.cdr import JointStateEncoder, decode_joint_state
+from ..core.pipeline import FAULT_STATE, LEVEL_NAMES, EstimatorPipeline, PipelineSettings
+from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state
 from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
 from .params import OBSERVER_PARAMS, help_text, wants_help
 from .spinning import run_node, spin_events
@@ -63,6 +63,10 @@ class ObserverNode(Node):
         self.pub_x = VectorPublisher(self, "x_hat", out["x_hat"])
         self.pub_r = VectorPublisher(self, "residual", out["residual"])
         self.pub_f = VectorPublisher(self, "f_hat", out["f_hat"])
+        self.pub_state = None
+        if gf.detection is not None:  # the evaluator per sample, for plots (Foxglove: docs/view.md)
+            self.pub_state = self.create_publisher(JointState, FAULT_STATE, VECTOR_QOS)
+            self.state_encoder = FaultStateEncoder(out["f_hat"], gf.detection.threshold)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         for topic in ("u", "y", "theta"):
             self.create_subscription(JointState, topic, self._callback(topic), VECTOR_QOS, raw=True)
@@ -88,6 +92,8 @@ class ObserverNode(Node):
 
     def _callback(self, topic: str):
         pipeline = self.pipeline
+        pub_state = self.pub_state
+        state_encoder = self.state_encoder if pub_state is not None else None
         labels = pipeline.checker.labels[topic]
         layout = JointStateEncoder(labels, len(labels))  # the layout the plant sends: decoded in place
 
@@ -108,6 +114,8 @@ class ObserverNode(Node):
                 self.pub_f.publish(out.stamp_ns, out.f_hat)  # the estimate first: it is what users wait for
                 self.pub_r.publish(out.stamp_ns, out.r)
                 self.pub_x.publish(out.stamp_ns, out.x_hat)
+                if pub_state is not None:
+                    pub_state.publish(state_encoder.encode(out.stamp_ns, out.eps, out.flags))
             if step.report:
                 self.publish_diagnostics()
         return cb
