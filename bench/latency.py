@@ -3,7 +3,7 @@ a bare relay node (same subscriptions, one message out per completed sample, no 
 the same samples in the same run. p50 / p99 / max over >= 10 000 samples at 1 kHz; CPU share of
 one core for the observer and the relay. Target: observer/relay p50 <= 1.15.
 
-    tools/netns.sh .venv/bin/python bench/latency.py [--rate 1000] [--seconds 12] [--executor events]
+    tools/netns.sh --private .venv/bin/python bench/latency.py [--rate 1000] [--seconds 12] [--executor events]
 """
 import argparse
 import tempfile

@@ -2,7 +2,7 @@
 samples, per executor option. A rate passes when the observer's own counters (from its last
 /diagnostics) show every plant sample estimated, none missing, no gap. Target: >= 2 kHz.
 
-    tools/netns.sh .venv/bin/python bench/max_rate.py [--seconds 30] [--rates 1000 2000 3000 4000]
+    tools/netns.sh --private .venv/bin/python bench/max_rate.py [--seconds 30] [--rates 1000 2000 3000 4000]
 """
 import argparse
 import time

@@ -5,9 +5,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup.sh
 py=.venv/bin/python
-tools/netns.sh $py bench/latency.py --executor events single --discretization vertex exact
-tools/netns.sh $py bench/max_rate.py
+tools/netns.sh --private $py bench/latency.py --executor events single --discretization vertex exact
+tools/netns.sh --private $py bench/max_rate.py
 $py bench/offline_throughput.py
 $py bench/design_scaling.py
 $py bench/tradeoff.py
-tools/netns.sh $py bench/soak.py
+tools/netns.sh --private $py bench/soak.py

@@ -1,7 +1,7 @@
 """Soak: the observer at 1 kHz for 10 minutes (not in CI). Zero dropped samples (the observer's
 own counters) and resident memory growth <= 5 MB between the end of the first minute and the end.
 
-    tools/netns.sh .venv/bin/python bench/soak.py [--minutes 10] [--rate 1000]
+    tools/netns.sh --private .venv/bin/python bench/soak.py [--minutes 10] [--rate 1000]
 """
 import argparse
 import time

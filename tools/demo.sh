@@ -9,4 +9,4 @@ cd "$(dirname "$0")/.."
 tools/setup.sh
 mkdir -p out
 .venv/bin/python -m apo_ros design config/circuit.yaml --calibrate -o out/circuit_apo.yaml
-exec tools/netns.sh .venv/bin/python -m apo_ros demo --gains out/circuit_apo.yaml "$@"
+exec tools/netns.sh --private .venv/bin/python -m apo_ros demo --gains out/circuit_apo.yaml "$@"

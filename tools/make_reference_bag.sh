@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 tools/setup.sh
 out=bags/paper_circuit
 tmp=$(mktemp -d "${TMPDIR:-/tmp}/apo_refbag.XXXXXX")
-exec tools/netns.sh bash -c "
+exec tools/netns.sh --private bash -c "
 set -euo pipefail
 py=.venv/bin/python
 \$py -m apo_ros observer --ros-args --params-file config/circuit_apo.yaml -r __ns:=/circuit > $tmp/observer.log 2>&1 &

@@ -3,4 +3,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup.sh
-exec tools/netns.sh .venv/bin/python -m pytest "$@"
+exec tools/netns.sh --private .venv/bin/python -m pytest "$@"
