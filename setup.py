@@ -47,7 +47,8 @@ setup(
     ],
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-std-msgs", "ros-jazzy-sensor-msgs",
-                "ros-jazzy-diagnostic-msgs", "ros-jazzy-rosgraph-msgs", "ros-jazzy-rcl-interfaces"],
+                "ros-jazzy-diagnostic-msgs", "ros-jazzy-rosgraph-msgs", "ros-jazzy-rcl-interfaces",
+                "ros-jazzy-lifecycle-msgs", "ros-jazzy-std-srvs"],
         "test": ["pytest", "hypothesis", "rosbags", "ruff"],
     },
     zip_safe=False,

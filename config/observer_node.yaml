@@ -8,18 +8,22 @@
 # defaults (they apply when the gains file leaves them out; -p name:=value overrides).
 /**:
   ros__parameters:
-    pairing:
-      # stamps waiting for their other topics (u, y, theta) before the oldest is dropped as missing [stamps]. Default 64.
-      max_pending: 64
-    diagnostics:
-      # /diagnostics is published on every change and at least this often [s]. Default 0.5.
-      period: 0.5
-      # an input anomaly keeps the status at WARN/ERROR for this long [s]. Default 1.0.
-      hold: 1.0
-    # without a complete sample for this long the status is STALE [s]. Default 0.5.
+    # a gains file to load instead of the gains given as parameters; set on the running node, it swaps the gains at a sample boundary (validated first, same topics; on any error the old ones keep running). Default ''. Live.
+    gains_file: ''
+    # run as a managed (lifecycle) node: configure, activate, deactivate, cleanup, shutdown. Default false.
+    lifecycle: false
+    # without a complete sample for this long the status is STALE [s]. Default 0.5. Live.
     stale_after: 0.5
     # 'events' (EventsExecutor in our own loop: zero drops up to 4 kHz here) or 'single' (SingleThreadedExecutor: up to 2 kHz, higher latency). Default 'events'.
     executor: 'events'
+    pairing:
+      # stamps waiting for their other topics (u, y, theta) before the oldest is dropped as missing [stamps]. Default 64. Live.
+      max_pending: 64
+    diagnostics:
+      # /diagnostics is published on every change and at least this often [s]. Default 0.5. Live.
+      period: 0.5
+      # an input anomaly keeps the status at WARN/ERROR for this long [s]. Default 1.0. Live.
+      hold: 1.0
     # From the gains file:
     #   observer.discretization (string, default 'vertex'): 'vertex' (blended per-vertex ZOH, fast) or 'exact' (one matrix exponential per sample)
     #   observer.reset_after (double, default 1.0) [s]: a longer gap between samples restarts the observer

@@ -24,7 +24,7 @@ IMPORTS = {
     "rcl_interfaces": ("rcl_interfaces", "ros-jazzy-rcl-interfaces"),
     "ament_index_python": ("ament_index_python", "ros-jazzy-rclpy"),
     "launch": ("launch", None), "launch_ros": ("launch_ros", None),  # not on PyPI: the colcon path only
-    "lifecycle_msgs": ("lifecycle_msgs", "ros-jazzy-rclpy"),
+    "lifecycle_msgs": ("lifecycle_msgs", "ros-jazzy-lifecycle-msgs"), "std_srvs": ("std_srvs", "ros-jazzy-std-srvs"),
     "numpy": ("python3-numpy", "numpy"), "scipy": ("python3-scipy", "scipy"), "yaml": ("python3-yaml", "PyYAML"),
     "matplotlib": ("python3-matplotlib", "matplotlib"), "cvxpy": ("python3-cvxpy-pip", "cvxpy"),
     "mcap": ("mcap-ros2-support", "mcap"),

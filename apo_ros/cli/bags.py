@@ -12,16 +12,39 @@ from ..jobs.report import make_report
 from .common import run_main
 
 
-def offline_main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="offline", description="the observer over a bag's u, y, theta, as fast as "
-                                 "possible, writing x_hat, residual and f_hat into a new bag")
-    ap.add_argument("bag")
-    ap.add_argument("-o", "--output", required=True, help="new bag folder")
-    ap.add_argument("--gains", default=str(config_file("circuit_apo.yaml")))
+FORMATTER = argparse.ArgumentDefaultsHelpFormatter
+
+
+def offline_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="offline", formatter_class=FORMATTER,
+                                 description="the observer over a bag's u, y, theta, as fast as possible, writing "
+                                             "x_hat, residual, f_hat and fault_state into a new bag")
+    ap.add_argument("bag", help="input bag folder")
+    ap.add_argument("-o", "--output", required=True, help="new bag folder (must not exist, or be empty)")
+    ap.add_argument("--gains", default=str(config_file("circuit_apo.yaml")), help="gains file")
     ap.add_argument("--namespace", help="whose u, y, theta (default: the only namespace that has them)")
-    ap.add_argument("--outputs-only", action="store_true", help="do not copy the input messages")
-    ap.add_argument("--compression", choices=("none", "zstd", "lz4"), default="none")
-    a = ap.parse_args(argv)
+    ap.add_argument("--outputs-only", action="store_true", help="do not copy the input messages into the new bag")
+    ap.add_argument("--compression", choices=("none", "zstd", "lz4"), default="none", help="of the new bag's chunks")
+    return ap
+
+
+def report_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="report", formatter_class=FORMATTER,
+                                 description="Figures 2-5 (PNG) and, with the true f, the metrics from a bag")
+    ap.add_argument("bag", help="bag folder with f_hat and residual topics")
+    ap.add_argument("--out", default="out/report", help="folder for the PNG files")
+    ap.add_argument("--namespace", nargs="+", help="observer namespaces (default: every one with f_hat)")
+    return ap
+
+
+def recover_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="recover", formatter_class=FORMATTER, description=recover.__doc__)
+    ap.add_argument("bag", help="bag folder (a complete one is left as it is)")
+    return ap
+
+
+def offline_main(argv: list[str] | None = None) -> int:
+    a = offline_parser().parse_args(argv)
     res = run_offline(a.bag, a.output, a.gains, a.namespace, a.outputs_only, a.compression, text_progress())
     c = res.counters
     print(f"{res.samples} samples from {res.messages_in} messages in {res.seconds:.2f} s "
@@ -34,11 +57,7 @@ def offline_main(argv: list[str] | None = None) -> int:
 
 
 def report_main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="report", description="Figures 2-5 (PNG) and, with the true f, the metrics")
-    ap.add_argument("bag")
-    ap.add_argument("--out", default="out/report", help="folder for the PNG files")
-    ap.add_argument("--namespace", nargs="+", help="observer namespaces (default: every one with f_hat)")
-    a = ap.parse_args(argv)
+    a = report_parser().parse_args(argv)
     rep = make_report(a.bag, a.out, a.namespace)
     print(rep.table)
     print("figures: " + " ".join(str(f) for f in rep.files))
@@ -48,9 +67,7 @@ def report_main(argv: list[str] | None = None) -> int:
 
 
 def recover_main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="recover", description=recover.__doc__)
-    ap.add_argument("bag")
-    a = ap.parse_args(argv)
+    a = recover_parser().parse_args(argv)
     print(recover(a.bag))
     return 0
 

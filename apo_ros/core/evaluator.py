@@ -85,12 +85,16 @@ class ResidualEvaluator:
     """
 
     def __init__(self, settings: DetectionSettings):
+        self.update(settings)
+        self.reset()
+
+    def update(self, settings: DetectionSettings) -> None:
+        """New settings from the next sample on; ε, the flags and the hold timers carry over."""
         self.s = settings
         self.on = np.asarray(settings.threshold, dtype=float)
         self.off = self.on * settings.release_ratio
         self.hold_ns = int(round(settings.hold_time * 1e9))
         self.warmup_ns = int(round(settings.warmup * 1e9))
-        self.reset()
 
     def reset(self) -> None:
         p = self.on.size

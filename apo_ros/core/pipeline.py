@@ -396,6 +396,42 @@ class EstimatorPipeline:
             out.eps = self.evaluator.eps.copy()
         return out
 
+    # -- changes on a running pipeline (the node's live parameters, gains swap, reset service) ----
+    def set_detection(self, detection: DetectionSettings | None) -> None:
+        """New detection settings from the next sample on (the evaluator keeps its state; None
+        stops the flags)."""
+        if detection is None:
+            self.evaluator = None
+            self._flags = self._no_flags
+        elif self.evaluator is None:
+            self.evaluator = ResidualEvaluator(detection)
+        else:
+            self.evaluator.update(detection)
+        self.detection = detection
+        self._event(OK, "settings", "detection settings changed")
+
+    def swap_gains(self, gains: ObserverGains, detection: DetectionSettings | None, discretization: str,
+                   reset_after: float) -> None:
+        """Other gains for the same topics from the next sample on: the estimator restarts there
+        (as after a long gap), the counters, pending messages and events carry over."""
+        self.g = gains
+        self.core = ObserverCore(gains, discretization, reset_after)
+        self.detection = detection
+        self.evaluator = ResidualEvaluator(detection) if detection is not None else None
+        self._no_flags = np.zeros(gains.pf, bool)
+        self._flags = self._no_flags
+        self.last_stamp = None
+        self.nominal_dt = None
+        self._dts.clear()
+        self.counters.resets += 1
+        self._event(WARN, "gains", "gains swapped: the observer restarts from the next sample")
+
+    def restart(self, why: str) -> None:
+        """Restart the estimator as after a long gap (the reset service); counted and reported."""
+        self.reset(keep_counters=True)
+        self.counters.resets += 1
+        self._event(WARN, "reset", f"observer restarted ({why})")
+
     def reset(self, keep_counters: bool = False) -> None:
         self.core.reset()
         if self.evaluator is not None:

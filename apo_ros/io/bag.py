@@ -439,6 +439,18 @@ class BagReader:
         self.damage = scan.damage or f"{path.name}: index unreadable, read linearly"
 
 
+def _metadata_agrees(folder: Path, scans: dict) -> bool:
+    """metadata.yaml reads and lists exactly these files with their message counts."""
+    try:
+        reader = BagReader(folder)
+    except BagError:
+        return False
+    if sorted(reader.files) != sorted(scans):
+        return False
+    total = sum(s.count for s in scans.values())
+    return reader.message_count == total and sum(t.count for t in reader.topics.values()) == total
+
+
 def recover(folder: str | Path) -> str:
     """Make a cut-short or damaged bag complete again: every intact message is rewritten into a
     complete, indexed MCAP file and metadata.yaml is rebuilt from it; a damaged file is kept as
@@ -450,10 +462,16 @@ def recover(folder: str | Path) -> str:
     if not files:
         raise BagError("no .mcap file in the folder", str(folder))
     report = []
+    scans = {}
     for path in files:
-        scan = _Scan(path)
+        scans[path] = scan = _Scan(path)
         for _ in scan:
             pass
+    if not any(s.damage for s in scans.values()) and _metadata_agrees(folder, scans):
+        return (f"{folder}: complete ({sum(s.count for s in scans.values())} messages in {len(files)} file(s), "
+                "metadata.yaml agrees): nothing changed")
+    for path in files:
+        scan = scans[path]
         if scan.damage:
             kept = path.with_name(path.name + ".damaged")
             os.replace(path, kept)

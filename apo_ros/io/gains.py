@@ -347,23 +347,56 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
     disc = P.string("observer.discretization", "vertex")
     if disc not in ("exact", "vertex"):
         raise P.err(f"must be 'exact' or 'vertex', got {disc!r}", "observer.discretization")
-    runtime = RuntimeSettings(disc, P.real("observer.reset_after", 1.0, positive=True))
-    detection = None
-    if P.has("detection.threshold"):
-        d0 = DetectionSettings(threshold=())  # the defaults of what the file leaves out
-        detection = DetectionSettings(
-            threshold=tuple(P.floats("detection.threshold", pf)),
-            release_ratio=P.real("detection.release_ratio", d0.release_ratio, positive=True),
-            hold_time=P.real("detection.hold_time", d0.hold_time, nonneg=True),
-            filter_tau=P.real("detection.filter_tau", d0.filter_tau, nonneg=True),
-            warmup=P.real("detection.warmup", d0.warmup, nonneg=True),
-        )
-        try:
-            detection.validate(pf)
-        except GainsError as exc:
-            raise P.err(exc.message, exc.where) from None
+    runtime = RuntimeSettings(disc, P.real("observer.reset_after", RuntimeSettings.reset_after, positive=True))
+    detection = _detection(P, pf, None)
     prov = {k[len("design."):]: v for k, v in flat.items() if k.startswith("design.")}
     return GainsFile(g, detection, runtime, prov, identity)
+
+
+DETECTION_KEYS = ("detection.threshold", "detection.release_ratio", "detection.hold_time", "detection.filter_tau",
+                  "detection.warmup")
+
+
+def _detection(P: "_Params", pf: int, base: DetectionSettings | None) -> DetectionSettings | None:
+    """detection.* from parameters, each missing one from ``base`` (or the defaults); None when
+    there is no threshold at all."""
+    if not P.has("detection.threshold") and base is None:
+        return None
+    d0 = base if base is not None else DetectionSettings(threshold=())
+    threshold = tuple(P.floats("detection.threshold", pf)) if P.has("detection.threshold") else d0.threshold
+    detection = DetectionSettings(
+        threshold=threshold,
+        release_ratio=P.real("detection.release_ratio", d0.release_ratio, positive=True),
+        hold_time=P.real("detection.hold_time", d0.hold_time, nonneg=True),
+        filter_tau=P.real("detection.filter_tau", d0.filter_tau, nonneg=True),
+        warmup=P.real("detection.warmup", d0.warmup, nonneg=True),
+    )
+    try:
+        detection.validate(pf)
+    except GainsError as exc:
+        raise P.err(exc.message, exc.where) from None
+    return detection
+
+
+def detection_with(base: DetectionSettings | None, changes: dict[str, Any], pf: int) -> DetectionSettings | None:
+    """``base`` with some ``detection.*`` values changed (a running node's parameters), validated
+    as a gains file's are; GainsError names the parameter at fault. Other keys are refused."""
+    P = _Params(dict(changes), "")
+    for name in changes:
+        if name not in DETECTION_KEYS:
+            raise P.err("not a detection setting", name)
+    return _detection(P, pf, base)
+
+
+def gains_fit(new: GainsFile, old: GainsFile) -> list[str]:
+    """Why gains ``new`` cannot replace ``old`` on the same topics (an empty list when they can):
+    the same inputs, outputs, parameters and fault channels, in the same order."""
+    out = []
+    for key in ("inputs", "outputs", "parameters", "faults", "states"):
+        a, b = list(old.gains.labels.get(key, [])), list(new.gains.labels.get(key, []))
+        if a != b:
+            out.append(f"labels.{key} {b} differ from the running {a}")
+    return out
 
 
 def _ros_params(doc: Any, source: str) -> dict:

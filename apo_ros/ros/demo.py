@@ -4,14 +4,17 @@ window, detection delays from /diagnostics)."""
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 
+from ..errors import ApoError
 from ..io.gains import load_gains, require_model_match
 from ..core.model import load_model
 from ..io.paths import config_file
@@ -52,24 +55,27 @@ class DemoResult:
     table: str
 
 
-def _status_line(col: Collector, labels) -> str:
+def status_line(col: Collector, labels, width: int = 80) -> str:
+    """One line of at most ``width`` - 1 characters: time, per fault channel f and f̂, the
+    observer's status, samples so far."""
     f = col.latest("f")
     fh = col.latest("f_hat")
     if f is None or fh is None:
-        return "waiting for the first samples..."
-    first = min(col.samples["f"])
-    t = (f[0] - first) * 1e-9
-    parts = [f"t={t:7.3f} s"]
+        return "waiting for the first samples..."[: width - 1]
+    t = (f[0] - min(col.samples["f"])) / 1e9
+    parts = [f"{t:6.2f} s"]
     for j, lab in enumerate(labels):
-        parts.append(f"f_{lab} {f[1][j]:+7.3f} f_hat {fh[1][j]:+7.3f}")
+        parts.append(f"{lab} {f[1][j]:+.2f}/{fh[1][j]:+.2f}")
     d = col.diagnostics[-1] if col.diagnostics else None
-    if d is not None:
-        parts.append(f"{LEVEL_NAMES.get(d.level, d.level)}: {d.message[:60]}")
     parts.append(f"{col.counts['f_hat']} samples")
-    return " | ".join(parts)
+    line = " | ".join(parts)
+    if d is not None:  # the status last, cut to what fits
+        line += f" | {LEVEL_NAMES.get(d.level, d.level)}: {d.message}"
+    return line[: width - 1]
 
 
-def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult:
+def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult | None:
+    """The demo; None when SIGINT/SIGTERM ended it early (the nodes are stopped cleanly)."""
     if not o.allow_network:
         require_private_network()
     gf = load_gains(o.gains)
@@ -104,31 +110,44 @@ def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult:
         ex.spin_once(timeout_sec=0.05)
     plant = NodeProcess("apo_ros.ros.plant_node", plant_args, env, timeout=3600, log=logs / "plant.log")
     tty = out.isatty()
+    width = shutil.get_terminal_size((80, 24)).columns if tty else 200
     last_print = 0.0
+    interrupted = False
     try:
         while plant.running():
-            ex.spin_once(timeout_sec=0.02)
+            try:
+                ex.spin_once(timeout_sec=0.02)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                interrupted = True
+                break
+            if not rclpy.ok():  # SIGINT/SIGTERM (rclpy's handlers shut the context down)
+                interrupted = True
+                break
             now = time.monotonic()
             if now - last_print > (0.2 if tty else 5.0):
-                line = _status_line(col, labels)
-                print(("\r" + line[:160].ljust(160)) if tty else line, end="" if tty else "\n", file=out, flush=True)
+                line = status_line(col, labels, width)
+                print(f"\r{line}\x1b[K" if tty else line, end="" if tty else "\n", file=out, flush=True)
                 last_print = now
             if not observer.running():
                 break
         t_end = time.monotonic() + 2.0  # the last outputs
-        while time.monotonic() < t_end and col.counts["f_hat"] < col.counts["f"]:
+        while not interrupted and rclpy.ok() and time.monotonic() < t_end and col.counts["f_hat"] < col.counts["f"]:
             ex.spin_once(timeout_sec=0.05)
-        if tty:
-            print(file=out)
+        end_line = (f"interrupted after {col.counts['f_hat']} samples" if interrupted else
+                    f"finished: {col.counts['f_hat']} of {col.counts['f']} samples estimated")
+        print(f"\r{end_line}\x1b[K" if tty else end_line, file=out, flush=True)
     finally:
-        plant_rc = plant.wait(10)
+        plant_rc = plant.stop() if interrupted else plant.wait(10)
         observer_rc = observer.stop()
         ex.shutdown()
         col.destroy_node()
-        rclpy.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
+    if interrupted:
+        return None
     if plant_rc != 0 or observer_rc != 0:
-        raise RuntimeError(f"plant exited {plant_rc}, observer {observer_rc}; logs in {logs}:\n"
-                           + plant.output()[-2000:] + observer.output()[-2000:])
+        raise ApoError(f"plant exited {plant_rc}, observer {observer_rc}; logs in {logs}: "
+                       + " ".join((plant.output()[-600:] + " " + observer.output()[-600:]).split()), "demo")
     got = col.collected(DEMO_TOPICS)
     t = seconds_from_start(got.t_ns)
     f = got.data["f"]

@@ -1,14 +1,23 @@
-"""``observer`` node: u, y, θ in; x_hat, residual, f_hat and /diagnostics out.
+"""``observer`` node: u, y, θ in; x_hat, residual, f_hat, fault_state and /diagnostics out.
 
     ros2 run apo_ros observer --ros-args --params-file config/circuit_apo.yaml [-r __ns:=/plant1]
 
-The gains come from the parameters (a gains file written by ``design``); they are validated at
-start-up and a bad one ends the process with exit code 2 and the parameter's name. The node's
-own parameters: the table OBSERVER_PARAMS in apo_ros/ros/params.py (``observer --help``,
-config/observer_node.yaml, docs/nodes.md).
+The gains come from the parameters (a gains file written by ``design``, or ``-p gains_file:=``);
+they are validated at start-up and a bad one ends the process with exit code 2 and the
+parameter's name. The node's own parameters: the table OBSERVER_PARAMS in apo_ros/ros/params.py
+(``observer --help``, config/observer_node.yaml, docs/nodes.md).
 
-Every message is handled inside the pipeline's guard: a bad message is rejected and reported,
-never fatal. Health timers run on the steady clock, so STALE is reported under use_sim_time too.
+With ``-p lifecycle:=true`` the observer is a managed node (rclpy.lifecycle): configure loads
+and validates the gains (a bad file leaves it unconfigured, the reason in the log and on
+/diagnostics), activate starts estimating and publishing (the estimator restarts from the next
+sample), deactivate stops both, cleanup drops the gains, shutdown ends the process.
+
+Running: ``detection.*``, the pairing and diagnostics settings change live (set_parameters),
+from the next sample; ``gains_file`` swaps the gains at a sample boundary after validating them
+and checking they fit the same topics; everything else that defines the observer is refused
+with a reason. ``~/reset`` (std_srvs/Trigger) restarts the estimator. Every message is handled
+inside the pipeline's guard: a bad message is rejected and reported, never fatal. Health timers
+run on the steady clock, so STALE is reported under use_sim_time too.
 """
 from __future__ import annotations
 
@@ -16,71 +25,59 @@ import sys
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
-from ..errors import ParameterError
-from ..io.gains import gains_from_flat
 from ..core.pipeline import FAULT_STATE, LEVEL_NAMES, EstimatorPipeline, PipelineSettings
+from ..errors import ApoError, GainsError, ParameterError, error_line
 from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state
+from ..io.gains import DETECTION_KEYS, detection_with, gains_fit, gains_from_flat, load_gains
 from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
 from .params import OBSERVER_PARAMS, help_text, wants_help
-from .spinning import run_node, spin_events
+from .spinning import guarded, run_node, spin_events
 
 NODE_PARAMS = {p.name for p in OBSERVER_PARAMS} | {"use_sim_time"}  # not part of the gains
+LIVE_NODE_PARAMS = {p.name for p in OBSERVER_PARAMS if p.live}
 
 
-def _param_values(node: Node) -> dict:
-    out = {}
-    for name, p in node.get_parameters_by_prefix("").items():
-        if name in NODE_PARAMS or p.type_ == Parameter.Type.NOT_SET:
-            continue
-        v = p.value
-        if p.type_ in (Parameter.Type.DOUBLE_ARRAY, Parameter.Type.INTEGER_ARRAY, Parameter.Type.STRING_ARRAY,
-                       Parameter.Type.BOOL_ARRAY, Parameter.Type.BYTE_ARRAY):
-            v = list(v)
-        out[name] = v
-    return out
+def _plain(p: Parameter):
+    """A parameter's value as plain Python (arrays as lists)."""
+    v = p.value
+    if p.type_ in (Parameter.Type.DOUBLE_ARRAY, Parameter.Type.INTEGER_ARRAY, Parameter.Type.STRING_ARRAY,
+                   Parameter.Type.BOOL_ARRAY, Parameter.Type.BYTE_ARRAY):
+        v = list(v)
+    return v
 
 
-class ObserverNode(Node):
-    def __init__(self, **kw):
-        super().__init__("observer", automatically_declare_parameters_from_overrides=True, **kw)
-        gf = gains_from_flat(_param_values(self))
-        self.gains_file = gf
-        g = gf.gains
+class _Observer:
+    """The observer's behaviour, on a plain node (``ObserverNode``) or a managed one
+    (``ManagedObserverNode``): ``_configure`` builds everything from the parameters,
+    ``_teardown`` removes it."""
+
+    def _init_common(self) -> None:
+        self.pipeline: EstimatorPipeline | None = None
+        self.gains_file = None
+        self.active = False
+        self.done = False  # the managed node was shut down: the process ends
         self.options = {p.name: self._param(p.name, p.default) for p in OBSERVER_PARAMS}
-        settings = PipelineSettings(
-            max_pending=self.options["pairing.max_pending"],
-            event_hold=self.options["diagnostics.hold"],
-            stale_after=self.options["stale_after"],
-        )
-        self.pipeline = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, settings)
-        out = self.pipeline.output_labels
-        self.pub_x = VectorPublisher(self, "x_hat", out["x_hat"])
-        self.pub_r = VectorPublisher(self, "residual", out["residual"])
-        self.pub_f = VectorPublisher(self, "f_hat", out["f_hat"])
-        self.pub_state = None
-        if gf.detection is not None:  # the evaluator per sample, for plots (Foxglove: docs/view.md)
-            self.pub_state = self.create_publisher(JointState, FAULT_STATE, VECTOR_QOS)
-            self.state_encoder = FaultStateEncoder(out["f_hat"], gf.detection.threshold)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        for topic in ("u", "y", "theta"):
-            self.create_subscription(JointState, topic, self._callback(topic), VECTOR_QOS, raw=True)
         self.status_name = f"apo_ros observer: {self.get_namespace().rstrip('/') or '/'}"
-        self.hardware_id = gf.model.name or str(gf.provenance.get("model_name", "plant"))
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self._pubs: list = []  # what _configure made and _teardown removes
+        self._subs: list = []
+        self._timers: list = []
         self._last_reported = None
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(self.options["diagnostics.period"], lambda: self.publish_diagnostics(force=True), clock=steady)
-        kind = g.kind.upper()
-        det = "thresholds " + ", ".join(f"{t:.4g}" for t in gf.detection.threshold) if gf.detection else "no thresholds"
-        self.get_logger().info(f"{kind} observer ready: n={g.n} m={g.m} p={g.p} p_f={g.pf} h={g.h}, "
-                               f"{gf.runtime.discretization} discretisation, {det}; designed for model "
-                               f"'{gf.model.name or '?'}' (digest {gf.model.digest[:12] or 'not recorded'})")
-        self.publish_diagnostics(force=True)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        # our own callback checks every value's type, so that a refusal names the parameter
+        for name in self.get_parameters_by_prefix(""):
+            if name != "use_sim_time" and not self.describe_parameter(name).read_only:
+                self.set_descriptor(name, ParameterDescriptor(dynamic_typing=True))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
     def _param(self, name: str, default):
         if not self.has_parameter(name):
@@ -90,73 +87,298 @@ class ObserverNode(Node):
             raise ParameterError(f"must be {type(default).__name__}, got {value!r}", f"parameter '{name}'")
         return value
 
+    # -- building ---------------------------------------------------------------------------------
+    def _load_gains(self):
+        path = self.options["gains_file"]
+        if path:
+            return load_gains(path)
+        flat = {name: _plain(p) for name, p in self.get_parameters_by_prefix("").items()
+                if name not in NODE_PARAMS and p.type_ != Parameter.Type.NOT_SET}
+        return gains_from_flat(flat)
+
+    def _configure(self) -> None:
+        """Load and validate the gains, build the pipeline, publishers, subscriptions, timer.
+        Raises ApoError (nothing is left half-built)."""
+        gf = self._load_gains()
+        g = gf.gains
+        o = self.options
+        settings = PipelineSettings(max_pending=o["pairing.max_pending"], event_hold=o["diagnostics.hold"],
+                                    stale_after=o["stale_after"])
+        self.pipeline = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, settings)
+        self.gains_file = gf
+        out = self.pipeline.output_labels
+        self.pub_x = VectorPublisher(self, "x_hat", out["x_hat"])
+        self.pub_r = VectorPublisher(self, "residual", out["residual"])
+        self.pub_f = VectorPublisher(self, "f_hat", out["f_hat"])
+        self.pub_state = self.create_publisher(JointState, FAULT_STATE, VECTOR_QOS)
+        self._pubs = [self.pub_x.pub, self.pub_r.pub, self.pub_f.pub, self.pub_state]
+        self._set_state_encoder()
+        self._subs = [self.create_subscription(JointState, topic, self._callback(topic), VECTOR_QOS, raw=True)
+                      for topic in ("u", "y", "theta")]
+        self._start_timer()
+        self.hardware_id = gf.model.name or str(gf.provenance.get("model_name", "plant"))
+        kind = g.kind.upper()
+        det = "thresholds " + ", ".join(f"{t:.4g}" for t in gf.detection.threshold) if gf.detection else "no thresholds"
+        self.get_logger().info(f"{kind} observer ready: n={g.n} m={g.m} p={g.p} p_f={g.pf} h={g.h}, "
+                               f"{gf.runtime.discretization} discretisation, {det}; designed for model "
+                               f"'{gf.model.name or '?'}' (digest {gf.model.digest[:12] or 'not recorded'})")
+
+    def _set_state_encoder(self) -> None:
+        """fault_state carries the evaluator: only with detection settings."""
+        det = self.pipeline.detection
+        labels = self.pipeline.output_labels["f_hat"]
+        self.state_encoder = FaultStateEncoder(labels, det.threshold) if det is not None else None
+
+    def _start_timer(self) -> None:
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.diag_timer = self.create_timer(self.options["diagnostics.period"],
+                                            guarded(self.context, lambda: self.publish_diagnostics(force=True)),
+                                            clock=steady)
+        self._timers = [self.diag_timer]
+
+    def _teardown(self) -> None:
+        for t in self._timers:
+            self.destroy_timer(t)
+        for s in self._subs:
+            self.destroy_subscription(s)
+        for p in self._pubs:
+            self.destroy_publisher(p)
+        self._pubs, self._subs, self._timers = [], [], []
+        self.pipeline = None
+        self.gains_file = None
+        self.active = False
+
+    # -- the per-sample path --------------------------------------------------------------------
     def _callback(self, topic: str):
         pipeline = self.pipeline
-        pub_state = self.pub_state
-        state_encoder = self.state_encoder if pub_state is not None else None
         labels = pipeline.checker.labels[topic]
         layout = JointStateEncoder(labels, len(labels))  # the layout the plant sends: decoded in place
+        context = self.context
 
         def cb(data: bytes) -> None:
-            try:
-                fast = layout.decode(data)
-                if fast is not None:
-                    stamp, values = fast
-                    names = ()  # the labels were the expected ones, byte for byte
-                else:
-                    stamp, values, names = decode_joint_state(data)
-            except Exception as exc:  # a message we cannot even read
-                pipeline.reject(topic, f"unreadable message ({exc})")
-                self.publish_diagnostics()
+            if not self.active:
                 return
-            step = pipeline.push(topic, stamp, values, names)
-            for out in step.outputs:
-                self.pub_f.publish(out.stamp_ns, out.f_hat)  # the estimate first: it is what users wait for
-                self.pub_r.publish(out.stamp_ns, out.r)
-                self.pub_x.publish(out.stamp_ns, out.x_hat)
-                if pub_state is not None:
-                    pub_state.publish(state_encoder.encode(out.stamp_ns, out.eps, out.flags))
-            if step.report:
-                self.publish_diagnostics()
+            try:
+                try:
+                    fast = layout.decode(data)
+                    if fast is not None:
+                        stamp, values = fast
+                        names = ()  # the labels were the expected ones, byte for byte
+                    else:
+                        stamp, values, names = decode_joint_state(data)
+                except Exception as exc:  # a message we cannot even read
+                    pipeline.reject(topic, f"unreadable message ({exc})")
+                    self.publish_diagnostics()
+                    return
+                step = pipeline.push(topic, stamp, values, names)
+                enc = self.state_encoder
+                for out in step.outputs:
+                    self.pub_f.publish(out.stamp_ns, out.f_hat)  # the estimate first: it is what users wait for
+                    self.pub_r.publish(out.stamp_ns, out.r)
+                    self.pub_x.publish(out.stamp_ns, out.x_hat)
+                    if enc is not None:
+                        self.pub_state.publish(enc.encode(out.stamp_ns, out.eps, out.flags))
+                if step.report:
+                    self.publish_diagnostics()
+            except (KeyboardInterrupt, ExternalShutdownException):
+                return  # SIGINT raised in this callback after rclpy shut the context down
+            except Exception:
+                if rclpy.ok(context=context):
+                    raise
+                # SIGINT/SIGTERM shut the context down while we published: that is a shutdown
         return cb
 
-    def publish_diagnostics(self, force: bool = False) -> None:
-        """On every change of level or message, and periodically (force)."""
-        level, message = self.pipeline.health()
-        key = (level, message if level != 3 else "stale")
-        if not force and key == self._last_reported:
-            return
-        self._last_reported = key
-        kv = self.pipeline.key_values()
+    def publish_diagnostics(self, force: bool = False, level: int | None = None, message: str = "") -> None:
+        """On every change of level or message, and periodically (force); ``level``/``message``
+        publish a status of their own (e.g. a failed configure)."""
+        pipe = self.pipeline
+        if level is None:
+            if pipe is None or not self.active:
+                return
+            level, message = pipe.health()
+            key = (level, message if level != 3 else "stale")
+            if not force and key == self._last_reported:
+                return
+            self._last_reported = key
         arr = DiagnosticArray()
-        out = self.pipeline.last_output
+        out = pipe.last_output if pipe is not None else None
         arr.header.stamp = ns_to_stamp(out.stamp_ns) if out is not None else self.get_clock().now().to_msg()
-        st = DiagnosticStatus(level=bytes([level]), name=self.status_name, message=message, hardware_id=self.hardware_id)
-        st.values = [KeyValue(key=k, value=v) for k, v in kv]
+        st = DiagnosticStatus(level=bytes([level]), name=self.status_name, message=message,
+                              hardware_id=getattr(self, "hardware_id", ""))
+        if pipe is not None:
+            kv = pipe.key_values() + [("active", "true" if self.active else "false"),
+                                      ("gains_file", self.options["gains_file"] or "(parameters)")]
+            st.values = [KeyValue(key=k, value=v) for k, v in kv]
         arr.status = [st]
         self.diag_pub.publish(arr)
         if level >= 2 and not force:
             self.get_logger().warn(f"{LEVEL_NAMES[level]}: {message}", throttle_duration_sec=1.0)
 
-
-def spin(node: Node, executor_name: str) -> None:
-    if executor_name == "events":
-        spin_events(node)
-    else:
-        ex = SingleThreadedExecutor(context=node.context)
-        ex.add_node(node)
+    # -- live changes -----------------------------------------------------------------------------
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate every change first; apply them all or none."""
         try:
-            ex.spin()
-        except Exception:
-            if rclpy.ok(context=node.context):
-                raise  # a shutdown in the middle of a callback is a shutdown, anything else is not
+            apply = self._plan([(p.name, _plain(p)) for p in params])
+        except ApoError as exc:
+            return SetParametersResult(successful=False, reason=error_line(exc))
+        for fn in apply:
+            fn()
+        if apply:
+            self.publish_diagnostics(force=True)
+        return SetParametersResult(successful=True)
+
+    def _plan(self, changes: list[tuple[str, object]]) -> list:
+        """The functions that apply ``changes``, or an ApoError naming the first bad one."""
+        apply = []
+        detection = {k: v for k, v in changes if k in DETECTION_KEYS}
+        for name, value in changes:
+            if name in DETECTION_KEYS or name == "use_sim_time":
+                continue
+            if name == "gains_file":
+                apply.append(self._plan_gains(value))
+            elif name in LIVE_NODE_PARAMS:
+                apply.append(self._plan_option(name, value))
+            elif name in NODE_PARAMS:
+                raise ParameterError("cannot change on a running node (restart it)", f"parameter '{name}'")
+            else:
+                raise ParameterError("defines the observer and cannot change on a running node; load other "
+                                     "gains with the gains_file parameter", f"parameter '{name}'")
+        if detection:
+            if self.pipeline is None:
+                raise ParameterError("the observer is not configured", "detection")
+            try:
+                new = detection_with(self.pipeline.detection, detection, self.pipeline.g.pf)
+            except GainsError as exc:
+                raise ParameterError(exc.message, exc.where) from None
+
+            def set_detection():
+                self.pipeline.set_detection(new)
+                self._set_state_encoder()
+                self.get_logger().info(f"detection settings changed: {', '.join(sorted(detection))}")
+            apply.append(set_detection)
+        return apply
+
+    def _plan_option(self, name: str, value):
+        spec = next(p for p in OBSERVER_PARAMS if p.name == name)
+        if isinstance(value, bool) or not isinstance(value, spec.type) or not value > 0:
+            raise ParameterError(f"must be a positive {spec.type_name}, got {value!r}", f"parameter '{name}'")
+
+        def set_option():
+            self.options[name] = value
+            if self.pipeline is not None:
+                s = self.pipeline.s
+                self.pipeline.s = PipelineSettings(
+                    max_pending=self.options["pairing.max_pending"], event_hold=self.options["diagnostics.hold"],
+                    stale_after=self.options["stale_after"], gap_factor=s.gap_factor)
+                if name == "diagnostics.period":
+                    self.destroy_timer(self.diag_timer)
+                    self._start_timer()
+        return set_option
+
+    def _plan_gains(self, path):
+        if not isinstance(path, str) or not path:
+            raise ParameterError("must name a gains file", "parameter 'gains_file'")
+        new = load_gains(path)  # validated as at start-up: GainsError names the file and parameter
+        if self.gains_file is not None:
+            why = gains_fit(new, self.gains_file)
+            if why:
+                raise GainsError("does not fit the running observer's topics: " + "; ".join(why), path)
+
+        def swap():
+            self.options["gains_file"] = path
+            if self.pipeline is None:
+                return  # an unconfigured managed node loads it at configure
+            g = new.gains
+            self.pipeline.swap_gains(g, new.detection, new.runtime.discretization, new.runtime.reset_after)
+            self.gains_file = new
+            self._set_state_encoder()
+            self.get_logger().info(f"gains swapped: {path} (model '{new.model.name or '?'}')")
+        return swap
+
+    def _on_reset(self, request, response):
+        if self.pipeline is None:
+            response.success, response.message = False, "the observer is not configured"
+            return response
+        self.pipeline.restart("~/reset service")
+        self.publish_diagnostics(force=True)
+        response.success, response.message = True, "observer restarted: it estimates again from the next sample"
+        return response
 
 
-def _run(node: ObserverNode) -> int:
+class ObserverNode(_Observer, Node):
+    """The plain observer: configured and active from the start."""
+
+    def __init__(self, **kw):
+        Node.__init__(self, "observer", automatically_declare_parameters_from_overrides=True, **kw)
+        self._init_common()
+        self._configure()
+        self.active = True
+        self.publish_diagnostics(force=True)
+
+
+class ManagedObserverNode(_Observer, LifecycleNode):
+    """The observer as a managed (lifecycle) node (``-p lifecycle:=true``)."""
+
+    def __init__(self, **kw):
+        LifecycleNode.__init__(self, "observer", automatically_declare_parameters_from_overrides=True, **kw)
+        self._init_common()
+        self.get_logger().info("managed observer: unconfigured (configure loads the gains)")
+
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except ApoError as exc:
+            self._teardown()
+            text = f"configure failed: {error_line(exc)}"
+            self.get_logger().error(text)
+            self.publish_diagnostics(level=2, message=text)
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        self.pipeline.restart("activated")
+        self.active = True
+        self.get_logger().info("active: estimating and publishing")
+        self.publish_diagnostics(force=True)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self.active = False
+        self.get_logger().info("inactive: not estimating, not publishing")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._teardown()
+        self.get_logger().info("cleaned up: the gains are dropped")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self._teardown()
+        self.done = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+
+def make_observer(**kw) -> Node:
+    """The plain or the managed observer, as the ``lifecycle`` parameter says."""
+    probe = Node("observer", automatically_declare_parameters_from_overrides=True, **kw)
+    try:
+        lifecycle = probe.get_parameter("lifecycle").value if probe.has_parameter("lifecycle") else False
+    finally:
+        probe.destroy_node()
+    if not isinstance(lifecycle, bool):
+        raise ParameterError(f"must be a bool, got {lifecycle!r}", "parameter 'lifecycle'")
+    return ManagedObserverNode(**kw) if lifecycle else ObserverNode(**kw)
+
+
+def _run(node) -> int:
     executor = node.options["executor"]
     if executor not in ("single", "events"):
         raise ParameterError(f"must be 'single' or 'events', got {executor!r}", "parameter 'executor'")
-    spin(node, executor)
+    spin_events(node, lambda: not node.done, executor=executor)
     return 0
 
 
@@ -165,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     if wants_help(argv):
         print(help_text("observer"))
         return 0
-    return run_node(argv, ObserverNode, _run)
+    return run_node(argv, make_observer, _run)
 
 
 if __name__ == "__main__":

@@ -47,11 +47,19 @@ class NodeParam:
 
 
 OBSERVER_PARAMS = (
+    NodeParam("gains_file", str, "", "",
+              "a gains file to load instead of the gains given as parameters; set on the running node, it swaps "
+              "the gains at a sample boundary (validated first, same topics; on any error the old ones keep "
+              "running)", live=True),
+    NodeParam("lifecycle", bool, False, "",
+              "run as a managed (lifecycle) node: configure, activate, deactivate, cleanup, shutdown"),
     NodeParam("pairing.max_pending", int, 64, "stamps",
-              "stamps waiting for their other topics (u, y, theta) before the oldest is dropped as missing"),
-    NodeParam("diagnostics.period", float, 0.5, "s", "/diagnostics is published on every change and at least this often"),
-    NodeParam("diagnostics.hold", float, 1.0, "s", "an input anomaly keeps the status at WARN/ERROR for this long"),
-    NodeParam("stale_after", float, 0.5, "s", "without a complete sample for this long the status is STALE"),
+              "stamps waiting for their other topics (u, y, theta) before the oldest is dropped as missing", live=True),
+    NodeParam("diagnostics.period", float, 0.5, "s", "/diagnostics is published on every change and at least this often",
+              live=True),
+    NodeParam("diagnostics.hold", float, 1.0, "s", "an input anomaly keeps the status at WARN/ERROR for this long",
+              live=True),
+    NodeParam("stale_after", float, 0.5, "s", "without a complete sample for this long the status is STALE", live=True),
     NodeParam("executor", str, "events", "",
               "'events' (EventsExecutor in our own loop: zero drops up to 4 kHz here) or 'single' "
               "(SingleThreadedExecutor: up to 2 kHz, higher latency)"),
@@ -62,12 +70,13 @@ OBSERVER_GAINS_RUNTIME = (  # carried by the gains file; -p name:=value override
               "'vertex' (blended per-vertex ZOH, fast) or 'exact' (one matrix exponential per sample)"),
     NodeParam("observer.reset_after", float, _R.reset_after, "s", "a longer gap between samples restarts the observer"),
     NodeParam("detection.threshold", tuple, (), "input units",
-              "one per fault channel: a flag rises when the filtered f_hat exceeds it; none: no flags"),
+              "one per fault channel: a flag rises when the filtered f_hat exceeds it; none: no flags", live=True),
     NodeParam("detection.release_ratio", float, _D.release_ratio, "",
-              "a flag may fall once |eps| < release_ratio * threshold ..."),
-    NodeParam("detection.hold_time", float, _D.hold_time, "s", "... for this long without interruption"),
-    NodeParam("detection.filter_tau", float, _D.filter_tau, "s", "time constant of the low-pass from f_hat to eps (0: none)"),
-    NodeParam("detection.warmup", float, _D.warmup, "s", "after a (re)start no flag rises for this long"),
+              "a flag may fall once |eps| < release_ratio * threshold ...", live=True),
+    NodeParam("detection.hold_time", float, _D.hold_time, "s", "... for this long without interruption", live=True),
+    NodeParam("detection.filter_tau", float, _D.filter_tau, "s", "time constant of the low-pass from f_hat to eps (0: none)",
+              live=True),
+    NodeParam("detection.warmup", float, _D.warmup, "s", "after a (re)start no flag rises for this long", live=True),
 )
 
 PLANT_PARAMS = (
@@ -99,17 +108,21 @@ def help_text(node: str) -> str:
     usage = {"observer": "observer --ros-args --params-file GAINS.yaml [--params-file config/observer_node.yaml] "
                          "[-r __ns:=/plant1] [-p name:=value ...]",
              "plant": "plant [--ros-args [-r __ns:=/plant1] [-p name:=value ...]]"}[node]
-    lines = [f"usage: {usage}", "", "parameters (name, type, default, unit: meaning):"]
+    lines = [f"usage: {usage}", "", "parameters (name, type, default, unit: meaning; live: set_parameters on the "
+             "running node acts from the next sample):"]
     for p in own:
-        unit = f" [{p.unit}]" if p.unit else ""
-        lines.append(f"  {p.name} ({p.type_name}, default {p.default_text()}){unit}: {p.meaning}")
+        lines.append(_help_line(p))
     if runtime:
         lines += ["", "from the gains file (override with -p name:=value):"]
-        for p in runtime:
-            unit = f" [{p.unit}]" if p.unit else ""
-            lines.append(f"  {p.name} ({p.type_name}, default {p.default_text()}){unit}: {p.meaning}")
+        lines += [_help_line(p) for p in runtime]
     lines += ["", "Floats need a decimal point (-p rate:=200.0). Docs: docs/nodes.md."]
     return "\n".join(lines)
+
+
+def _help_line(p: NodeParam) -> str:
+    unit = f" [{p.unit}]" if p.unit else ""
+    live = ", live" if p.live else ""
+    return f"  {p.name} ({p.type_name}, default {p.default_text()}{live}){unit}: {p.meaning}"
 
 
 def wants_help(argv: list[str]) -> bool:
@@ -149,7 +162,8 @@ def observer_node_yaml() -> str:
             indent += "  "
         for p in params:
             unit = f" [{p.unit}]" if p.unit else ""
-            out.append(f"{indent}# {p.meaning}{unit}. Default {p.default_text()}.")
+            live = " Live." if p.live else ""
+            out.append(f"{indent}# {p.meaning}{unit}. Default {p.default_text()}.{live}")
             out.append(f"{indent}{p.name.rpartition('.')[2]}: {_yaml_value(p)}")
     out.append("    # From the gains file:")
     for p in OBSERVER_GAINS_RUNTIME:
@@ -161,9 +175,10 @@ def observer_node_yaml() -> str:
 def nodes_markdown_table(node: str) -> str:
     """The parameter table of docs/nodes.md for one node."""
     own, runtime = NODES[node]
-    rows = ["| parameter | type | default | unit | meaning |", "| --- | --- | --- | --- | --- |"]
+    rows = ["| parameter | type | default | unit | live | meaning |", "| --- | --- | --- | --- | --- | --- |"]
     for p in own + runtime:
-        rows.append(f"| `{p.name}` | {p.type_name} | `{p.default_text()}` | {p.unit} | {p.meaning} |")
+        rows.append(f"| `{p.name}` | {p.type_name} | `{p.default_text()}` | {p.unit} | {'yes' if p.live else ''} "
+                    f"| {p.meaning} |")
     return "\n".join(rows)
 
 

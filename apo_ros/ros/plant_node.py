@@ -24,7 +24,7 @@ from ..io.paths import config_file
 from ..sim.scenario import ScenarioStream, load_scenario
 from .messages import PLANT_TOPICS, VectorPublisher, ns_to_stamp
 from .params import PLANT_PARAMS, help_text, wants_help
-from .spinning import run_node, spin_events
+from .spinning import guarded, run_node, spin_events
 
 BLOCK = 64
 
@@ -71,7 +71,7 @@ class PlantNode(Node):
         self.wait_since = time.monotonic()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         period = min(0.001, 1.0 / (sc.rate * self.factor))
-        self.timer = self.create_timer(period, self._tick, clock=steady)
+        self.timer = self.create_timer(period, guarded(self.context, self._tick), clock=steady)
         self.get_logger().info(
             f"plant '{self.model.name}' (digest {self.model.digest[:12]}), scenario '{sc.name}': {sc.rate:g} Hz, "
             f"{'forever' if self.forever else f'{sc.duration:g} s'}, noise std {sc.noise_std:g}, seed {sc.seed}"
@@ -103,6 +103,7 @@ class PlantNode(Node):
             t0 = self.clock_start_ns if self.publish_clock else self.get_clock().now().nanoseconds
             self.stream = ScenarioStream(self.model, self.sc, t0_ns=t0)
             self.started = time.monotonic()
+            self.get_logger().info(f"first sample stamp {t0}")
         due = int((time.monotonic() - self.started) * self.sc.rate * self.factor) + 1
         if self.n_total is not None:
             due = min(due, self.n_total)

@@ -79,19 +79,24 @@ class Player(Node):
         return True
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="play", description=__doc__.split("\n\n")[0])
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="play", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("bag", help="bag folder")
-    ap.add_argument("--rate", type=float, default=1.0, help="time scale: 2.0 plays twice as fast (default 1.0)")
+    ap.add_argument("--rate", type=float, default=1.0, help="time scale: 2.0 plays twice as fast")
     ap.add_argument("--loop", action="store_true", help="start again at the end (the stamps go back: an observer resets)")
-    ap.add_argument("--start-offset", type=float, default=0.0, help="[s] skip this much of the start (default 0)")
+    ap.add_argument("--start-offset", type=float, default=0.0, help="[s] skip this much of the start")
     ap.add_argument("--topics", nargs="+", help="only these topics (default: all)")
     ap.add_argument("--clock", action="store_true", help="publish /clock with the bag time (for use_sim_time)")
     ap.add_argument("--wait-for-subscribers", type=int, default=0,
-                    help="start once every played topic has this many subscribers (default 0: at once)")
+                    help="start once every played topic has this many subscribers (0 = at once)")
     ap.add_argument("--wait-timeout", type=float, default=30.0,
-                    help="[s] give up waiting for subscribers (exit 1) after this long (default 30)")
-    args, ros_args = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+                    help="[s] give up waiting for subscribers (exit 1) after this long")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, ros_args = parser().parse_known_args(sys.argv[1:] if argv is None else argv)
     if not args.rate > 0:
         print(error_line(ParameterError(f"must be > 0, got {args.rate}", "--rate")), file=sys.stderr)
         return 2
@@ -106,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: not every topic had {args.wait_for_subscribers} subscriber(s) after {args.wait_timeout:g} s",
                   file=sys.stderr)
             return 1
+        node.get_logger().info(f"playing {args.bag} at rate {args.rate:g}{' in a loop' if args.loop else ''}")
         while node.play_once(args.rate, args.start_offset) and args.loop:
             pass
         from rclpy.duration import Duration

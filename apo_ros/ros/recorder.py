@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import time
 
@@ -81,14 +82,25 @@ class Recorder(Node):
             self.subs[name] = sub
             self.get_logger().info(f"recording {name} ({type_name})")
 
-    def run(self, duration: float = 0.0, discover_every: float = 0.5) -> None:
-        """Record until SIGINT/SIGTERM (or ``duration`` seconds, if > 0)."""
-        end = time.monotonic() + duration if duration > 0 else None
+    def run(self, duration: float = 0.0, discover_every: float = 0.5, warn_after: float = 3.0) -> None:
+        """Record until SIGINT/SIGTERM (or ``duration`` seconds, if > 0); say so on stderr when
+        nothing matched after ``warn_after`` seconds (a publisher in another ROS graph - another
+        network namespace or ROS_DOMAIN_ID - is invisible)."""
+        t0 = time.monotonic()
+        end = t0 + duration if duration > 0 else None
         next_scan = 0.0
+        warned = False
         while rclpy.ok(context=self.context) and (end is None or time.monotonic() < end):
             if time.monotonic() >= next_scan:
                 self.discover()
                 next_scan = time.monotonic() + discover_every
+            if not warned and not self.received and time.monotonic() - t0 > warn_after:
+                warned = True
+                what = ", ".join(self.explicit) if self.explicit else (
+                    f"the apo topics of {self.namespace}" if self.namespace else "any apo topic")
+                print(f"warning: record: nothing received after {warn_after:g} s: no publisher of {what} in this ROS "
+                      f"graph (ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}; with tools/netns.sh every "
+                      "terminal joins the same one)", file=sys.stderr, flush=True)
             subs = [s for s in self.subs.values() if s is not None]
             if not subs:
                 time.sleep(0.05)
@@ -98,15 +110,22 @@ class Recorder(Node):
                 self.received += 1
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="record", description=__doc__.split("\n\n")[0])
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="record", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("-o", "--output", required=True, help="bag folder to create (must not exist, or be empty)")
     ap.add_argument("--topics", nargs="+", help="exactly these topics (default: every apo topic and /diagnostics)")
-    ap.add_argument("--namespace", default="", help="only the apo topics of this namespace (default: every one)")
-    ap.add_argument("--duration", type=float, default=0.0, help="[s] stop after this long (default 0: at SIGINT)")
+    ap.add_argument("--namespace", default="", help="only the apo topics of this namespace ('' = every one)")
+    ap.add_argument("--duration", type=float, default=0.0, help="[s] stop after this long (0 = at SIGINT/SIGTERM)")
     ap.add_argument("--compression", choices=("none", "zstd", "lz4"), default="none",
-                    help="compress the file when the recording ends cleanly (default none)")
-    args, ros_args = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+                    help="compress the file when the recording ends cleanly")
+    ap.add_argument("--allow-empty", action="store_true",
+                    help="exit 0 even when nothing was recorded (by default that is exit code 1)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, ros_args = parser().parse_known_args(sys.argv[1:] if argv is None else argv)
     try:
         writer = BagWriter(args.output, compression=args.compression)
     except ApoError as exc:
@@ -122,6 +141,9 @@ def main(argv: list[str] | None = None) -> int:
                     lambda node: node.run(args.duration), finish)
     if not writer.closed:  # rclpy never started: the empty bag is still closed properly
         writer.close()
+    if code == 0 and writer.count == 0 and not args.allow_empty:
+        print(f"error: record: nothing was recorded into {args.output} (--allow-empty accepts that)", file=sys.stderr)
+        return 1
     return code
 
 

@@ -2,6 +2,7 @@
 exit code) and the spin loop that keeps SIGINT/SIGTERM working under the EventsExecutor."""
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Callable
 
@@ -12,26 +13,67 @@ from rclpy.executors import ExternalShutdownException
 from ..errors import ApoError, ParameterError, error_line, exit_code
 
 
-def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: float = 0.1) -> None:
+def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: float = 0.1,
+                executor: str = "events") -> None:
     """Spin until the context shuts down (SIGINT/SIGTERM) or ``keep_going()`` is False (rclpy 7.1:
     the EventsExecutor ignores signals inside ``spin()``, so we call ``spin_once`` and check the
-    context ourselves). A shutdown that lands while a callback runs makes that callback fail
-    (its publisher's context is gone): that ends the loop like any shutdown instead of escaping
-    as an error."""
-    from rclpy.experimental import EventsExecutor
-
-    ex = EventsExecutor(context=node.context)
+    context ourselves; ``executor="single"`` uses the SingleThreadedExecutor the same way). A
+    shutdown that lands while a callback runs makes that callback fail (its publisher's context
+    is gone) or raises KeyboardInterrupt in it: that ends the loop like any shutdown instead of
+    escaping as an error."""
+    if executor == "events":
+        from rclpy.experimental import EventsExecutor
+        ex = EventsExecutor(context=node.context)
+    else:
+        from rclpy.executors import SingleThreadedExecutor
+        ex = SingleThreadedExecutor(context=node.context)
     ex.add_node(node)
     try:
         while rclpy.ok(context=node.context) and keep_going():
             try:
                 ex.spin_once(timeout_sec=period)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                break
             except Exception:
                 if rclpy.ok(context=node.context):
                     raise
                 break
     finally:
         ex.shutdown()
+
+
+def guarded(context, fn: Callable) -> Callable:
+    """``fn`` for a timer or subscription: an exception after the context was shut down
+    (SIGINT/SIGTERM while it publishes) is the shutdown, not an error - without this the
+    executor logs it as FATAL with a traceback."""
+    def call(*args):
+        try:
+            return fn(*args)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            # rclpy's SIGINT handler shuts the context down and then chains to Python's, which
+            # raises KeyboardInterrupt wherever the main thread is - often inside this callback
+            return None
+        except Exception:
+            if rclpy.ok(context=context):
+                raise
+            return None
+    return call
+
+
+_ros_started = False
+_sigints = 0
+
+
+def _on_sigint(signum, frame) -> None:
+    """Python's half of SIGINT. rclpy's handler shuts the context down and then calls the handler
+    that was installed before ``rclpy.init`` - by default Python's, which raises KeyboardInterrupt
+    at whatever bytecode the main thread is at (inside a callback, between a check and a
+    publish: a FATAL log and a traceback). Once rclpy runs, the context shutdown is the stop
+    signal and every loop checks it; before that, and for a second Ctrl-C, it interrupts as usual."""
+    global _sigints
+    _sigints += 1
+    if not _ros_started or _sigints > 1:
+        raise KeyboardInterrupt
 
 
 def run_node(ros_args: list[str], make: Callable[[], object], run: Callable[[object], int | None],
@@ -41,8 +83,11 @@ def run_node(ros_args: list[str], make: Callable[[], object], run: Callable[[obj
     ``finish(node)`` (whatever happened), the node destroyed and rclpy shut down. A project
     error prints the project's error line and exits with its documented code; SIGINT, SIGTERM
     and a shutdown that interrupts a callback end it cleanly (exit 0)."""
+    global _ros_started
+    signal.signal(signal.SIGINT, _on_sigint)  # before rclpy.init, so that rclpy chains to it
     try:
         rclpy.init(args=ros_args)
+        _ros_started = True
     except Exception as exc:  # e.g. a params file or a -p override that does not parse
         print(error_line(ParameterError(f"cannot start: {' '.join(str(exc).split())[:300]}", "--ros-args")),
               file=sys.stderr)
