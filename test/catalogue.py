@@ -3,8 +3,8 @@
 Each case builds the bad input, feeds it to the part of apo_ros that meets it in use, and says
 what must come out: the project's own error naming the field/parameter/file (``error``) or a
 counted, reported event while the component keeps running (``event``). ``test_reliability.py``
-runs them all; ``python test/catalogue.py`` prints the README's table (a test keeps the README
-in step).
+runs them all; ``tools/gen_docs.py`` writes the table into docs/reliability.md (a test keeps it in
+step; ``python test/catalogue.py`` prints it).
 """
 from __future__ import annotations
 

@@ -17,11 +17,11 @@ def test_catalogue_case(case, tmp_path):
     assert case.expect in text, (case.id, text[:2000])
 
 
-def test_catalogue_is_large_and_in_the_readme():
+def test_catalogue_is_large_and_in_the_docs():
     assert len(CASES) >= 25 and len({c.id for c in CASES}) == len(CASES)
     assert len({c.area for c in CASES}) >= 6
-    readme = (ROOT / "README.md").read_text()
-    assert markdown() in readme, "README's reliability table is out of date: python test/catalogue.py"
+    doc = (ROOT / "docs" / "reliability.md").read_text()
+    assert markdown() in doc, "docs/reliability.md is out of date: .venv/bin/python tools/gen_docs.py"
 
 
 def test_only_safe_yaml_loaders():

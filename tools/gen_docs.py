@@ -1,0 +1,143 @@
+"""Regenerate every generated piece of the documentation from the code and the measurements:
+
+* config/observer_node.yaml        from apo_ros/ros/params.py (the node parameter table)
+* the parameter tables in docs/nodes.md (between the `<!-- generated: ... -->` markers)
+* docs/reliability.md              from test/catalogue.py (every bad input the suite tests)
+* docs/benchmarks.md               from bench/results/*.md (what each benchmark measured)
+
+    .venv/bin/python tools/gen_docs.py            # write
+    .venv/bin/python tools/gen_docs.py --check    # exit 1 and name what is out of date
+
+test/test_docs.py runs the check: the generated text in the repository is what this makes.
+"""
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "test"))
+
+BENCHMARKS = [  # (result name, title, what it measures and against what)
+    ("latency", "Live latency", "y published -> f_hat received at 1 kHz, the observer against a bare relay node "
+     "(same subscriptions, one message per completed sample, no math) in the same run: `bench/latency.py`"),
+    ("max_rate", "Maximum rate", "the highest sample rate with zero dropped samples over 30 s, per executor: "
+     "`bench/max_rate.py`"),
+    ("offline_throughput", "Offline throughput", "the batch core against the per-sample core over the reference "
+     "bag, and the whole `offline` command: `bench/offline_throughput.py`"),
+    ("design_scaling", "Design scaling", "one LMI solve (checks, T1/T2/S, LMI, verification) on random models, "
+     "n x h grid, Clarabel against SCS and the formulations: `bench/design_scaling.py`"),
+    ("any_plant", "The default tuning on other plants", "10 seeded random plants (3 inputs, 2 fault channels), "
+     "the acceptance scenario, the old default in the same run: `bench/any_plant.py`"),
+    ("tradeoff", "Estimation trade-off", "f1 RMSE against fault-free noise on the circuit, APO and PIPO over their "
+     "knobs: `bench/tradeoff.py`"),
+    ("soak", "Soak", "10 minutes at 1 kHz: drops and memory: `bench/soak.py`"),
+]
+
+
+def observer_node_yaml() -> str:
+    from apo_ros.ros.params import observer_node_yaml as make
+
+    return make()
+
+
+def nodes_md(current: str) -> str:
+    from apo_ros.ros.params import nodes_markdown_table
+
+    def fill(text: str, node: str) -> str:
+        pat = re.compile(rf"(<!-- generated: {node} parameters \(python tools/gen_docs.py\) -->\n).*?(<!-- end generated -->)",
+                         re.S)
+        if not pat.search(text):
+            raise SystemExit(f"docs/nodes.md: no generated block for {node}")
+        return pat.sub(lambda m: m.group(1) + nodes_markdown_table(node) + "\n" + m.group(2), text)
+
+    return fill(fill(current, "observer"), "plant")
+
+
+def reliability_md() -> str:
+    from catalogue import CASES, markdown
+
+    areas = sorted({c.area for c in CASES})
+    return "\n".join([
+        "# Reliability catalogue",
+        "",
+        "<!-- generated from test/catalogue.py by tools/gen_docs.py: do not edit -->",
+        "",
+        "Every bad input below is a test case (`test/catalogue.py`, run by `test/test_reliability.py`): it is fed to",
+        "the part of apo_ros that meets it in use (the design workflow, the gains loader, the observer's message",
+        "pipeline, the bag reader) and must come out as the project's own error naming the field, parameter or",
+        "file, or as a counted, reported event while the component keeps estimating - never a crash - and nothing",
+        "already written may change (a good gains file next to a bad model, an existing recording).",
+        "",
+        f"{len(CASES)} cases in the areas {', '.join(areas)}.",
+        "",
+        markdown(),
+        "",
+        "Also in the suite: the observer SIGKILLed and restarted mid-run is back within tolerance within 2 s",
+        "(`test_live.py`); a SIGKILLed recorder loses at most 0.1 % of what it received (`test_record.py`); only",
+        "safe YAML loaders are used; hypothesis fuzzes the model loader, the gains parameters and text, the CDR",
+        "decoder and the bag reader; SIGINT and SIGTERM end every node cleanly, 20 times each (`test_operate.py`).",
+        "",
+    ])
+
+
+def benchmarks_md() -> str:
+    out = ["# Benchmarks", "",
+           "<!-- generated from bench/results/ by tools/gen_docs.py: do not edit -->", "",
+           "One command each (the ROS ones through `tools/netns.sh --private`), each against a baseline measured in",
+           "the same run; `bench/run_all.sh` runs them all. Not part of the test suite: speed and memory targets live",
+           "here, as ratios measured side by side. Machine: the one the results name (2 cores here).", ""]
+    for name, title, what in BENCHMARKS:
+        md = ROOT / "bench" / "results" / f"{name}.md"
+        js = ROOT / "bench" / "results" / f"{name}.json"
+        out += [f"## {title}", "", what + ".", ""]
+        if not md.exists():
+            out += ["(not measured yet)", ""]
+            continue
+        when = ""
+        if js.exists():
+            try:
+                when = json.loads(js.read_text()).get("date", "")
+            except ValueError:
+                when = ""
+        body = re.sub(r"\]\((?![a-z]+:|/|#)([^)]+)\)", r"](../bench/results/\1)", md.read_text().strip())
+        out += [body, ""]
+        if when:
+            out += [f"Measured {when}.", ""]
+        png = md.with_suffix(".png")
+        if png.exists() and png.name not in body:
+            out += [f"![{title}](../bench/results/{png.name})", ""]
+    return "\n".join(out)
+
+
+def targets() -> dict[Path, str]:
+    nodes = ROOT / "docs" / "nodes.md"
+    return {
+        ROOT / "config" / "observer_node.yaml": observer_node_yaml(),
+        nodes: nodes_md(nodes.read_text()),
+        ROOT / "docs" / "reliability.md": reliability_md(),
+        ROOT / "docs" / "benchmarks.md": benchmarks_md(),
+    }
+
+
+def main() -> int:
+    check = "--check" in sys.argv
+    stale = []
+    for path, text in targets().items():
+        if not path.exists() or path.read_text() != text:
+            stale.append(path.relative_to(ROOT))
+            if not check:
+                path.write_text(text)
+    if check and stale:
+        print("out of date (run: .venv/bin/python tools/gen_docs.py): " + ", ".join(map(str, stale)), file=sys.stderr)
+        return 1
+    if not check:
+        print("wrote " + (", ".join(map(str, stale)) if stale else "nothing (all up to date)"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
