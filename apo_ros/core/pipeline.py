@@ -31,6 +31,12 @@ FAULT_STATE = "fault_state"  # per sample, with detection thresholds: eps, thres
 THETA_TOL = 1e-9  # relative to the box width: beyond it a theta is clipped and reported
 
 
+def in_namespace(topic: str, namespace: str) -> bool:
+    """Whether ``topic`` (e.g. /plant1/f_hat) lies directly in ``namespace`` ('' or '/': any)."""
+    namespace = namespace.rstrip("/")
+    return not namespace or topic.rpartition("/")[0] == namespace
+
+
 def output_labels(gains: ObserverGains) -> dict[str, list[str]]:
     """The labels (``name[]``) of each output topic: x_hat the states, residual r1..rm, f_hat the
     fault channels."""
@@ -44,6 +50,11 @@ def beyond_box(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.abs(np.clip(theta, lo, hi) - theta) > THETA_TOL * (hi - lo)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+
+
+def status_name(namespace: str) -> str:
+    """The observer's DiagnosticStatus name in ``namespace`` (its hardware_id is the model's name)."""
+    return f"apo_ros observer: {namespace.rstrip('/') or '/'}"
 
 
 @dataclass

@@ -36,8 +36,8 @@ from builtin_interfaces.msg import Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from ..io.cdr import JointStateEncoder
-from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS
+from ..io.cdr import JOINT_STATE, JointStateEncoder
+from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, in_namespace
 
 VECTOR_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
@@ -45,6 +45,24 @@ DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliabil
                              durability=DurabilityPolicy.VOLATILE)
 PLANT_TOPICS = ("u", "y", "theta", "x", "f")
 OBSERVER_TOPICS = OUTPUT_TOPICS + (FAULT_STATE,)
+DIAGNOSTICS = "/diagnostics"
+
+
+def is_apo_topic(name: str, types: list[str], namespace: str = "") -> bool:
+    """Whether a discovered topic is one ``record`` and ``view`` take by default: /diagnostics,
+    and every vector topic of the contract (JointState) in ``namespace`` ('' or '/': every
+    namespace)."""
+    if name == DIAGNOSTICS:
+        return True
+    base = name.rpartition("/")[2]
+    return in_namespace(name, namespace) and base in PLANT_TOPICS + OBSERVER_TOPICS and JOINT_STATE in types
+
+
+def subscription_qos(name: str, offered: list) -> QoSProfile:
+    """The QoS a raw listener (``record``, ``view``) subscribes to a topic with: the reliability
+    and durability its first publisher offers, a deep queue (1000; /diagnostics as published)."""
+    return QoSProfile(depth=DIAGNOSTICS_QOS.depth if name == DIAGNOSTICS else 1000,
+                      reliability=offered[0].reliability, durability=offered[0].durability)
 
 
 def stamp_to_ns(stamp) -> int:

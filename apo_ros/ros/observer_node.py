@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 
 from ..errors import ParameterError
 from ..io.gains import gains_from_flat
-from ..core.pipeline import FAULT_STATE, LEVEL_NAMES, EstimatorPipeline, PipelineSettings
+from ..core.pipeline import FAULT_STATE, LEVEL_NAMES, EstimatorPipeline, PipelineSettings, status_name
 from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state
 from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
 from .params import OBSERVER_PARAMS, help_text, wants_help
@@ -70,7 +70,7 @@ class ObserverNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         for topic in ("u", "y", "theta"):
             self.create_subscription(JointState, topic, self._callback(topic), VECTOR_QOS, raw=True)
-        self.status_name = f"apo_ros observer: {self.get_namespace().rstrip('/') or '/'}"
+        self.status_name = status_name(self.get_namespace())
         self.hardware_id = gf.model.name or str(gf.provenance.get("model_name", "plant"))
         self._last_reported = None
         steady = Clock(clock_type=ClockType.STEADY_TIME)

@@ -22,16 +22,12 @@ import time
 
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 
 from ..errors import ApoError, error_line
 from ..io.bag import BagWriter
-from ..io.cdr import JOINT_STATE
-from .messages import DIAGNOSTICS_QOS, OBSERVER_TOPICS, PLANT_TOPICS, qos_to_dict
+from .messages import is_apo_topic, qos_to_dict, subscription_qos
 from .spinning import run_node
 from .take import drain
-
-APO_NAMES = set(PLANT_TOPICS + OBSERVER_TOPICS)
 
 
 def msg_class(type_name: str):
@@ -51,13 +47,7 @@ class Recorder(Node):
     def wanted(self, name: str, types: list[str]) -> bool:
         if self.explicit:
             return name in self.explicit
-        if name == "/diagnostics":
-            return True
-        base = name.rsplit("/", 1)[-1]
-        ns = name.rsplit("/", 1)[0]
-        if self.namespace and ns != self.namespace:
-            return False
-        return base in APO_NAMES and JOINT_STATE in types
+        return is_apo_topic(name, types, self.namespace)
 
     def discover(self) -> None:
         for name, types in self.get_topic_names_and_types():
@@ -68,8 +58,7 @@ class Recorder(Node):
                 continue
             type_name = types[0]
             offered = [i.qos_profile for i in infos]
-            qos = QoSProfile(depth=1000 if name != "/diagnostics" else DIAGNOSTICS_QOS.depth,
-                             reliability=offered[0].reliability, durability=offered[0].durability)
+            qos = subscription_qos(name, offered)
             try:
                 cls = msg_class(type_name)
             except (ImportError, AttributeError, ValueError):
