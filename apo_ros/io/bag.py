@@ -394,16 +394,25 @@ class BagReader:
                                           qos if isinstance(qos, list) else [], str(tm.get("type_description_hash", "")),
                                           str(tm.get("serialization_format", "cdr")), int(t.get("message_count", 0) or 0))
         self.message_count = info.get("message_count", 0)
+        # the recorded time range [ns] as metadata.yaml states it (0 where it says nothing usable)
+        start = info.get("starting_time")
+        duration = info.get("duration")
+        self.start_ns = start.get("nanoseconds_since_epoch", 0) if isinstance(start, dict) else 0
+        length = duration.get("nanoseconds", 0) if isinstance(duration, dict) else 0
+        if not isinstance(self.start_ns, int) or not isinstance(length, int) or self.start_ns < 0 or length < 0:
+            self.start_ns, length = 0, 0
+        self.end_ns = self.start_ns + length
         self.damage = ""
 
-    def messages(self, topics=None, log_time_order: bool = True) -> Iterator[BagMessage]:
+    def messages(self, topics=None, log_time_order: bool = True, start_ns: int | None = None) -> Iterator[BagMessage]:
         """Messages in log-time order, or with ``log_time_order=False`` in file order (about
-        twice as fast; a damaged file is always read in file order, up to the damage)."""
+        twice as fast; a damaged file is always read in file order, up to the damage); with
+        ``start_ns``, only those logged at or after it [ns] (an indexed file seeks to it)."""
         want = set(topics) if topics is not None else None
         for path in self.files:
-            yield from self._file_messages(path, want, log_time_order)
+            yield from self._file_messages(path, want, log_time_order, start_ns)
 
-    def _file_messages(self, path: Path, want, log_time_order: bool) -> Iterator[BagMessage]:
+    def _file_messages(self, path: Path, want, log_time_order: bool, start_ns: int | None = None) -> Iterator[BagMessage]:
         # what the indexed pass yielded before it hit damage, so the linear pass does not repeat
         # it: in file order the linear pass meets the same messages in the same order (a count
         # suffices); in log-time order they are remembered one by one
@@ -415,7 +424,7 @@ class BagReader:
                 if reader.get_summary() is None:
                     raise McapError("no summary")
                 for schema, channel, msg in reader.iter_messages(topics=list(want) if want else None,
-                                                                 log_time_order=log_time_order):
+                                                                 start_time=start_ns, log_time_order=log_time_order):
                     if log_time_order:
                         done.add((channel.topic, msg.log_time, msg.sequence, len(msg.data)))
                     yielded += 1
@@ -428,7 +437,7 @@ class BagReader:
         scan = _Scan(path)
         skip = 0 if log_time_order else yielded
         for sc, ch, rec in scan.messages():
-            if want is not None and ch.topic not in want:
+            if want is not None and ch.topic not in want or start_ns is not None and rec.log_time < start_ns:
                 continue
             if skip:
                 skip -= 1
