@@ -31,6 +31,8 @@
   <exec_depend>python3-cvxpy-pip</exec_depend>
   <!-- the mcap package (no key of its own): the mcap-ros2-support key installs it from pip -->
   <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- foxglove-sdk (apo_ros view: the Foxglove WebSocket server, playback control, layouts) has no
+       rosdep key: it comes from pip (requirements.txt) -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

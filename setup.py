@@ -43,7 +43,7 @@ setup(
     install_requires=[
         "setuptools",
         "numpy>=2.0", "scipy>=1.13", "cvxpy>=1.5", "clarabel>=0.9", "mcap>=1.2", "PyYAML>=6.0",
-        "matplotlib>=3.8",
+        "matplotlib>=3.8", "foxglove-sdk>=0.30",
     ],
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-std-msgs", "ros-jazzy-sensor-msgs",

@@ -28,6 +28,7 @@ IMPORTS = {
     "numpy": ("python3-numpy", "numpy"), "scipy": ("python3-scipy", "scipy"), "yaml": ("python3-yaml", "PyYAML"),
     "matplotlib": ("python3-matplotlib", "matplotlib"), "cvxpy": ("python3-cvxpy-pip", "cvxpy"),
     "mcap": ("mcap-ros2-support", "mcap"),
+    "foxglove": (None, "foxglove-sdk"),  # no rosdep key: from pip only (a comment in package.xml says so)
 }
 TEST_IMPORTS = {"pytest": ("python3-pytest", "pytest"), "hypothesis": ("python3-hypothesis", "hypothesis"),
                 "rosbags": ("python3-rosbags-pip", "rosbags"), "catkin_pkg": ("python3-catkin-pkg", "catkin-pkg")}
@@ -64,7 +65,11 @@ def test_package_xml_dependencies_match_the_imports_and_the_pip_requirements():
     tests = _third_party(_imports((ROOT / "test").glob("*.py"))) - code
     unknown = (code | tests) - set(IMPORTS) - set(TEST_IMPORTS)
     assert not unknown, f"imports without a rosdep key in this table: {unknown}"
-    need_exec = {IMPORTS[n][0] for n in code} | NOT_IMPORTED
+    need_exec = {IMPORTS[n][0] for n in code if IMPORTS[n][0]} | NOT_IMPORTED
+    pip_only = {IMPORTS[n][1] for n in code if not IMPORTS[n][0]}
+    xml_text = (ROOT / "package.xml").read_text()
+    assert all(f"{p} " in xml_text and "from pip" in xml_text for p in pip_only), \
+        f"{pip_only}: no rosdep key, so package.xml must say in a comment that they come from pip"
     need_test = {TEST_IMPORTS[n][0] for n in tests if n in TEST_IMPORTS} | {k for k, _ in TOOLS.values()}
     assert need_exec - deps["exec_depend"] == set(), "imported but not an exec_depend"
     assert deps["exec_depend"] - need_exec == set(), "exec_depend that nothing imports"
