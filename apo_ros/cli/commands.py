@@ -13,4 +13,5 @@ COMMANDS = {  # name: (module, function, one line of help)
     "offline": ("apo_ros.cli.bags", "offline_entry", "the observer over a bag, as fast as possible, into a new bag"),
     "report": ("apo_ros.cli.bags", "report_entry", "figures and metrics from a bag"),
     "recover": ("apo_ros.cli.bags", "recover_entry", "make a cut-short or damaged bag complete again"),
+    "view": ("apo_ros.cli.view", "entry", "the topics (live) or a bag on a Foxglove WebSocket server, for Foxglove"),
 }

@@ -1,0 +1,44 @@
+"""``view``: the observer's topics (live) or a bag, on a Foxglove WebSocket server for Foxglove or
+Lichtblick (docs/view.md).
+
+    apo_ros view [--namespace NS] [--host 127.0.0.1] [--port 8765]     # live, every namespace found
+    apo_ros view BAG [--namespace NS] [--port 8765]                     # a bag, with playback control
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import ParameterError
+from ..view.server import DEFAULT_HOST, DEFAULT_PORT, MESSAGE_BACKLOG, ViewServer
+from .common import run_main
+
+
+def view_main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="view", description="the apo topics (live) or a bag on a Foxglove WebSocket "
+                                 "server: open ws://127.0.0.1:8765 in Foxglove or Lichtblick with the layout "
+                                 "config/foxglove/apo_ros.json (docs/view.md)")
+    ap.add_argument("bag", nargs="?", help="a bag folder to serve with playback control (default: the live topics)")
+    ap.add_argument("--namespace", default="", help="only the topics of this namespace and /diagnostics "
+                    "(default: every namespace found)")
+    ap.add_argument("--host", default=DEFAULT_HOST, help="loopback address to listen on (default 127.0.0.1)")
+    ap.add_argument("--port", type=int, default=DEFAULT_PORT, help="port (default 8765; 0: any free one)")
+    ap.add_argument("--backlog", type=int, default=MESSAGE_BACKLOG,
+                    help=f"messages queued per client before the oldest is dropped (default {MESSAGE_BACKLOG})")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
+    args = ap.parse_args(argv[:len(argv) - len(ros_args)])
+    if args.bag is not None:
+        if ros_args:
+            raise ParameterError("--ros-args are for the live view, not a bag", "--ros-args")
+        from ..view.bag import serve_bag
+
+        return serve_bag(args.bag, args.host, args.port, args.backlog, args.namespace)
+    server = ViewServer(args.host, args.port, "apo_ros view", args.backlog)  # before ROS: a port in use ends it here
+    from ..ros.viewer import serve_live
+
+    return serve_live(server, args.namespace, ros_args)
+
+
+def entry() -> int:
+    return run_main(view_main)
