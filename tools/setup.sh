@@ -18,3 +18,15 @@ if [ ! -x .venv/bin/python ] || [ ! -f "$stamp" ] || [ requirements.txt -nt "$st
     -c constraints.txt .
   touch "$stamp"
 fi
+# The Foxglove WebSocket protocol client that the view's tests and benchmark run against
+# `apo_ros view` (tools/view_client: the official npm packages, pinned by its package-lock.json).
+# Installed here, outside the network namespace; the tests run inside it, with no network.
+client=tools/view_client
+if [ ! -f "$client/node_modules/.package-lock.json" ] || [ "$client/package-lock.json" -nt "$client/node_modules/.package-lock.json" ]; then
+  if command -v npm >/dev/null 2>&1; then
+    echo "installing $client (npm ci: pinned by package-lock.json)" >&2
+    (cd "$client" && npm ci --no-audit --no-fund --loglevel=error)
+  else
+    echo "warning: npm not found: the view's tests need Node.js 20 and npm (then run tools/setup.sh again)" >&2
+  fi
+fi
