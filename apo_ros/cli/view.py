@@ -7,11 +7,14 @@ Lichtblick (docs/view.md).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from ..errors import ParameterError
 from ..view.server import DEFAULT_HOST, DEFAULT_PORT, MESSAGE_BACKLOG, ViewServer
 from .common import run_main
+
+NICE = 10  # the view's CPU priority below the observer's and the plant's (bench/results/latency_view.md)
 
 
 def view_main(argv: list[str] | None = None) -> int:
@@ -25,9 +28,15 @@ def view_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=DEFAULT_PORT, help="port (default 8765; 0: any free one)")
     ap.add_argument("--backlog", type=int, default=MESSAGE_BACKLOG,
                     help=f"messages queued per client before the oldest is dropped (default {MESSAGE_BACKLOG})")
+    ap.add_argument("--nice", type=int, default=NICE, help=f"lower this process's CPU priority by this much (default "
+                    f"{NICE}: a view yields the CPU to the nodes it shows; 0 keeps it)")
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
     args = ap.parse_args(argv[:len(argv) - len(ros_args)])
+    if not 0 <= args.nice <= 19:
+        raise ParameterError(f"must be 0..19, got {args.nice}", "--nice")
+    if args.nice:
+        os.nice(args.nice)
     if args.bag is not None:
         if ros_args:
             raise ParameterError("--ros-args are for the live view, not a bag", "--ros-args")
