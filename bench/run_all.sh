@@ -6,6 +6,7 @@ cd "$(dirname "$0")/.."
 tools/setup.sh
 py=.venv/bin/python
 tools/netns.sh $py bench/latency.py --executor events single --discretization vertex exact
+tools/netns.sh $py bench/latency.py --view --repeats 6 --seconds 8
 tools/netns.sh $py bench/max_rate.py
 $py bench/offline_throughput.py
 $py bench/design_scaling.py
