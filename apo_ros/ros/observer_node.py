@@ -34,7 +34,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from ..core.pipeline import FAULT_STATE, LEVEL_NAMES, EstimatorPipeline, PipelineSettings
+from ..core.pipeline import FAULT_STATE, LEVEL_NAMES, EstimatorPipeline, PipelineSettings, status_name
 from ..errors import ApoError, GainsError, ParameterError, error_line
 from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state
 from ..io.gains import DETECTION_KEYS, detection_with, gains_fit, gains_from_flat, load_gains
@@ -66,7 +66,7 @@ class _Observer:
         self.active = False
         self.done = False  # the managed node was shut down: the process ends
         self.options = {p.name: self._param(p.name, p.default) for p in OBSERVER_PARAMS}
-        self.status_name = f"apo_ros observer: {self.get_namespace().rstrip('/') or '/'}"
+        self.status_name = status_name(self.get_namespace())
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self._pubs: list = []  # what _configure made and _teardown removes
         self._subs: list = []
