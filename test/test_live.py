@@ -312,7 +312,10 @@ def test_demo_runs_the_paper_scenario_and_reports_metrics_from_the_topics(tmp_pa
         assert 0 < value(f"{f} {w} s: detection delay [ms]") < 50.0
         assert value(f"{f} {w} s: back below 5 % after [s]") < 1.0
         assert value(f"fault-free stretches: false alarms, {f}") == 0
-    assert re.search(r"t=\s*[0-9.]+ s \| f_e1 .* \| (OK|WARN|STALE): .* \| \d+ samples", out), out  # the status line
+    status = [ln for ln in out.replace("\r", "\n").splitlines() if re.match(r"\s*[0-9.]+ s \| e1 ", ln)]
+    assert status, out  # the status line: time | per channel f_hat/f | samples | state, within 80 columns
+    assert all(re.match(r"\s*[0-9.]+ s \| e1 \S+ \| e2 \S+ \| \d+ samples($| \| (OK|WARN|ERROR|STALE): )", ln)
+               and len(ln) <= 80 for ln in status), status
 
 
 def test_subset_of_actuators_end_to_end_over_topics(tmp_path):

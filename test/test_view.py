@@ -57,6 +57,7 @@ class ViewClient:
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         _STARTED.append(self.proc)
         self.events: list[dict] = []
+        self.by_kind: dict[str, list[dict]] = {}  # the same events by kind: a wait scans only its own kind
         self.lock = threading.Lock()
         self.new = queue.Queue()
         self.reader = threading.Thread(target=self._read, daemon=True)
@@ -72,6 +73,7 @@ class ViewClient:
                 ev = {"ev": "unparsed", "line": line}
             with self.lock:
                 self.events.append(ev)
+                self.by_kind.setdefault(ev.get("ev"), []).append(ev)
             self.new.put(None)
 
     def _watch(self) -> None:
@@ -86,7 +88,7 @@ class ViewClient:
 
     def of(self, kind: str, **match) -> list[dict]:
         with self.lock:
-            return [e for e in self.events if e["ev"] == kind and all(e.get(k) == v for k, v in match.items())]
+            return [e for e in self.by_kind.get(kind, ()) if all(e.get(k) == v for k, v in match.items())]
 
     def wait_for(self, cond, timeout: float, what: str):
         end = time.monotonic() + timeout
@@ -100,8 +102,11 @@ class ViewClient:
                     last = [e for e in self.events if e["ev"] != "msg"][-8:]
                 raise AssertionError(f"timed out after {timeout} s waiting for {what}; events: {dict(kinds)}; "
                                      f"last: {last}")
-            try:
+            try:  # woken by the next event, then at most every 20 ms (a check per message would be quadratic)
                 self.new.get(timeout=0.05)
+                time.sleep(0.02)
+                while True:
+                    self.new.get_nowait()
             except queue.Empty:
                 pass
 

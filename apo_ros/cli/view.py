@@ -17,19 +17,26 @@ from .common import run_main
 NICE = 10  # the view's CPU priority below the observer's and the plant's (bench/results/latency_view.md)
 
 
-def view_main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """The ``view`` command line (its ``--help``)."""
     ap = argparse.ArgumentParser(prog="view", description="the apo topics (live) or a bag on a Foxglove WebSocket "
                                  "server: open ws://127.0.0.1:8765 in Foxglove or Lichtblick with the layout "
-                                 "config/foxglove/apo_ros.json (docs/view.md)")
-    ap.add_argument("bag", nargs="?", help="a bag folder to serve with playback control (default: the live topics)")
+                                 "config/foxglove/apo_ros.json (docs/view.md)",
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("bag", nargs="?", help="a bag folder to serve with playback control; without it, the live topics")
     ap.add_argument("--namespace", default="", help="only the topics of this namespace and /diagnostics "
-                    "(default: every namespace found)")
-    ap.add_argument("--host", default=DEFAULT_HOST, help="loopback address to listen on (default 127.0.0.1)")
-    ap.add_argument("--port", type=int, default=DEFAULT_PORT, help="port (default 8765; 0: any free one)")
+                    "(empty: every namespace found)")
+    ap.add_argument("--host", default=DEFAULT_HOST, help="loopback address to listen on")
+    ap.add_argument("--port", type=int, default=DEFAULT_PORT, help="port (0: any free one)")
     ap.add_argument("--backlog", type=int, default=MESSAGE_BACKLOG,
-                    help=f"messages queued per client before the oldest is dropped (default {MESSAGE_BACKLOG})")
-    ap.add_argument("--nice", type=int, default=NICE, help=f"lower this process's CPU priority by this much (default "
-                    f"{NICE}: a view yields the CPU to the nodes it shows; 0 keeps it)")
+                    help="messages queued per client before the oldest is dropped")
+    ap.add_argument("--nice", type=int, default=NICE, help="lower this process's CPU priority by this much "
+                    "(a view yields the CPU to the nodes it shows; 0 keeps it)")
+    return ap
+
+
+def view_main(argv: list[str] | None = None) -> int:
+    ap = parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
     args = ap.parse_args(argv[:len(argv) - len(ros_args)])

@@ -65,6 +65,32 @@ def compute_metrics(t: np.ndarray, f: np.ndarray, f_hat: np.ndarray, windows: li
                     flags: np.ndarray | None = None, x: np.ndarray | None = None, x_hat: np.ndarray | None = None,
                     r: np.ndarray | None = None, labels: list[str] | None = None, settle: float = 1.0,
                     grace: float = 1.0, start_settle: float = 2.0) -> RunMetrics:
+    """A run's metrics against the truth.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        [s] sample times (made relative to the first).
+    f, f_hat : ndarray, shape (N, p_f)
+        True and estimated faults per fault channel.
+    windows : list of (channel, start, end)
+        [s] the fault windows (``fault_windows_from_truth`` for a bag).
+    flags : ndarray of bool, shape (N, p_f), optional
+        The evaluator's flags (detection delays, false alarms, wrong-actuator flags).
+    x, x_hat : ndarray, shape (N, n), optional
+        True and estimated states (state RMSE after ``start_settle``).
+    r : ndarray, shape (N, m), optional
+        Residuals (max |r| in the fault-free stretches).
+    labels : list of str, optional
+        Fault-channel names.
+    settle, grace, start_settle : float
+        [s] skipped at each window's start for the errors; added after each window's end
+        before a stretch counts as fault-free; skipped at the start of the run.
+
+    Returns
+    -------
+    RunMetrics
+    """
     t = t - t[0]
     p = f.shape[1]
     labels = labels or [f"f{j + 1}" for j in range(p)]
