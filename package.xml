@@ -31,8 +31,11 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- cvxpy from pip; it brings the Clarabel and SCS solvers with it -->
   <exec_depend>python3-cvxpy-pip</exec_depend>
-  <!-- the mcap package (no key of its own): the mcap-ros2-support key installs it from pip -->
+  <!-- the mcap package (no key of its own): the mcap-ros2-support key installs it from pip, and
+       with it zstandard and lz4 (no keys either), which io/chunks.py uses for chunks -->
   <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- progress bars of the long bag commands -->
+  <exec_depend>python3-tqdm</exec_depend>
   <!-- foxglove-sdk (apo_ros view: the Foxglove WebSocket server, playback control, layouts) has no
        rosdep key: it comes from pip (requirements.txt) -->
 

@@ -42,7 +42,7 @@ setup(
     python_requires=">=3.11",
     install_requires=[
         "setuptools",
-        "numpy>=2.0", "scipy>=1.13", "cvxpy>=1.5", "clarabel>=0.9", "mcap>=1.2", "PyYAML>=6.0",
+        "numpy>=2.0", "scipy>=1.13", "cvxpy>=1.5", "clarabel>=0.9", "mcap>=1.2", "zstandard>=0.22", "lz4>=4.0", "tqdm>=4.60", "PyYAML>=6.0",
         "matplotlib>=3.8", "foxglove-sdk>=0.30",
     ],
     extras_require={

@@ -338,7 +338,8 @@ CASES = [
     # bags
     Case("bag-cut", "bag", "an MCAP file cut in half", _bag_case(_cut(0.5), must_read=True), "cut short"),
     Case("bag-cut-end", "bag", "an MCAP file missing its summary and footer", _bag_case(_cut(0.97), must_read=True), "cut short"),
-    Case("bag-garbage", "bag", "4 KiB of garbage inside the MCAP file", _bag_case(_garbage, must_read=True), "damaged after"),
+    Case("bag-garbage", "bag", "4 KiB of garbage inside the MCAP file (one chunk: skipped, its loss counted)",
+         _bag_case(_garbage, must_read=True), "messages lost)"),
     Case("bag-empty", "bag", "a zero-length MCAP file", _bag_case(_cut(0.0), must_read=True), "cut short after 0 messages"),
     Case("bag-no-meta", "bag", "metadata.yaml missing", _bag_case(lambda f: ((f / "metadata.yaml").unlink(), f)[1]), "no metadata.yaml"),
     Case("bag-bad-meta", "bag", "metadata.yaml not YAML", _bag_case(_meta(": : [\n")), "not valid YAML"),

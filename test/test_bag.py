@@ -277,32 +277,33 @@ def test_corrupted_bags_give_clear_errors(tmp_path):
 
 
 @pytest.mark.parametrize("chunk", [0, 4, 9])
-def test_damaged_chunk_read_in_either_order_gives_each_intact_message_once(tmp_path, chunk):
-    """Scribbled bytes inside one chunk (caught by its CRC): the indexed pass reads the chunks
-    before it, then fails; the linear pass that takes over must not repeat them, in log-time
-    order and in file order (offline's fast path), and loses only that chunk and what follows."""
-    folder = _write_bag(tmp_path / "d", n=12000)
+def test_a_damaged_chunk_costs_exactly_its_own_messages(tmp_path, chunk):
+    """Scribbled bytes inside one chunk (caught by its CRC): the reader skips that chunk by the
+    chunk index and reads every other one; the loss it reports is that chunk's message count
+    (from its message index), and nothing is read twice."""
+    folder = _write_bag(tmp_path / "d", n=50000)
     path = folder / "d_0.mcap"
     with open(path, "rb") as fh:
-        ci = sorted(make_reader(fh).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+        summary = make_reader(fh).get_summary()
+    ci = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
     assert len(ci) >= 10
+    with open(path, "rb") as fh:  # the damaged chunk's messages, read before the damage
+        everything = [(c.topic, m.log_time, m.data) for _, c, m in make_reader(fh).iter_messages(log_time_order=False)]
     data = bytearray(path.read_bytes())
     k = ci[chunk].chunk_start_offset + ci[chunk].chunk_length // 2
     data[k:k + 64] = b"\xff" * 64
     path.write_bytes(bytes(data))
-    seen = {}
-    for order in (True, False):
-        r = BagReader(folder)
-        got = [(m.topic, m.log_time, m.data) for m in r.messages(log_time_order=order)]
-        assert "damaged" in r.damage, r.damage
-        assert len(got) == len(set(got))  # nothing twice
-        seen[order] = got
-    assert sorted(seen[True]) == sorted(seen[False])
-    assert [t for _, t, _ in seen[False]] == sorted(t for _, t, _ in seen[False])  # written in time order
-    # every message of the chunks before the damaged one is there, and none from it on
-    first_lost = ci[chunk].message_start_time
-    assert all(t < first_lost for _, t, _ in seen[False])
-    assert len(seen[False]) == sum(1 for k in range(12000) for t in (10, 20) if 1_000_000_000 + k * 1_000_000 + t < first_lost)
+    r = BagReader(folder)
+    got = [(m.topic, m.log_time, m.data) for m in r.messages()]
+    assert "CRC" in r.damage and "skipped" in r.damage, r.damage
+    assert len(got) == len(set(got))  # nothing twice
+    assert [t for _, t, _ in got] == sorted(t for _, t, _ in got)
+    lost = set(everything) - set(got)
+    assert set(got) <= set(everything)
+    assert r.lost == len(lost) > 0  # the reported loss is what is missing
+    # what is missing is exactly the damaged chunk's time range
+    assert all(ci[chunk].message_start_time <= t <= ci[chunk].message_end_time for _, t, _ in lost)
+    assert len(got) == len(everything) - len(lost)
 
 
 def test_writer_refuses_to_overwrite_a_recording(tmp_path):

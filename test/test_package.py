@@ -27,7 +27,8 @@ IMPORTS = {
     "lifecycle_msgs": ("lifecycle_msgs", "ros-jazzy-lifecycle-msgs"), "std_srvs": ("std_srvs", "ros-jazzy-std-srvs"),
     "numpy": ("python3-numpy", "numpy"), "scipy": ("python3-scipy", "scipy"), "yaml": ("python3-yaml", "PyYAML"),
     "matplotlib": ("python3-matplotlib", "matplotlib"), "cvxpy": ("python3-cvxpy-pip", "cvxpy"),
-    "mcap": ("mcap-ros2-support", "mcap"),
+    "mcap": ("mcap-ros2-support", "mcap"), "zstandard": ("mcap-ros2-support", "zstandard"),
+    "lz4": ("mcap-ros2-support", "lz4"), "tqdm": ("python3-tqdm", "tqdm"),
     "foxglove": (None, "foxglove-sdk"),  # no rosdep key: from pip only (a comment in package.xml says so)
 }
 TEST_IMPORTS = {"pytest": ("python3-pytest", "pytest"), "hypothesis": ("python3-hypothesis", "hypothesis"),

@@ -1,4 +1,4 @@
-"""rosbag2 bag folders with one MCAP file, written and read with the ``mcap`` package (no ROS).
+"""rosbag2 bag folders with MCAP files (no ROS): written, read as a stream, recovered.
 
 Layout (what rosbag2 Jazzy writes, and what rosbags and Foxglove read):
 
@@ -7,14 +7,18 @@ Layout (what rosbag2 Jazzy writes, and what rosbags and Foxglove read):
                                   message encoding cdr; channel metadata offered_qos_profiles
                                   (YAML) and topic_type_hash (RIHS01)
 
-Crash safety: the writer is unchunked and flushes every message to the OS, so a SIGKILL loses
-at most the message being written; metadata.yaml is rewritten (atomically) every second while
-recording and at the end. A file cut short has no footer: ``BagReader`` then reads it linearly
-up to the first damaged record (``damage`` says where), and ``recover`` rewrites the intact
-part as a complete file plus a fresh metadata.yaml (the damaged original is kept beside it as
-``*.damaged``). When a recording closes cleanly its file is rewritten chunked and indexed, as
-rosbag2 writes it (zstd- or lz4-compressed if asked), and replaces the crash-safe one
-atomically: indexed readers (rosbags, ros2 bag) need no time order inside the file.
+Reading goes through io/chunks.py: a chunk at a time, in log-time order, in bounded memory; a
+damaged chunk (bad CRC, a lying size, a decompression bomb) is skipped using the chunk index and
+costs exactly its own messages; a file without a usable index (cut short) is read record by
+record, resynchronising after damage.
+
+Crash safety: ``record`` writes unchunked and flushes every message to the OS, so a SIGKILL
+loses at most the message being written; metadata.yaml is rewritten (atomically) every second
+while recording and at the end. ``recover`` rewrites what is intact as a complete file plus a
+fresh metadata.yaml (a damaged original is kept beside it as ``*.damaged``). When a recording
+closes cleanly its file is rewritten chunked and indexed, as rosbag2 writes it (zstd- or
+lz4-compressed if asked). Offline outputs are written chunked and indexed from the start
+(io/chunks.py ``ChunkWriter``) and appear only when complete.
 """
 from __future__ import annotations
 
@@ -28,18 +32,17 @@ from pathlib import Path
 from typing import Iterator
 
 import yaml
-from mcap.exceptions import EndOfFile, McapError
-from mcap.reader import make_reader
-from mcap.records import Channel, Footer, Message, Schema
-from mcap.stream_reader import StreamReader
+import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from .. import __version__
+from ..core.pipeline import expected_type
 from ..errors import BagError
+from .chunks import ChunkReader, ChunkWriter, MessageBlock, message_records
 from .files import atomic_write_text, load_yaml
 
 BAG_VERSION = 9
-CHUNK_SIZE = 256 * 1024  # finished files: a damaged copy loses at most one chunk of messages
+CHUNK_SIZE = 1 << 20  # finished files' chunks (uncompressed): a damaged copy loses at most one chunk
 INFINITE_TIME = {"sec": 9223372036, "nsec": 854775807}
 DELIMITER = "=" * 80 + "\n"
 _MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
@@ -168,6 +171,24 @@ _COMPRESSION = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD, "lz4
 
 
 class BagWriter:
+    """Writes a bag folder: one MCAP file plus metadata.yaml (rosbag2 v9).
+
+    Parameters
+    ----------
+    folder : str or Path
+        The new bag folder (must not exist, or be empty: a recording is never overwritten).
+    compression : {"none", "zstd", "lz4"}
+        Of the finished file's chunks.
+    metadata_every : float
+        [s] rewrite metadata.yaml this often while writing (0: only at the end).
+    crash_safe : bool
+        True (``record``): unchunked, every message flushed to the OS, so a SIGKILL loses at most
+        the message being written; the file is rewritten chunked and indexed at ``close``.
+        False (``offline`` and other outputs): chunked and indexed straight away, written from
+        columns (``write_rows``, ``write_block``, ``copy_chunk``) at millions of messages per
+        second (io/chunks.py); the file appears under its name only when complete.
+    """
+
     def __init__(self, folder: str | Path, compression: str = "none", metadata_every: float = 1.0,
                  crash_safe: bool = True):
         self.folder = Path(folder)
@@ -175,17 +196,14 @@ class BagWriter:
             raise BagError(f"compression must be none, zstd or lz4, got {compression!r}", "compression")
         if self.folder.exists() and (not self.folder.is_dir() or any(self.folder.iterdir())):
             raise BagError("already exists and is not empty; refusing to overwrite a recording", str(self.folder))
-        self.folder.mkdir(parents=True, exist_ok=True)
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise BagError(f"cannot create the bag folder ({exc.strerror or exc})", str(self.folder)) from None
         self.compression = compression
         self.file_name = f"{self.folder.name}_0.mcap"
         self.path = self.folder / self.file_name
         self.crash_safe = crash_safe
-        self.fh = open(self.path, "wb")
-        if crash_safe:  # unchunked, every message flushed to the OS; rewritten indexed at close
-            self.writer = Writer(self.fh, use_chunking=False, compression=CompressionType.NONE)
-        else:  # chunked and indexed straight away (offline outputs: nothing to lose in a crash)
-            self.writer = Writer(self.fh, use_chunking=True, compression=_COMPRESSION[compression], chunk_size=CHUNK_SIZE)
-        self.writer.start(profile="ros2", library=f"apo_ros {__version__}")
         self.topics: dict[str, TopicInfo] = {}
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
@@ -195,38 +213,149 @@ class BagWriter:
         self.metadata_every = metadata_every
         self._last_meta = 0.0
         self.closed = False
-        self._write_metadata()
+        try:
+            if crash_safe:  # unchunked, every message flushed to the OS; rewritten indexed at close
+                self.fh = open(self.path, "wb")
+                self.writer = Writer(self.fh, use_chunking=False, compression=CompressionType.NONE)
+                self.writer.start(profile="ros2", library=f"apo_ros {__version__}")
+                self.chunks = None
+            else:
+                self.fh = None
+                self.writer = None
+                self.chunks = ChunkWriter(self.path, compression, CHUNK_SIZE, library=f"apo_ros {__version__}")
+            self._pending: list = []  # crash_safe=False: per-message writes, turned into records in bulk
+            self._write_metadata()
+        except OSError as exc:
+            raise BagError(f"cannot write ({exc.strerror or exc})", str(self.path)) from None
 
-    def add_topic(self, name: str, type_name: str, qos: list[dict] | None = None) -> int:
+    def add_topic(self, name: str, type_name: str, qos: list[dict] | None = None, channel_id: int | None = None,
+                  schema: tuple[str, str, bytes] | None = None, metadata: dict | None = None) -> int:
+        """Register a topic (once; later calls return its channel id). ``channel_id``,
+        ``schema`` (name, encoding, data) and ``metadata`` copy a channel of another file as it
+        was (``copy_chunk`` needs the same ids)."""
         if name in self._channels:
             return self._channels[name]
-        sid = self._schemas.get(type_name)
-        if sid is None:
-            sid = self.writer.register_schema(type_name, "ros2msg", message_definition(type_name).encode())
-            self._schemas[type_name] = sid
-        info = TopicInfo(name, type_name, list(qos or []), type_hash(type_name))
-        meta = {"offered_qos_profiles": yaml.safe_dump(info.qos, sort_keys=False).strip() if info.qos else "",
-                "topic_type_hash": info.type_hash}
-        cid = self.writer.register_channel(name, "cdr", sid, meta)
+        sname, senc, sdata = schema or (type_name, "ros2msg", b"")
+        if schema is None:
+            sdata = message_definition(type_name).encode()
+        key = f"{sname}\0{senc}\0{hash(sdata)}"
+        info = TopicInfo(name, type_name, list(qos or []), type_hash(type_name) if schema is None else
+                         (metadata or {}).get("topic_type_hash", ""))
+        meta = metadata if metadata is not None else {
+            "offered_qos_profiles": yaml.safe_dump(info.qos, sort_keys=False).strip() if info.qos else "",
+            "topic_type_hash": info.type_hash}
+        if self.crash_safe:
+            sid = self._schemas.get(key)
+            if sid is None:
+                sid = self._schemas[key] = self.writer.register_schema(sname, senc, sdata)
+            cid = self.writer.register_channel(name, "cdr", sid, meta)
+            self.fh.flush()
+        else:
+            sid = self._schemas.get(key)
+            if sid is None:
+                sid = self._schemas[key] = self.chunks.add_schema(sname, senc, sdata)
+            cid = self.chunks.add_channel(name, "cdr", sid, meta, channel_id)
         self.topics[name] = info
         self._channels[name] = cid
-        self.fh.flush()
         return cid
 
-    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
-        info = self.topics[topic]
-        self.writer.add_message(self._channels[topic], log_time=int(log_time_ns), data=data,
-                                publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
-                                sequence=info.count & 0xFFFFFFFF)
-        if self.crash_safe:
-            self.fh.flush()  # to the OS: a SIGKILL loses nothing written so far
-        info.count += 1
-        self.count += 1
-        if self.start_ns is None or log_time_ns < self.start_ns:
-            self.start_ns = int(log_time_ns)
-        self.end_ns = max(self.end_ns, int(log_time_ns))
+    def _seen(self, start: int, end: int, n: int) -> None:
+        self.count += n
+        if self.start_ns is None or start < self.start_ns:
+            self.start_ns = int(start)
+        self.end_ns = max(self.end_ns, int(end))
         if self.metadata_every and time.monotonic() - self._last_meta > self.metadata_every:
             self._write_metadata()
+
+    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        """One message (the recorder's path; offline outputs use ``write_rows``)."""
+        info = self.topics[topic]
+        pub = int(log_time_ns if publish_time_ns is None else publish_time_ns)
+        if self.crash_safe:
+            self.writer.add_message(self._channels[topic], log_time=int(log_time_ns), data=data, publish_time=pub,
+                                    sequence=info.count & 0xFFFFFFFF)
+            self.fh.flush()  # to the OS: a SIGKILL loses nothing written so far
+        else:
+            self._pending.append((self._channels[topic], info.count & 0xFFFFFFFF, int(log_time_ns), pub, data))
+            if len(self._pending) >= 50_000:
+                self._flush_pending()
+        info.count += 1
+        self._seen(log_time_ns, log_time_ns, 1)
+
+    def _flush_pending(self) -> None:
+        if not self._pending:
+            return
+        ch, seq, log, pub, datas = zip(*self._pending)
+        self._pending = []
+        size = np.fromiter((len(d) for d in datas), np.int64, len(datas))
+        src = np.frombuffer(b"".join(datas), np.uint8)
+        recs, offs = message_records(np.array(ch), np.array(seq, np.uint32), np.array(log, np.int64),
+                                     np.array(pub, np.int64), src=src, start=np.cumsum(size) - size, size=size)
+        self.chunks.write_records(recs, offs, np.array(ch), np.array(log, np.int64))
+
+    def write_rows(self, topic: str, rows: np.ndarray, log_ns: np.ndarray, publish_ns: np.ndarray | None = None) -> None:
+        """K messages of one topic at once: ``rows`` (K, L) uint8 their bytes (an encoder's
+        ``encode_many``), log times (K,) [ns] (publish times default to them)."""
+        K = len(log_ns)
+        if not K:
+            return
+        self._flush_pending()
+        info = self.topics[topic]
+        cid = self._channels[topic]
+        log = np.asarray(log_ns, dtype=np.int64)
+        seq = ((info.count + np.arange(K)) & 0xFFFFFFFF).astype(np.uint32)
+        recs, offs = message_records(np.full(K, cid), seq, log, log if publish_ns is None else publish_ns, data=rows)
+        self.chunks.write_records(recs, offs, np.full(K, cid), log)
+        info.count += K
+        self._seen(int(log.min()), int(log.max()), K)
+
+    def write_samples(self, topics: list[str], rows: list[np.ndarray], log_ns: np.ndarray) -> None:
+        """K samples of several topics at once, interleaved sample by sample in the file (a
+        chunk then covers a stretch of time): ``rows[i]`` (K, L_i) uint8 the messages of
+        ``topics[i]``; log (= publish) times (K,) [ns]."""
+        K = len(log_ns)
+        if not K:
+            return
+        self._flush_pending()
+        log = np.asarray(log_ns, dtype=np.int64)
+        parts = []
+        for t, r in zip(topics, rows):
+            info = self.topics[t]
+            cid = self._channels[t]
+            seq = ((info.count + np.arange(K)) & 0xFFFFFFFF).astype(np.uint32)
+            recs, _ = message_records(np.full(K, cid), seq, log, log, data=r)
+            parts.append(recs.reshape(K, -1))
+            info.count += K
+        merged = np.hstack(parts)  # row k: the records of sample k, one per topic
+        widths = np.array([p.shape[1] for p in parts], dtype=np.int64)
+        offs = (np.arange(K)[:, None] * merged.shape[1] + (np.cumsum(widths) - widths)[None, :]).ravel()
+        ch = np.tile(np.array([self._channels[t] for t in topics]), K)
+        self.chunks.write_records(merged.ravel(), offs, ch, np.repeat(log, len(topics)))
+        self._seen(int(log.min()), int(log.max()), K * len(topics))
+
+    def write_block(self, block: MessageBlock, rows: np.ndarray, topic_of: list[str]) -> None:
+        """Messages of a read block (``rows`` of it) copied as they are (data, log and publish
+        time, sequence); ``topic_of[channel]`` names each channel's topic here."""
+        if not len(rows):
+            return
+        self._flush_pending()
+        sub = block.take(rows)
+        ids = np.array([self._channels.get(t, -1) for t in topic_of], dtype=np.int64)[sub.channel]
+        recs, offs = message_records(ids, sub.sequence, sub.log_time, sub.publish_time, src=sub.buf, start=sub.start,
+                                     size=sub.size)
+        self.chunks.write_records(recs, offs, ids, sub.log_time)
+        for t, n in zip(*np.unique(np.array(topic_of, dtype=object)[sub.channel], return_counts=True)):
+            self.topics[t].count += int(n)
+        self._seen(int(sub.log_time.min()), int(sub.log_time.max()), len(rows))
+
+    def copy_chunk(self, chunk, counts: dict[str, int]) -> None:
+        """A chunk of another file written as it is (``ChunkReader``'s raw chunk, whose channel
+        ids this file uses for the same topics); ``counts`` its messages per topic."""
+        self._flush_pending()
+        self.chunks.copy_chunk(chunk)
+        for t, n in counts.items():
+            self.topics[t].count += n
+        self._seen(chunk.start, chunk.end, sum(counts.values()))
 
     def _write_metadata(self) -> None:
         self._last_meta = time.monotonic()
@@ -236,97 +365,65 @@ class BagWriter:
                                                       self.end_ns, self.count, "" if self.compression == "none" else self.compression))
 
     def close(self) -> None:
+        """Finish the file (crash-safe: rewrite it chunked and indexed) and metadata.yaml."""
         if self.closed:
             return
         self.closed = True
-        self.writer.finish()
-        self.fh.close()
-        # the crash-safe file is unchunked and in arrival order; the finished one is chunked and
-        # indexed (what rosbag2 writes; indexed readers need no time order), compressed if asked
         if self.crash_safe:
-            _rewrite(self.path, self.path, _COMPRESSION[self.compression])
+            self.writer.finish()
+            self.fh.close()
+            # the crash-safe file is unchunked and in arrival order; the finished one is chunked
+            # and indexed (what rosbag2 writes; indexed readers need no time order)
+            _rewrite(self.path, self.path, self.compression)
+        else:
+            self._flush_pending()
+            self.chunks.close()
         self._write_metadata()
+
+    def abort(self) -> None:
+        """Stop without finishing (an offline run that failed): the partial file is removed."""
+        self.closed = True
+        if self.chunks is not None:
+            self.chunks.abort()
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, *exc):
+        if exc_type is not None and not self.crash_safe:
+            self.abort()
+        else:
+            self.close()
 
 
-def _rewrite(src: Path, dst: Path, compression: CompressionType) -> tuple[int, str]:
+def _rewrite(src: Path, dst: Path, compression: str) -> tuple[int, str]:
     """Copy every readable message of ``src`` into a complete, chunked and indexed ``dst``
-    (indexed readers such as rosbags then need no time order in the file). Returns the number
-    of messages and the damage found in ``src`` ('' if none). ``dst`` may be ``src``: the new
-    file replaces it atomically."""
-    tmp = dst.with_name(dst.name + ".tmp")
+    (streaming: bounded memory). Returns the number of messages and the damage found in
+    ``src`` ('' if none). ``dst`` may be ``src``: the new file replaces it atomically."""
+    reader = ChunkReader([src])
+    w = ChunkWriter(dst, compression, CHUNK_SIZE, library=f"apo_ros {__version__}")
     n = 0
-    scan = _Scan(src)
-    with open(tmp, "wb") as out:
-        w = Writer(out, use_chunking=True, compression=compression, chunk_size=CHUNK_SIZE)
-        w.start(profile="ros2", library=f"apo_ros {__version__}")
-        schemas: dict[int, int] = {}  # source id -> id in the new file
-        channels: dict[int, int] = {}
-        for sc, ch, rec in scan.messages():
-            if ch.id not in channels:
-                if sc is not None and sc.id not in schemas:
-                    schemas[sc.id] = w.register_schema(sc.name, sc.encoding, sc.data)
-                channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0),
-                                                     dict(ch.metadata))
-            w.add_message(channels[ch.id], log_time=rec.log_time, data=rec.data, publish_time=rec.publish_time,
-                          sequence=rec.sequence)
-            n += 1
-        w.finish()
-        out.flush()
-        os.fsync(out.fileno())
-    os.replace(tmp, dst)
-    return n, scan.damage
-
-
-class _Scan:
-    """Iterates every record of an MCAP file up to the first damaged one; ``damage`` then says
-    what happened ('' for a complete file)."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.damage = ""
-        self.count = 0  # messages read so far
-
-    def __iter__(self):
-        footer = False
-        try:
-            with open(self.path, "rb") as fh:
-                for rec in StreamReader(fh, validate_crcs=True, record_size_limit=1 << 30).records:
-                    if isinstance(rec, Message):
-                        self.count += 1
-                    yield rec
-                    if isinstance(rec, Footer):
-                        footer = True
-                        break
-        except EndOfFile:
-            self.damage = f"{self.path.name}: cut short after {self.count} messages (no footer)"
-            return
-        except Exception as exc:  # whatever the parser trips over in a damaged file (OverflowError, ...)
-            self.damage = (f"{self.path.name}: cut short or damaged after {self.count} messages "
-                           f"({type(exc).__name__}: {str(exc)[:120]})")
-            return
-        if not footer:
-            self.damage = f"{self.path.name}: cut short after {self.count} messages (no footer)"
-
-    def messages(self) -> Iterator[tuple[Schema | None, Channel, Message]]:
-        """The messages (with their channel and schema) up to the damage; a message whose
-        channel record was lost is skipped."""
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
-        for rec in self:
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message):
-                ch = channels.get(rec.channel_id)
-                if ch is not None:
-                    yield schemas.get(ch.schema_id), ch, rec
+    try:
+        ids: dict[int, int] = {}  # reader channel -> channel id here
+        schema_ids: dict[tuple, int] = {}
+        for block in reader.blocks():
+            for c in np.unique(block.channel).tolist():
+                if c not in ids:
+                    ch = reader.channels[c]
+                    key = (ch.schema_name, ch.schema_encoding, ch.schema_data)
+                    if key not in schema_ids:
+                        schema_ids[key] = w.add_schema(*key)
+                    ids[c] = w.add_channel(ch.topic, ch.message_encoding, schema_ids[key], ch.metadata, ch.id)
+            cid = np.array([ids.get(c, 0) for c in range(len(reader.channels))], dtype=np.int64)[block.channel]
+            recs, offs = message_records(cid, block.sequence, block.log_time, block.publish_time, src=block.buf,
+                                         start=block.start, size=block.size)
+            w.write_records(recs, offs, cid, block.log_time)
+            n += len(block)
+        w.close()
+    except BaseException:
+        w.abort()
+        raise
+    return n, "; ".join(reader.damage)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -346,13 +443,19 @@ def _field(d: dict, key: str, where: str, kind=None):
     if not isinstance(d, dict) or key not in d:
         raise BagError("missing", f"{where}.{key}")
     v = d[key]
-    if kind is not None and not isinstance(v, kind):
+    if kind is not None and (not isinstance(v, kind) or (kind is int and isinstance(v, bool))):
         raise BagError(f"expected {getattr(kind, '__name__', kind)}, got {type(v).__name__}", f"{where}.{key}")
     return v
 
 
 class BagReader:
-    """Reads a bag folder; raises BagError (naming the file and field) and never anything else."""
+    """A bag folder (metadata.yaml and its MCAP files), read as a stream in log-time order.
+
+    Raises BagError (naming the file and field) and never anything else. ``blocks`` gives the
+    messages as columns (``MessageBlock``, io/chunks.py) a block at a time in bounded memory;
+    ``messages`` one by one. A damaged chunk or record costs only its own messages: ``damage``
+    says what was skipped and ``lost`` how many messages that was (when known).
+    """
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
@@ -374,10 +477,10 @@ class BagReader:
         self.files = []
         for p in paths:
             if not isinstance(p, str) or not p or Path(p).is_absolute() or ".." in Path(p).parts:
-                raise BagError(f"bad file path {p!r}", f"{where}.relative_file_paths")
+                raise BagError(f"bad file path {str(p)[:80]!r}", f"{where}.relative_file_paths")
             fp = self.folder / p
             if not fp.is_file():
-                raise BagError(f"listed file {p!r} is missing", f"{where}.relative_file_paths")
+                raise BagError(f"listed file {p[:80]!r} is missing", f"{where}.relative_file_paths")
             self.files.append(fp)
         self.topics: dict[str, TopicInfo] = {}
         for k, t in enumerate(_field(info, "topics_with_message_count", where, list)):
@@ -390,10 +493,16 @@ class BagReader:
                     qos = yaml.safe_load(qos) or []
                 except yaml.YAMLError:
                     qos = []
+            count = t.get("message_count", 0) or 0
+            if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+                raise BagError(f"expected a count (an integer >= 0), got {str(count)[:40]!r}", f"{tw}.message_count")
             self.topics[name] = TopicInfo(name, _field(tm, "type", f"{tw}.topic_metadata", str),
                                           qos if isinstance(qos, list) else [], str(tm.get("type_description_hash", "")),
-                                          str(tm.get("serialization_format", "cdr")), int(t.get("message_count", 0) or 0))
-        self.message_count = info.get("message_count", 0)
+                                          str(tm.get("serialization_format", "cdr")), count)
+        count = info.get("message_count", 0) or 0
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise BagError(f"expected a count (an integer >= 0), got {str(count)[:40]!r}", f"{where}.message_count")
+        self.message_count = count
         # the recorded time range [ns] as metadata.yaml states it (0 where it says nothing usable)
         start = info.get("starting_time")
         duration = info.get("duration")
@@ -402,68 +511,87 @@ class BagReader:
         if not isinstance(self.start_ns, int) or not isinstance(length, int) or self.start_ns < 0 or length < 0:
             self.start_ns, length = 0, 0
         self.end_ns = self.start_ns + length
-        self.damage = ""
+        self._damage: list[str] = []
+        self.lost = 0
+        self.unsorted = False
+
+    @property
+    def damage(self) -> str:
+        """What could not be read, '' if nothing (a damaged chunk, a file cut short, ...)."""
+        return "; ".join(self._damage)
+
+    def check_types(self, topics) -> None:
+        """The topics apo_ros reads must have the types of the topic contract (``u`` a
+        JointState, ...): a BagError naming the topic otherwise."""
+        for t in topics:
+            want = expected_type(t)
+            info = self.topics.get(t)
+            if want and info is not None and info.type != want:
+                raise BagError(f"topic {t} is {info.type[:80]!r} in metadata.yaml, the topic contract needs {want}",
+                               str(self.folder))
+
+    def chunk_reader(self, topics=None) -> ChunkReader:
+        """The files' reader (schemas, channels and chunk indexes read; nothing else yet); a
+        contract topic whose schema is not the contract's type is a BagError."""
+        try:
+            reader = ChunkReader(self.files, topics)
+        except OSError as exc:
+            raise BagError(f"cannot read ({exc.strerror or exc})", str(self.folder)) from None
+        for ch in reader.channels:
+            want = expected_type(ch.topic)
+            if want and ch.schema_name and ch.schema_name != want and (topics is None or ch.topic in set(topics)):
+                raise BagError(f"topic {ch.topic} has schema {ch.schema_name[:80]!r} in the MCAP file, the topic "
+                               f"contract needs {want}", str(self.files[ch.file]))
+        return reader
+
+    def blocks(self, topics=None, max_messages: int = 200_000, start_ns: int | None = None,
+               on_chunk=None, chunk_reader: ChunkReader | None = None) -> Iterator[tuple[MessageBlock, list[str]]]:
+        """(block, topic of each channel) a block at a time, in log-time order; with
+        ``start_ns`` only messages logged at or after it [ns] (earlier chunks are not read).
+        ``on_chunk(chunk)`` sees every chunk as it is read (``copy_chunk``)."""
+        reader = chunk_reader if chunk_reader is not None else self.chunk_reader(topics)
+        try:
+            for block in reader.blocks(max_messages, start_ns=start_ns, on_chunk=on_chunk):
+                yield block, [c.topic for c in reader.channels]
+        except OSError as exc:
+            raise BagError(f"cannot read ({exc.strerror or exc})", str(self.folder)) from None
+        finally:
+            self._damage = list(dict.fromkeys(self._damage + reader.damage))
+            self.lost = max(self.lost, reader.lost)
+            self.unsorted = self.unsorted or reader.unsorted
+            self.channels = reader.channels
 
     def messages(self, topics=None, log_time_order: bool = True, start_ns: int | None = None) -> Iterator[BagMessage]:
-        """Messages in log-time order, or with ``log_time_order=False`` in file order (about
-        twice as fast; a damaged file is always read in file order, up to the damage); with
-        ``start_ns``, only those logged at or after it [ns] (an indexed file seeks to it)."""
-        want = set(topics) if topics is not None else None
-        for path in self.files:
-            yield from self._file_messages(path, want, log_time_order, start_ns)
-
-    def _file_messages(self, path: Path, want, log_time_order: bool, start_ns: int | None = None) -> Iterator[BagMessage]:
-        # what the indexed pass yielded before it hit damage, so the linear pass does not repeat
-        # it: in file order the linear pass meets the same messages in the same order (a count
-        # suffices); in log-time order they are remembered one by one
-        done: set = set()
-        yielded = 0
-        try:
-            with open(path, "rb") as fh:
-                reader = make_reader(fh, validate_crcs=True)  # a scribbled chunk is damage, not data
-                if reader.get_summary() is None:
-                    raise McapError("no summary")
-                for schema, channel, msg in reader.iter_messages(topics=list(want) if want else None,
-                                                                 start_time=start_ns, log_time_order=log_time_order):
-                    if log_time_order:
-                        done.add((channel.topic, msg.log_time, msg.sequence, len(msg.data)))
-                    yielded += 1
-                    yield BagMessage(channel.topic, schema.name if schema else "", msg.data, msg.log_time, msg.publish_time)
-                return
-        except GeneratorExit:
-            raise
-        except Exception:  # no footer, bad summary, corrupted chunk: read what is intact, linearly
-            pass
-        scan = _Scan(path)
-        skip = 0 if log_time_order else yielded
-        for sc, ch, rec in scan.messages():
-            if want is not None and ch.topic not in want or start_ns is not None and rec.log_time < start_ns:
-                continue
-            if skip:
-                skip -= 1
-                continue
-            if done and (ch.topic, rec.log_time, rec.sequence, len(rec.data)) in done:
-                continue
-            yield BagMessage(ch.topic, sc.name if sc else "", rec.data, rec.log_time, rec.publish_time)
-        self.damage = scan.damage or f"{path.name}: index unreadable, read linearly"
+        """Messages one by one, in log-time order (``log_time_order`` is kept for callers: the
+        order is always by log time, ties in file order); with ``start_ns`` only those logged at
+        or after it [ns]."""
+        for block, topic_of in self.blocks(topics, max_messages=20_000, start_ns=start_ns):
+            types = {}
+            for i in range(len(block)):
+                c = int(block.channel[i])
+                t = topic_of[c]
+                if t not in types:
+                    types[t] = self.topics[t].type if t in self.topics else ""
+                yield BagMessage(t, types[t], block.data(i), int(block.log_time[i]), int(block.publish_time[i]))
 
 
-def _metadata_agrees(folder: Path, scans: dict) -> bool:
+def _metadata_agrees(folder: Path, counts: dict[Path, int]) -> bool:
     """metadata.yaml reads and lists exactly these files with their message counts."""
     try:
         reader = BagReader(folder)
     except BagError:
         return False
-    if sorted(reader.files) != sorted(scans):
+    if sorted(reader.files) != sorted(counts):
         return False
-    total = sum(s.count for s in scans.values())
+    total = sum(counts.values())
     return reader.message_count == total and sum(t.count for t in reader.topics.values()) == total
 
 
 def recover(folder: str | Path) -> str:
-    """Make a cut-short or damaged bag complete again: every intact message is rewritten into a
-    complete, indexed MCAP file and metadata.yaml is rebuilt from it; a damaged file is kept as
-    <name>.damaged beside it."""
+    """Make a cut-short or damaged bag complete again: every intact message (a damaged chunk
+    costs only its own) is rewritten, streaming, into a complete, indexed MCAP file, and
+    metadata.yaml is rebuilt from it; a damaged file is kept as <name>.damaged beside it. A
+    complete bag whose metadata agrees is left alone."""
     folder = Path(folder)
     if not folder.is_dir():
         raise BagError("no such bag folder", str(folder))
@@ -471,41 +599,55 @@ def recover(folder: str | Path) -> str:
     if not files:
         raise BagError("no .mcap file in the folder", str(folder))
     report = []
-    scans = {}
-    for path in files:
-        scans[path] = scan = _Scan(path)
-        for _ in scan:
-            pass
-    if not any(s.damage for s in scans.values()) and _metadata_agrees(folder, scans):
-        return (f"{folder}: complete ({sum(s.count for s in scans.values())} messages in {len(files)} file(s), "
+    scans: dict[Path, ChunkReader] = {}
+    counts: dict[Path, int] = {}
+    try:
+        for path in files:
+            scans[path] = r = ChunkReader([path])
+            counts[path] = sum(len(b) for b in r.blocks())
+    except OSError as exc:
+        raise BagError(f"cannot read ({exc.strerror or exc})", str(folder)) from None
+    if not any(s.damage for s in scans.values()) and _metadata_agrees(folder, counts):
+        return (f"{folder}: complete ({sum(counts.values())} messages in {len(files)} file(s), "
                 "metadata.yaml agrees): nothing changed")
-    for path in files:
-        scan = scans[path]
-        if scan.damage:
-            kept = path.with_name(path.name + ".damaged")
-            os.replace(path, kept)
-            n, _ = _rewrite(kept, path, CompressionType.NONE)
-            report.append(f"{scan.damage}; rewrote the {n} intact messages into {path.name} (original kept as {kept.name})")
-        else:
-            report.append(f"{path.name}: complete ({scan.count} messages)")
+    try:
+        for path in files:
+            scan = scans[path]
+            if scan.damage:
+                kept = path.with_name(path.name + ".damaged")
+                os.replace(path, kept)
+                n, _ = _rewrite(kept, path, "none")
+                lost = f", {scan.lost} messages lost" if scan.lost else ""
+                report.append(f"{'; '.join(scan.damage)}{lost}; rewrote the {n} intact messages into {path.name} "
+                              f"(original kept as {kept.name})")
+            else:
+                report.append(f"{path.name}: complete ({counts[path]} messages)")
+    except OSError as exc:
+        raise BagError(f"cannot write ({exc.strerror or exc}); the original files are unchanged or kept as "
+                       "*.damaged", str(folder)) from None
     topics: dict[str, TopicInfo] = {}
     infos = []
     total, start, end = 0, None, 0
     for path in files:
+        r = ChunkReader([path])
         n_file, s_file, e_file = 0, None, 0
-        for sc, ch, r in _Scan(path).messages():
-            if ch.topic not in topics:
-                qos_text = ch.metadata.get("offered_qos_profiles", "")
-                try:
-                    qos = (yaml.safe_load(qos_text) or []) if qos_text else []
-                except yaml.YAMLError:
-                    qos = []
-                topics[ch.topic] = TopicInfo(ch.topic, sc.name if sc else "", qos if isinstance(qos, list) else [],
-                                             ch.metadata.get("topic_type_hash", ""))
-            topics[ch.topic].count += 1
-            n_file += 1
-            s_file = r.log_time if s_file is None else min(s_file, r.log_time)
-            e_file = max(e_file, r.log_time)
+        for block in r.blocks():
+            for c, n in zip(*np.unique(block.channel, return_counts=True)):
+                ch = r.channels[int(c)]
+                if ch.topic not in topics:
+                    qos_text = ch.metadata.get("offered_qos_profiles", "")
+                    try:
+                        qos = (yaml.safe_load(qos_text) or []) if qos_text else []
+                    except yaml.YAMLError:
+                        qos = []
+                    topics[ch.topic] = TopicInfo(ch.topic, ch.schema_name, qos if isinstance(qos, list) else [],
+                                                 ch.metadata.get("topic_type_hash", ""))
+                topics[ch.topic].count += int(n)
+            n_file += len(block)
+            if len(block):
+                lo, hi = int(block.log_time.min()), int(block.log_time.max())
+                s_file = lo if s_file is None else min(s_file, lo)
+                e_file = max(e_file, hi)
         infos.append({"path": path.name, "starting_time": _time(s_file or 0),
                       "duration": {"nanoseconds": max(0, e_file - (s_file or 0))}, "message_count": n_file})
         total += n_file

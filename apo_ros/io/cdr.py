@@ -89,6 +89,88 @@ class FaultStateEncoder:
                          eps.astype("<f8", copy=False).tobytes(), self.middle,
                          flags.astype("<f8").tobytes()))
 
+    def encode_many(self, stamp_ns: np.ndarray, eps: np.ndarray, flags: np.ndarray) -> np.ndarray:
+        """``encode`` for K samples at once: (K, L) uint8, row k the bytes of sample k."""
+        K, p = len(stamp_ns), self.p
+        a = 12 + len(self.head)
+        b = a + 8 * p + len(self.middle)
+        rows = np.empty((K, b + 8 * p), np.uint8)
+        rows[:, :4] = np.frombuffer(_CDR_LE, np.uint8)
+        _stamps_into(rows, stamp_ns)
+        rows[:, 12:a] = np.frombuffer(self.head, np.uint8)
+        rows[:, a:a + 8 * p] = np.ascontiguousarray(eps, dtype="<f8").reshape(K, p).view(np.uint8)
+        rows[:, a + 8 * p:b] = np.frombuffer(self.middle, np.uint8)
+        rows[:, b:] = np.ascontiguousarray(flags, dtype="<f8").reshape(K, p).view(np.uint8)
+        return rows
+
+
+def _stamps_into(rows: np.ndarray, stamp_ns: np.ndarray) -> None:
+    """Header stamps (sec int32, nanosec uint32) of K samples into bytes 4..12 of each row."""
+    t = np.asarray(stamp_ns, dtype=np.int64)
+    st = np.empty((len(t), 2), "<u4")
+    st[:, 0] = (t // 1_000_000_000).astype("<i4").view("<u4")
+    st[:, 1] = t % 1_000_000_000
+    rows[:, 4:12] = st.view(np.uint8)
+
+
+def decode_joint_states(rows: np.ndarray, fields: tuple[str, ...] = ("position",)) -> tuple:
+    """``decode_joint_state`` for K messages of one size at once.
+
+    Parameters
+    ----------
+    rows : ndarray of uint8, shape (K, L)
+        The messages' bytes.
+    fields : tuple of {"position", "velocity", "effort"}
+        The arrays to return.
+
+    Returns
+    -------
+    stamp_ns : ndarray of int64, shape (K,)
+    position : ndarray, shape (K, n)
+        (then velocity and effort, if asked for, in the order of ``fields``)
+    names : list of str
+        name[] of the first message; every row marked ``same`` has exactly these names (and
+        frame_id, and array sizes).
+    same : ndarray of bool, shape (K,)
+        Rows laid out byte for byte as the first one outside the stamp and the three arrays'
+        values (decoded here); the others must go through ``decode_joint_state`` one by one.
+
+    Raises CdrError when the first message does not decode.
+    """
+    K, L = rows.shape
+    first = rows[0].tobytes()
+    _, _, names = decode_joint_state(first)
+    c = _Cursor(first)  # where each array's values start in the first message
+    c.pos = 12
+    c.string()
+    for _ in range(c.u32()):
+        c.string()
+    spans = {}
+    for name in ("position", "velocity", "effort"):
+        if c.pos >= L and name != "position":
+            spans[name] = (c.pos, 0)
+            continue
+        n = c.u32()
+        if n:
+            c.align(8)
+        if c.pos + 8 * n > L:
+            raise CdrError("truncated")
+        spans[name] = (c.pos, n)
+        c.pos += 8 * n
+    fixed = np.ones(L, bool)
+    fixed[4:12] = False
+    for start, n in spans.values():
+        fixed[start:start + 8 * n] = False
+    same = np.all(rows[:, fixed] == rows[0, fixed], axis=1) & (rows[:, 0] == 0) & (rows[:, 1] == 1)
+    st = rows[:, 4:12].copy().view("<u4")
+    stamp = st[:, 0].view("<i4").astype(np.int64) * 1_000_000_000 + st[:, 1].astype(np.int64)
+    out = [stamp]
+    for name in fields:
+        start, n = spans[name]
+        out.append(rows[:, start:start + 8 * n].copy().view("<f8").astype(float).reshape(K, n) if n
+                   else np.zeros((K, 0)))
+    return (*out, names, same)
+
 
 class JointStateEncoder:
     """``encode_joint_state`` for fixed labels and size, with everything but the stamp and the
@@ -108,6 +190,18 @@ class JointStateEncoder:
             return None
         sec, nsec = _STAMP.unpack_from(data, 4)
         return sec * 1_000_000_000 + nsec, np.frombuffer(data, "<f8", self.size, 12 + n).astype(float)
+
+    def encode_many(self, stamp_ns: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """``encode`` for K samples at once: (K, L) uint8, row k the bytes of sample k."""
+        K = len(stamp_ns)
+        a = 12 + len(self.middle)
+        rows = np.empty((K, a + 8 * self.size + 8), np.uint8)
+        rows[:, :4] = np.frombuffer(_CDR_LE, np.uint8)
+        _stamps_into(rows, stamp_ns)
+        rows[:, 12:a] = np.frombuffer(self.middle, np.uint8)
+        rows[:, a:a + 8 * self.size] = np.ascontiguousarray(values, dtype="<f8").reshape(K, self.size).view(np.uint8)
+        rows[:, a + 8 * self.size:] = np.frombuffer(self.tail, np.uint8)
+        return rows
 
     def encode(self, stamp_ns: int, values: np.ndarray) -> bytes:
         if values.size != self.size:

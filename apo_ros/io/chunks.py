@@ -1,0 +1,996 @@
+"""MCAP at the level of chunks, with numpy: what lets ``offline``, ``report``, ``play`` and
+``recover`` stream a bag of any length in bounded memory at millions of messages per second.
+
+Why not only a library: the ``mcap`` package (pure Python) reads about 290 000 messages/s and
+rosbags about 440 000 here, both one Python object per message; a one-hour 1 kHz bag of the
+circuit has 18 million. Here a chunk is read, bounded, decompressed and CRC-checked once, and
+its message records are located from the chunk's MessageIndex records (written by rosbag2, the
+``mcap`` writer and this module) as arrays: no per-message Python at all
+(bench/results/bag_io.md measures it against both libraries). The ``mcap`` package still reads
+the summary (schemas, channels, chunk indexes) and serialises every record that is not a
+message; whatever this module cannot read as arrays (no summary, no message index, a damaged
+chunk) is walked record by record, and a damaged chunk costs exactly its own messages.
+
+Reading: ``ChunkReader(paths).blocks()`` yields ``MessageBlock`` s - columns (channel, log
+time, publish time, sequence, data offset and size into one byte buffer) - in log-time order
+(ties in file order, as a stable sort of the file order gives), holding only the chunks that
+overlap in time. Writing: ``ChunkWriter`` takes columns too and writes chunked, indexed files
+(message indexes, chunk indexes, statistics, summary offsets) that rosbags and the ``mcap``
+reader read.
+
+Limits (documented in docs/formats.md): a chunk may declare at most ``MAX_CHUNK_BYTES``
+uncompressed and at most ``MAX_RATIO`` times its compressed size (plus 1 MiB); a summary at most
+``MAX_SUMMARY_BYTES``; anything beyond is damage, reported, and skipped.
+"""
+from __future__ import annotations
+
+import io
+import os
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import numpy as np
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 1, 2, 3, 4, 5, 6, 7
+OP_CHUNK_INDEX, OP_STATISTICS, OP_SUMMARY_OFFSET, OP_DATA_END = 8, 11, 14, 15
+MAX_CHUNK_BYTES = 64 << 20  # uncompressed, per chunk
+MAX_RATIO = 100  # uncompressed <= MAX_RATIO * compressed + 1 MiB
+MAX_SUMMARY_BYTES = 64 << 20
+MAX_RECORD_BYTES = 64 << 20  # a top-level record of an unchunked file
+MESSAGE_HEADER = 31  # opcode 1, length 8, channel 2, sequence 4, log time 8, publish time 8
+_REC = struct.Struct("<BQ")
+_MSG_HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("channel", "<u2"), ("seq", "<u4"), ("log", "<u8"),
+                      ("pub", "<u8")])
+assert _MSG_HEAD.itemsize == MESSAGE_HEADER
+
+
+class ChunkDamage(Exception):
+    """One chunk (or record) that cannot be used; the reader reports it and goes on."""
+
+
+@dataclass
+class ChannelInfo:
+    """A channel of one file, with its schema (name and encoding; data as bytes)."""
+    file: int
+    id: int
+    topic: str
+    message_encoding: str
+    metadata: dict
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+
+
+@dataclass
+class MessageBlock:
+    """Messages as columns, in log-time order (ties in file order).
+
+    ``channel`` indexes ``ChunkReader.channels``; ``start``/``size`` locate each message's data
+    (the serialised message, CDR) in ``buf``; ``record`` is the start of its whole message
+    record (header + data) in ``buf``.
+    """
+    channel: np.ndarray  # (K,) int
+    log_time: np.ndarray  # (K,) int64 [ns]
+    publish_time: np.ndarray  # (K,) int64 [ns]
+    sequence: np.ndarray  # (K,) uint32
+    start: np.ndarray  # (K,) int64
+    size: np.ndarray  # (K,) int64
+    buf: np.ndarray  # uint8
+    chunk: np.ndarray  # (K,) int64: the serial number of the chunk it came from (-1: not from an indexed chunk)
+
+    def __len__(self) -> int:
+        return len(self.channel)
+
+    def data(self, i: int) -> bytes:
+        s = int(self.start[i])
+        return self.buf[s:s + int(self.size[i])].tobytes()
+
+    def take(self, rows: np.ndarray) -> "MessageBlock":
+        return MessageBlock(self.channel[rows], self.log_time[rows], self.publish_time[rows], self.sequence[rows],
+                            self.start[rows], self.size[rows], self.buf, self.chunk[rows])
+
+    def rows_equal_size(self, rows: np.ndarray) -> np.ndarray | None:
+        """The data of ``rows`` as an (R, L) uint8 array when all have one size L, else None."""
+        if not len(rows):
+            return np.zeros((0, 0), np.uint8)
+        sizes = self.size[rows]
+        L = int(sizes[0])
+        if np.any(sizes != L):
+            return None
+        return self.buf[self.start[rows][:, None] + np.arange(L)]
+
+
+def _empty_block() -> MessageBlock:
+    z = np.zeros(0, np.int64)
+    return MessageBlock(z, z, z, np.zeros(0, np.uint32), z, z, np.zeros(0, np.uint8), z)
+
+
+def concat_blocks(blocks: Sequence[MessageBlock]) -> MessageBlock:
+    """One block from several (their buffers concatenated), in the given order."""
+    blocks = [b for b in blocks if len(b)]
+    if not blocks:
+        return _empty_block()
+    if len(blocks) == 1:
+        return blocks[0]
+    shift = np.cumsum([0] + [b.buf.size for b in blocks[:-1]])
+    return MessageBlock(np.concatenate([b.channel for b in blocks]), np.concatenate([b.log_time for b in blocks]),
+                        np.concatenate([b.publish_time for b in blocks]), np.concatenate([b.sequence for b in blocks]),
+                        np.concatenate([b.start + s for b, s in zip(blocks, shift)]),
+                        np.concatenate([b.size for b in blocks]), np.concatenate([b.buf for b in blocks]),
+                        np.concatenate([b.chunk for b in blocks]))
+
+
+# ----------------------------------------------------------------------------------------------
+# reading
+
+
+def _decompress(compression: str, data: bytes | memoryview, size: int) -> bytes:
+    if compression == "":
+        return bytes(data)
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame
+
+        d = lz4.frame.LZ4FrameDecompressor()
+        out = d.decompress(bytes(data), max_length=size)
+        if not d.eof and len(out) >= size:
+            raise ChunkDamage(f"lz4 data longer than the declared {size} bytes")
+        return out
+    raise ChunkDamage(f"unknown compression {compression!r}")
+
+
+def check_chunk_size(uncompressed: int, compressed: int) -> None:
+    """The declared sizes of a chunk against the limits (before anything is decompressed)."""
+    if uncompressed > MAX_CHUNK_BYTES:
+        raise ChunkDamage(f"declares {uncompressed} bytes uncompressed (limit {MAX_CHUNK_BYTES})")
+    if uncompressed > MAX_RATIO * compressed + (1 << 20):
+        raise ChunkDamage(f"declares {uncompressed} bytes from {compressed} compressed (more than "
+                          f"{MAX_RATIO}:1; a decompression bomb?)")
+
+
+def parse_chunk(body: bytes | memoryview) -> tuple[bytes, int, int]:
+    """A Chunk record's body -> (the decompressed records, message_start_time, message_end_time);
+    sizes bounded, CRC checked. Raises ChunkDamage."""
+    mv = memoryview(body)
+    if len(mv) < 40:
+        raise ChunkDamage("chunk record too short")
+    start, end, usize, ucrc, clen = struct.unpack_from("<QQQII", mv, 0)
+    if 32 + clen + 8 > len(mv):
+        raise ChunkDamage("chunk compression field runs past the record")
+    comp = bytes(mv[32:32 + clen]).decode("utf-8", "replace")
+    (rlen,) = struct.unpack_from("<Q", mv, 32 + clen)
+    data = mv[40 + clen:]
+    if rlen != len(data):
+        raise ChunkDamage(f"chunk records declare {rlen} bytes, the record holds {len(data)}")
+    check_chunk_size(usize, rlen)
+    try:
+        buf = _decompress(comp, data, usize)
+    except ChunkDamage:
+        raise
+    except Exception as exc:  # zstd/lz4 errors on scribbled data
+        raise ChunkDamage(f"{comp} data does not decompress ({type(exc).__name__}: {str(exc)[:80]})") from None
+    if len(buf) != usize:
+        raise ChunkDamage(f"decompressed to {len(buf)} bytes, declared {usize}")
+    if ucrc and zlib.crc32(buf) != ucrc:
+        raise ChunkDamage("CRC of the decompressed chunk does not match")
+    return buf, start, end
+
+
+def walk_messages(buf: bytes, limit: int | None = None) -> tuple[np.ndarray, list[tuple[int, bytes]]]:
+    """Offsets of the Message records in a run of records (a chunk's content), and the other
+    records (opcode, body) met on the way (Schema/Channel records inside unchunked files).
+    Raises ChunkDamage on a record that runs past the end."""
+    offs = []
+    other = []
+    pos, n = 0, len(buf)
+    unpack = _REC.unpack_from
+    while pos < n:
+        if pos + 9 > n:
+            raise ChunkDamage(f"a record header is cut at byte {pos}")
+        op, ln = unpack(buf, pos)
+        end = pos + 9 + ln
+        if end > n or (limit is not None and ln > limit):
+            raise ChunkDamage(f"a record at byte {pos} declares {ln} bytes, past the end")
+        if op == OP_MESSAGE:
+            offs.append(pos)
+        elif op in (OP_SCHEMA, OP_CHANNEL):
+            other.append((op, bytes(buf[pos + 9:end])))
+        pos = end
+    return np.array(offs, dtype=np.int64), other
+
+
+def _message_columns(buf: np.ndarray, offs: np.ndarray):
+    """Header fields of the message records at ``offs`` (vectorised), validated."""
+    if not len(offs):
+        z = np.zeros(0, np.int64)
+        return z, z, z, np.zeros(0, np.uint32), z
+    if int(offs.max()) + MESSAGE_HEADER > buf.size or int(offs.min()) < 0:
+        raise ChunkDamage("a message index points past the chunk")
+    head = buf[offs[:, None] + np.arange(MESSAGE_HEADER)].view(_MSG_HEAD).ravel()
+    length = head["len"].astype(np.int64)
+    if np.any(head["op"] != OP_MESSAGE) or np.any(length < MESSAGE_HEADER - 9) or \
+            np.any(offs + 9 + length > buf.size):
+        raise ChunkDamage("a message index points at something that is not a message record")
+    return (head["channel"].astype(np.int64), head["log"].astype(np.int64), head["pub"].astype(np.int64),
+            head["seq"].astype(np.uint32), length - (MESSAGE_HEADER - 9))
+
+
+@dataclass
+class _ChunkRef:
+    file: int
+    offset: int  # of the chunk record
+    length: int  # of the chunk record
+    index_offsets: dict  # channel id -> MessageIndex record offset
+    index_length: int
+    start: int
+    end: int
+    count: int | None  # messages, from the message indexes (None: unknown)
+    compression: str = ""
+    compressed_size: int = 0
+    uncompressed_size: int = 0
+
+
+@dataclass
+class RawChunk:
+    """A chunk as it is in its file (``ChunkWriter.copy_chunk`` writes it unchanged): its
+    record and its MessageIndex records; ``counts`` messages per channel id."""
+    serial: int
+    file: int
+    record: bytes
+    index: bytes
+    index_offsets: dict  # channel id -> offset of its MessageIndex record within ``index``
+    counts: dict  # channel id -> messages
+    start: int
+    end: int
+    compression: str
+    compressed_size: int
+    uncompressed_size: int
+
+
+@dataclass
+class _File:
+    path: Path
+    size: int
+    chunks: list = field(default_factory=list)
+    indexed: bool = False
+    note: str = ""  # why it is read linearly
+
+
+class ChunkReader:
+    """Streams the messages of one or more MCAP files (a bag's files) in log-time order.
+
+    Parameters
+    ----------
+    paths : sequence of path
+        The files, in the bag's order.
+    topics : iterable of str, optional
+        Only these topics (the others are skipped without being copied out).
+
+    After (or during) ``blocks()``: ``damage`` lists what could not be read (file, where, why)
+    and ``lost`` counts the messages known to be lost with it (a damaged chunk's message count
+    comes from its message index); ``unsorted`` says whether the file order was far from the
+    log-time order (it was sorted).
+    """
+
+    def __init__(self, paths: Sequence[str | Path], topics=None):
+        self.files = [_File(Path(p), Path(p).stat().st_size) for p in paths]
+        self.want = set(topics) if topics is not None else None
+        self.channels: list[ChannelInfo] = []
+        self._channel_key: dict[tuple[int, int], int] = {}
+        self._schemas: dict[tuple[int, int], tuple[str, str, bytes]] = {}
+        self.damage: list[str] = []
+        self.lost = 0
+        self.lost_unknown = False  # a damaged chunk whose message count is not known
+        self.unsorted = False
+        self.read = 0  # messages yielded so far
+        for k, f in enumerate(self.files):
+            self._open_summary(k, f)
+
+    # -- channels -------------------------------------------------------------------------------
+    def _add_schema(self, k: int, body: bytes) -> None:
+        sid, = struct.unpack_from("<H", body, 0)
+        pos = 2
+        name, pos = _string(body, pos)
+        enc, pos = _string(body, pos)
+        (n,) = struct.unpack_from("<I", body, pos)
+        self._schemas[(k, sid)] = (name, enc, bytes(body[pos + 4:pos + 4 + n]))
+
+    def _add_channel(self, k: int, body: bytes) -> None:
+        cid, sid = struct.unpack_from("<HH", body, 0)
+        pos = 4
+        topic, pos = _string(body, pos)
+        enc, pos = _string(body, pos)
+        (mlen,) = struct.unpack_from("<I", body, pos)
+        pos += 4
+        meta = {}
+        end = pos + mlen
+        while pos < end:
+            key, pos = _string(body, pos)
+            val, pos = _string(body, pos)
+            meta[key] = val
+        self._register(k, cid, sid, topic, enc, meta)
+
+    def _register(self, k, cid, sid, topic, enc, meta) -> None:
+        if (k, cid) in self._channel_key:
+            return
+        sname, senc, sdata = self._schemas.get((k, sid), ("", "", b""))
+        self._channel_key[(k, cid)] = len(self.channels)
+        self.channels.append(ChannelInfo(k, cid, topic, enc, meta, sname, senc, sdata))
+
+    def channel_of(self, file: int, cid: int) -> int | None:
+        return self._channel_key.get((file, cid))
+
+    def topic_ids(self, topic: str) -> list[int]:
+        return [i for i, c in enumerate(self.channels) if c.topic == topic]
+
+    # -- the summary ----------------------------------------------------------------------------
+    def _open_summary(self, k: int, f: _File) -> None:
+        """Chunk indexes, schemas and channels from the summary; ``f.indexed`` False (read
+        linearly) when the file has none or it is unusable."""
+        from mcap.records import Channel, ChunkIndex, Schema
+        from mcap.stream_reader import StreamReader
+
+        try:
+            with open(f.path, "rb") as fh:
+                if f.size < 2 * len(MAGIC) + 29:
+                    raise ChunkDamage("too short for a footer")
+                fh.seek(f.size - len(MAGIC) - 29)
+                tail = fh.read(29 + len(MAGIC))
+                if tail[-len(MAGIC):] != MAGIC or tail[0] != OP_FOOTER:
+                    raise ChunkDamage("no footer (cut short?)")
+                summary_start, _, _ = struct.unpack_from("<QQI", tail, 9)
+                if summary_start == 0:
+                    raise ChunkDamage("no summary")
+                size = f.size - len(MAGIC) - 29 - summary_start
+                if not 0 < size <= MAX_SUMMARY_BYTES:
+                    raise ChunkDamage(f"summary of {size} bytes (limit {MAX_SUMMARY_BYTES})")
+                fh.seek(summary_start)
+                data = fh.read(size)
+            chunks = []
+            for rec in _summary_records(StreamReader(io.BytesIO(data), skip_magic=True,
+                                                     record_size_limit=MAX_SUMMARY_BYTES)):
+                if isinstance(rec, Schema):
+                    self._schemas.setdefault((k, rec.id), (rec.name, rec.encoding, bytes(rec.data)))
+                elif isinstance(rec, Channel):
+                    self._register(k, rec.id, rec.schema_id, rec.topic, rec.message_encoding, dict(rec.metadata))
+                elif isinstance(rec, ChunkIndex):
+                    chunks.append(rec)
+        except Exception as exc:  # noqa: BLE001 - any failure here means: read the file linearly
+            f.note = str(exc)[:120] if isinstance(exc, ChunkDamage) else f"summary unreadable ({type(exc).__name__})"
+            return
+        if not chunks:
+            f.note = "no chunk index"
+            return
+        for ci in chunks:
+            f.chunks.append(_ChunkRef(k, ci.chunk_start_offset, ci.chunk_length, dict(ci.message_index_offsets),
+                                      ci.message_index_length, ci.message_start_time, ci.message_end_time, None,
+                                      ci.compression, ci.compressed_size, ci.uncompressed_size))
+        f.indexed = True
+
+    # -- blocks ---------------------------------------------------------------------------------
+    def blocks(self, max_messages: int = 200_000, start_ns: int | None = None,
+               on_chunk=None) -> Iterator[MessageBlock]:
+        """The messages of every file in log-time order, a block at a time (about
+        ``max_messages`` each; a block never splits equal log times). Memory: the chunks that
+        overlap in time, at most. ``start_ns``: only messages logged at or after it (chunks that
+        end before it are not read). ``on_chunk(RawChunk)`` sees each indexed chunk as read."""
+        sources = []
+        for f in self.files:
+            if f.indexed:
+                refs = sorted(f.chunks, key=lambda c: (c.start, c.offset))
+                if any(b.offset < a.offset and b.start < a.end for a, b in zip(refs, refs[1:])):
+                    self.unsorted = True  # chunks far out of log order in the file: sorted here
+                sources += [c for c in refs if start_ns is None or c.end >= start_ns]
+        sources.sort(key=lambda c: (c.start, c.file, c.offset))
+        pending: list[tuple[tuple, MessageBlock]] = []  # (file-order key, block) not yet emitted
+        out: list[MessageBlock] = []
+        out_n = 0
+
+        def emit(before: int | None):
+            """Everything pending with log time < before (all if None), sorted."""
+            nonlocal pending
+            if not pending:
+                return None
+            pending.sort(key=lambda kb: kb[0])
+            whole = concat_blocks([b for _, b in pending])
+            order = np.argsort(whole.log_time, kind="stable")
+            if before is not None:
+                cut = int(np.searchsorted(whole.log_time[order], before, side="left"))
+                now, later = order[:cut], order[cut:]
+            else:
+                now, later = order, order[:0]
+            if len(later):
+                rest = whole.take(np.sort(later))  # file order kept for the next sort
+                key = pending[0][0]
+                pending = [(key, _compact(rest))]
+            else:
+                pending = []
+            return whole.take(now) if len(now) else None
+
+        for serial, c in enumerate(sources):
+            blk = self._load_chunk(c, serial, on_chunk)
+            if blk is not None and start_ns is not None:
+                blk = blk.take(np.flatnonzero(blk.log_time >= start_ns))
+            if blk is not None and len(blk):
+                ready = emit(c.start)
+                if ready is not None:
+                    out.append(ready)
+                    out_n += len(ready)
+                pending.append(((c.file, c.offset), blk))
+                if out_n >= max_messages:
+                    merged = concat_blocks(out)
+                    self.read += len(merged)
+                    yield _compact(merged)
+                    out, out_n = [], 0
+        ready = emit(None)
+        if ready is not None:
+            out.append(ready)
+        if out:
+            merged = concat_blocks(out)
+            self.read += len(merged)
+            yield _compact(merged)
+        for k, f in enumerate(self.files):
+            if not f.indexed:
+                for blk in self._linear(k, f, max_messages):
+                    if start_ns is not None:
+                        blk = blk.take(np.flatnonzero(blk.log_time >= start_ns))
+                    yield blk
+
+    def _keep(self, channel: np.ndarray) -> np.ndarray:
+        if self.want is None:
+            return np.ones(len(channel), bool)
+        keep = np.array([self.channels[c].topic in self.want for c in range(len(self.channels))] + [False])
+        return keep[channel]
+
+    def _load_chunk(self, c: _ChunkRef, serial: int = -1, on_chunk=None) -> MessageBlock | None:
+        f = self.files[c.file]
+        where = f"{f.path.name}: chunk at byte {c.offset}"
+        try:
+            if c.offset < 0 or c.length < 9 or c.offset + c.length > f.size:
+                raise ChunkDamage("the chunk index points outside the file")
+            with open(f.path, "rb") as fh:
+                fh.seek(c.offset)
+                raw = fh.read(c.length)
+                idx_raw = b""
+                if c.index_offsets:
+                    lo = min(c.index_offsets.values())
+                    hi = lo + c.index_length
+                    if lo < c.offset + c.length or hi > f.size or c.index_length > MAX_CHUNK_BYTES:
+                        raise ChunkDamage("the chunk index's message index range is outside the file")
+                    fh.seek(lo)
+                    idx_raw = fh.read(c.index_length)
+            counts = None
+            offsets_by_channel = None
+            if idx_raw:
+                try:
+                    offsets_by_channel = _message_indexes(idx_raw, c.index_offsets, lo)
+                    counts = sum(len(v) for v in offsets_by_channel.values())
+                except ChunkDamage:
+                    offsets_by_channel = None
+            op, ln = _REC.unpack_from(raw, 0)
+            if op != OP_CHUNK or ln != c.length - 9:
+                raise ChunkDamage(f"not a chunk record (opcode {op}, length {ln})")
+            buf, _, _ = parse_chunk(memoryview(raw)[9:])
+        except ChunkDamage as exc:
+            self.damage.append(f"{where}: {exc}; skipped"
+                               + (f" ({counts} messages lost)" if counts is not None else " (message count unknown)"))
+            self.lost += counts or 0
+            self.lost_unknown = self.lost_unknown or counts is None
+            return None
+        arr = np.frombuffer(buf, np.uint8)
+        try:
+            if offsets_by_channel is None:
+                raise ChunkDamage("no usable message index")
+            offs = np.sort(np.concatenate(list(offsets_by_channel.values()))) if offsets_by_channel else \
+                np.zeros(0, np.int64)
+            cols = _message_columns(arr, offs)
+        except ChunkDamage:
+            try:
+                offs, _ = walk_messages(buf)
+                cols = _message_columns(arr, offs)
+            except ChunkDamage as exc:
+                self.damage.append(f"{where}: {exc}; skipped")
+                return None
+        cid, log, pub, seq, size = cols
+        ch = np.array([self._channel_key.get((c.file, int(i)), -1) for i in range(int(cid.max()) + 1)]
+                      if len(cid) else [], dtype=np.int64)
+        gid = ch[cid] if len(cid) else cid
+        unknown = gid < 0
+        if np.any(unknown):
+            self.damage.append(f"{where}: {int(unknown.sum())} messages of unknown channels; skipped")
+            self.lost += int(unknown.sum())
+        keep = ~unknown
+        if self.want is not None:
+            keep &= self._keep(np.where(unknown, len(self.channels), gid))
+        blk = MessageBlock(gid[keep], log[keep], pub[keep], seq[keep], offs[keep] + MESSAGE_HEADER, size[keep], arr,
+                           np.full(int(keep.sum()), serial, np.int64))
+        if on_chunk is not None and offsets_by_channel is not None and not np.any(unknown):
+            on_chunk(RawChunk(serial, c.file, raw, idx_raw, {k: v - lo for k, v in c.index_offsets.items()},
+                              {k: len(v) for k, v in offsets_by_channel.items()}, c.start, c.end,
+                              c.compression, c.compressed_size, c.uncompressed_size))
+        return _compact(blk) if self.want is not None else blk
+
+    def _linear(self, k: int, f: _File, max_messages: int) -> Iterator[MessageBlock]:
+        """A file without a usable summary, record by record: chunks decompressed and used
+        whole, top-level messages collected; on a damaged record, resynchronise on the next
+        valid chunk or message record and report what was skipped."""
+        pieces: list[MessageBlock] = []
+        n_piece = 0
+        total = 0  # messages found
+        footer = False
+        with open(f.path, "rb") as fh:
+            data = fh.read(len(MAGIC))
+            if data != MAGIC:
+                self.damage.append(f"{f.path.name}: cut short after 0 messages (empty)" if len(data) < len(MAGIC)
+                                   and MAGIC.startswith(data) else f"{f.path.name}: not an MCAP file (bad magic)")
+                return
+            pos = len(MAGIC)
+            top_offs: list[int] = []
+            top_buf = bytearray()
+            while pos < f.size:
+                fh.seek(pos)
+                head = fh.read(9)
+                if len(head) < 9:
+                    self.damage.append(f"{f.path.name}: cut short at byte {pos}")
+                    break
+                op, ln = _REC.unpack(head)
+                if op == OP_FOOTER or (op == OP_DATA_END and ln == 4):
+                    footer = True
+                    break
+                ok_len = 0 <= ln <= MAX_RECORD_BYTES and pos + 9 + ln <= f.size
+                if not ok_len:
+                    nxt = self._resync(k, fh, pos + 1, f.size)
+                    what = "cut short" if pos + 9 + ln > f.size and nxt is None else "damaged"
+                    self.damage.append(f"{f.path.name}: {what} at byte {pos} (a record declares {ln} bytes)"
+                                       + (f"; resumed at byte {nxt}" if nxt is not None else ""))
+                    if nxt is None:
+                        break
+                    pos = nxt
+                    continue
+                body = fh.read(ln)
+                if op == OP_SCHEMA:
+                    try:
+                        self._add_schema(k, body)
+                    except Exception:  # noqa: BLE001
+                        self.damage.append(f"{f.path.name}: unreadable schema record at byte {pos}")
+                elif op == OP_CHANNEL:
+                    try:
+                        self._add_channel(k, body)
+                    except Exception:  # noqa: BLE001
+                        self.damage.append(f"{f.path.name}: unreadable channel record at byte {pos}")
+                elif op == OP_MESSAGE:
+                    total += 1
+                    top_offs.append(len(top_buf))
+                    top_buf += head + body
+                    if len(top_offs) >= max_messages:
+                        pieces.append(self._top_block(k, top_offs, top_buf))
+                        n_piece += len(top_offs)
+                        top_offs, top_buf = [], bytearray()
+                elif op == OP_CHUNK:
+                    try:
+                        buf, _, _ = parse_chunk(body)
+                        offs, other = walk_messages(buf)
+                        for o, b in other:
+                            (self._add_schema if o == OP_SCHEMA else self._add_channel)(k, b)
+                        pieces.append(self._block_from(k, np.frombuffer(buf, np.uint8), offs))
+                        n_piece += len(offs)
+                        total += len(offs)
+                    except ChunkDamage as exc:
+                        self.damage.append(f"{f.path.name}: chunk at byte {pos}: {exc}; skipped")
+                pos += 9 + ln
+                if n_piece >= max_messages:
+                    yield from self._sorted_pieces(pieces)
+                    pieces, n_piece = [], 0
+            if top_offs:
+                pieces.append(self._top_block(k, top_offs, top_buf))
+        if not footer:
+            self.damage.append(f"{f.path.name}: cut short after {total} messages (no footer)")
+        elif f.note:
+            self.damage.append(f"{f.path.name}: index unusable ({f.note}): read linearly")
+        if pieces:
+            yield from self._sorted_pieces(pieces)
+
+    def _sorted_pieces(self, pieces) -> Iterator[MessageBlock]:
+        blk = concat_blocks(pieces)
+        order = np.argsort(blk.log_time, kind="stable")
+        if np.any(order != np.arange(len(order))):
+            self.unsorted = self.unsorted or bool(np.any(np.diff(blk.log_time) < 0))
+        out = _compact(blk.take(order))
+        self.read += len(out)
+        yield out
+
+    def _top_block(self, k: int, offs: list[int], buf: bytearray) -> MessageBlock:
+        return self._block_from(k, np.frombuffer(bytes(buf), np.uint8), np.array(offs, dtype=np.int64))
+
+    def _block_from(self, k: int, arr: np.ndarray, offs: np.ndarray) -> MessageBlock:
+        cid, log, pub, seq, size = _message_columns(arr, offs)
+        gid = np.array([self._channel_key.get((k, int(i)), -1) for i in cid], dtype=np.int64)
+        unknown = gid < 0
+        if np.any(unknown):
+            self.damage.append(f"{self.files[k].path.name}: {int(unknown.sum())} messages of unknown channels; skipped")
+            self.lost += int(unknown.sum())
+        keep = ~unknown
+        if self.want is not None:
+            keep &= self._keep(np.where(unknown, len(self.channels), gid))
+        return _compact(MessageBlock(gid[keep], log[keep], pub[keep], seq[keep], offs[keep] + MESSAGE_HEADER,
+                                     size[keep], arr, np.full(int(keep.sum()), -1, np.int64)))
+
+    def _resync(self, k: int, fh, start: int, size: int) -> int | None:
+        """The next offset after ``start`` where a chunk record that parses (CRC and all), or a
+        message record of a known channel followed by another record, begins; None if none."""
+        window = 1 << 20
+        pos = start
+        while pos < size:
+            fh.seek(pos)
+            data = fh.read(window + 16)
+            j = 0
+            while True:
+                cands = [x for x in (data.find(b"\x06", j), data.find(b"\x05", j)) if 0 <= x < min(window, len(data) - 11)]
+                if not cands:
+                    break
+                j = min(cands)
+                op, at = data[j], pos + j
+                (ln,) = struct.unpack_from("<Q", data, j + 1)
+                if ln <= MAX_RECORD_BYTES and at + 9 + ln <= size:
+                    if op == OP_CHUNK:
+                        fh.seek(at + 9)
+                        try:
+                            parse_chunk(fh.read(ln))
+                            return at
+                        except ChunkDamage:
+                            pass
+                    elif ln >= 22:
+                        (cid,) = struct.unpack_from("<H", data, j + 9)
+                        if (k, cid) in self._channel_key and _plausible_message(fh, at, ln, size):
+                            return at
+                j += 1
+            pos += window
+        return None
+
+
+def _plausible_message(fh, at: int, ln: int, size: int) -> bool:
+    """A message record at ``at`` whose end is followed by another record header (or the end)."""
+    end = at + 9 + ln
+    if end == size:
+        return True
+    fh.seek(end)
+    nxt = fh.read(9)
+    if len(nxt) < 9:
+        return False
+    op, ln2 = _REC.unpack(nxt)
+    return op in (OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_SCHEMA, OP_CHANNEL, OP_DATA_END, OP_FOOTER) and \
+        end + 9 + ln2 <= size
+
+
+def _summary_records(reader):
+    """The records of a summary section (the stream ends without a footer: EndOfFile there)."""
+    from mcap.exceptions import EndOfFile
+
+    try:
+        yield from reader.records
+    except EndOfFile:
+        return
+
+
+def _compact(b: MessageBlock) -> MessageBlock:
+    """A block whose buffer holds only its own messages' records (so a kept remainder does not
+    pin whole chunks in memory)."""
+    if not len(b):
+        return _empty_block()
+    used = int((b.size + MESSAGE_HEADER).sum())
+    if used * 2 >= b.buf.size:
+        return b
+    starts = b.start - MESSAGE_HEADER
+    lens = b.size + MESSAGE_HEADER
+    new_start = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    buf = b.buf[ragged_index(starts, lens)]
+    return MessageBlock(b.channel, b.log_time, b.publish_time, b.sequence, new_start + MESSAGE_HEADER, b.size, buf,
+                        b.chunk)
+
+
+def ragged_index(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Indices of the concatenated ranges [starts[i], starts[i] + lengths[i])."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, np.int64)
+    out_start = np.cumsum(lengths) - lengths
+    return np.repeat(np.asarray(starts, dtype=np.int64) - out_start, lengths) + np.arange(total)
+
+
+def _message_indexes(raw: bytes, offsets: dict, base: int) -> dict:
+    """channel id -> message offsets in the chunk, from the MessageIndex records."""
+    out = {}
+    for cid, off in offsets.items():
+        p = off - base
+        if p < 0 or p + 15 > len(raw):
+            raise ChunkDamage("message index outside its range")
+        op, ln = _REC.unpack_from(raw, p)
+        ch, nbytes = struct.unpack_from("<HI", raw, p + 9)
+        if op != OP_MESSAGE_INDEX or ch != cid or nbytes % 16 or 15 + nbytes > 9 + ln or p + 15 + nbytes > len(raw):
+            raise ChunkDamage("bad message index record")
+        pairs = np.frombuffer(raw, dtype="<u8", count=nbytes // 8, offset=p + 15).reshape(-1, 2)
+        out[cid] = pairs[:, 1].astype(np.int64)
+    return out
+
+
+def _string(body, pos: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", body, pos)
+    if pos + 4 + n > len(body):
+        raise ChunkDamage("string runs past the record")
+    return bytes(body[pos + 4:pos + 4 + n]).decode("utf-8", "replace"), pos + 4 + n
+
+
+# ----------------------------------------------------------------------------------------------
+# writing
+
+
+def message_records(channel: np.ndarray, sequence: np.ndarray, log_time: np.ndarray, publish_time: np.ndarray,
+                    data: np.ndarray | None = None, src: np.ndarray | None = None, start: np.ndarray | None = None,
+                    size: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Message records, vectorised: (the records as one uint8 array, the offset of each).
+    The data is either ``data`` (K, L) uint8 (one size for all) or ranges of ``src``
+    (``start``/``size``)."""
+    K = len(channel)
+    if data is not None:
+        L = data.shape[1]
+        lens = np.full(K, L, dtype=np.int64)
+    else:
+        lens = np.asarray(size, dtype=np.int64)
+    rec_len = lens + MESSAGE_HEADER
+    offs = np.cumsum(rec_len) - rec_len
+    out = np.empty(int(rec_len.sum()), np.uint8)
+    head = np.empty(K, _MSG_HEAD)
+    head["op"] = OP_MESSAGE
+    head["len"] = rec_len - 9
+    head["channel"] = channel
+    head["seq"] = sequence
+    head["log"] = log_time
+    head["pub"] = publish_time
+    hb = head.view(np.uint8).reshape(K, MESSAGE_HEADER)
+    if data is not None:
+        rows = out.reshape(K, MESSAGE_HEADER + L) if K else out.reshape(0, MESSAGE_HEADER + L)
+        rows[:, :MESSAGE_HEADER] = hb
+        rows[:, MESSAGE_HEADER:] = data
+    else:
+        out[ragged_index(offs, np.full(K, MESSAGE_HEADER))] = hb.ravel()
+        out[ragged_index(offs + MESSAGE_HEADER, lens)] = src[ragged_index(start, lens)]
+    return out, offs
+
+
+class ChunkWriter:
+    """A chunked, indexed MCAP file written from columns (profile ros2). Schemas and channels
+    are registered first (``add_schema``, ``add_channel``, with the ids the caller chooses or
+    the next free ones); ``write_records`` adds messages as prebuilt records (``message_records``)
+    and cuts them into chunks of about ``chunk_size`` bytes; ``close`` writes the summary. The
+    file appears under its name only when complete (written to ``<name>.tmp``, then renamed).
+
+    Parameters
+    ----------
+    path : path
+    compression : {"none", "zstd", "lz4"}
+    chunk_size : int
+        [bytes] uncompressed chunk size.
+    library : str
+        The Header record's library field.
+    """
+
+    def __init__(self, path: str | Path, compression: str = "none", chunk_size: int = 1 << 20,
+                 library: str = "apo_ros"):
+        from mcap.records import Header, Statistics
+
+        self.path = Path(path)
+        self.tmp = self.path.with_name(self.path.name + ".tmp")
+        self.compression = {"none": "", "zstd": "zstd", "lz4": "lz4"}[compression]
+        self.chunk_size = chunk_size
+        self.fh = open(self.tmp, "wb")
+        self.schemas: dict[int, object] = {}
+        self.channels: dict[int, object] = {}
+        self.chunk_indexes: list = []
+        self.stats = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
+                                metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
+                                channel_message_counts={})
+        self._first = True
+        self._pos = 0
+        self._write(MAGIC)
+        self._write(_record(Header(profile="ros2", library=library)))
+        self._parts: list[tuple] = []  # pending records: (records uint8, offsets, channel, log)
+        self._pending_bytes = 0
+        self._cctx = None
+        if self.compression == "zstd":
+            import zstandard
+
+            self._cctx = zstandard.ZstdCompressor(level=1)
+
+    def _write(self, b) -> None:
+        self.fh.write(b)
+        self._pos += len(b)
+
+    def add_schema(self, name: str, encoding: str, data: bytes, sid: int | None = None) -> int:
+        from mcap.records import Schema
+
+        sid = sid if sid is not None else max(self.schemas, default=0) + 1
+        s = Schema(id=sid, name=name, encoding=encoding, data=data)
+        self.schemas[sid] = s
+        self._write(_record(s))
+        return sid
+
+    def add_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict,
+                    cid: int | None = None) -> int:
+        from mcap.records import Channel
+
+        cid = cid if cid is not None else max(self.channels, default=-1) + 1
+        if cid in self.channels:
+            raise ValueError(f"channel id {cid} taken")
+        c = Channel(id=cid, topic=topic, message_encoding=message_encoding, schema_id=schema_id,
+                    metadata=dict(metadata))
+        self.channels[cid] = c
+        self._write(_record(c))
+        return cid
+
+    def write_records(self, records: np.ndarray, offsets: np.ndarray, channel: np.ndarray, log_time: np.ndarray,
+                      sorted_by_log: bool = False) -> None:
+        """Messages as records (``message_records``), in the order they should be in the file.
+        They are buffered and cut into chunks; each chunk's messages are in log-time order when
+        ``sorted_by_log``."""
+        if not len(offsets):
+            return
+        self._parts.append((records, offsets, np.asarray(channel), np.asarray(log_time, dtype=np.int64)))
+        self._pending_bytes += records.size
+        if self._pending_bytes >= self.chunk_size:
+            self._flush(final=False)
+
+    def _flush(self, final: bool) -> None:
+        if not self._parts:
+            return
+        parts = self._parts
+        recs = np.concatenate([p[0] for p in parts]) if len(parts) > 1 else parts[0][0]
+        shift = np.cumsum([0] + [p[0].size for p in parts[:-1]])
+        offs = np.concatenate([p[1] + s for p, s in zip(parts, shift)])
+        ch = np.concatenate([p[2] for p in parts])
+        log = np.concatenate([p[3] for p in parts])
+        self._parts, self._pending_bytes = [], 0
+        ends = np.append(offs[1:], recs.size)
+        # cut at message boundaries into chunks of about chunk_size bytes
+        cuts = [0]
+        while True:
+            base = offs[cuts[-1]]
+            j = int(np.searchsorted(offs, base + self.chunk_size, side="left"))
+            if j >= len(offs):
+                break
+            cuts.append(max(j, cuts[-1] + 1))
+        cuts.append(len(offs))
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            if not final and b == len(offs) and cuts[-2] != 0 and a == cuts[-2]:
+                # keep the last, partial chunk for later
+                lo = int(offs[a])
+                self._parts = [(recs[lo:], offs[a:] - lo, ch[a:], log[a:])]
+                self._pending_bytes = recs.size - lo
+                break
+            lo, hi = int(offs[a]), int(ends[b - 1])
+            self._chunk(recs[lo:hi], offs[a:b] - lo, ch[a:b], log[a:b])
+
+    def _chunk(self, recs: np.ndarray, offs: np.ndarray, ch: np.ndarray, log: np.ndarray) -> None:
+        from mcap.records import Chunk, ChunkIndex
+
+        raw = recs.tobytes()
+        if self.compression == "zstd":
+            data = self._cctx.compress(raw)
+        elif self.compression == "lz4":
+            import lz4.frame
+
+            data = lz4.frame.compress(raw)
+        else:
+            data = raw
+        start, end = int(log.min()), int(log.max())
+        chunk = Chunk(compression=self.compression, data=data, message_start_time=start, message_end_time=end,
+                      uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw))
+        chunk_offset = self._pos
+        rec = _record(chunk)
+        self._write(rec)
+        index_start = self._pos
+        index_offsets = {}
+        order = np.argsort(ch, kind="stable")
+        chs, first = np.unique(ch[order], return_index=True)
+        bounds = np.append(first, len(order))
+        pieces = []
+        for c, a, b in zip(chs.tolist(), bounds[:-1], bounds[1:]):
+            rows = order[a:b]
+            pairs = np.empty((len(rows), 2), "<u8")
+            pairs[:, 0] = log[rows]
+            pairs[:, 1] = offs[rows]
+            body = struct.pack("<HI", c, pairs.nbytes) + pairs.tobytes()
+            index_offsets[c] = index_start + sum(len(p) for p in pieces)
+            pieces.append(_REC.pack(OP_MESSAGE_INDEX, len(body)) + body)
+            self.stats.channel_message_counts[c] = self.stats.channel_message_counts.get(c, 0) + len(rows)
+        blob = b"".join(pieces)
+        self._write(blob)
+        self.chunk_indexes.append(ChunkIndex(message_start_time=start, message_end_time=end,
+                                             chunk_start_offset=chunk_offset, chunk_length=len(rec),
+                                             message_index_offsets=index_offsets, message_index_length=len(blob),
+                                             compression=self.compression, compressed_size=len(data),
+                                             uncompressed_size=len(raw)))
+        st = self.stats
+        if st.message_count == 0:
+            st.message_start_time, st.message_end_time = start, end
+        else:
+            st.message_start_time = min(st.message_start_time, start)
+            st.message_end_time = max(st.message_end_time, end)
+        st.message_count += len(offs)
+        st.chunk_count += 1
+
+    def copy_chunk(self, raw: RawChunk) -> None:
+        """A chunk of another file, written as it is (compressed bytes and message indexes): its
+        channel ids must mean the same channels here."""
+        from mcap.records import ChunkIndex
+
+        self._flush(final=True)
+        chunk_offset = self._pos
+        self._write(raw.record)
+        index_start = self._pos
+        self._write(raw.index)
+        self.chunk_indexes.append(ChunkIndex(
+            message_start_time=raw.start, message_end_time=raw.end, chunk_start_offset=chunk_offset,
+            chunk_length=len(raw.record), message_index_offsets={c: index_start + o for c, o in raw.index_offsets.items()},
+            message_index_length=len(raw.index), compression=raw.compression, compressed_size=raw.compressed_size,
+            uncompressed_size=raw.uncompressed_size))
+        st = self.stats
+        n = sum(raw.counts.values())
+        if st.message_count == 0:
+            st.message_start_time, st.message_end_time = raw.start, raw.end
+        else:
+            st.message_start_time = min(st.message_start_time, raw.start)
+            st.message_end_time = max(st.message_end_time, raw.end)
+        st.message_count += n
+        st.chunk_count += 1
+        for c, k in raw.counts.items():
+            st.channel_message_counts[c] = st.channel_message_counts.get(c, 0) + k
+
+    def close(self) -> None:
+        """Write the last chunk and the summary; fsync; rename the file into place."""
+        from mcap.records import DataEnd, Footer, SummaryOffset
+
+        self._flush(final=True)
+        self._write(_record(DataEnd(data_section_crc=0)))
+        summary_start = self._pos
+        groups = []
+        st = self.stats
+        st.schema_count, st.channel_count = len(self.schemas), len(self.channels)
+        for opcode, recs in ((OP_SCHEMA, list(self.schemas.values())), (OP_CHANNEL, list(self.channels.values())),
+                             (OP_STATISTICS, [st]), (OP_CHUNK_INDEX, self.chunk_indexes)):
+            if not recs:
+                continue
+            start = self._pos
+            self._write(b"".join(_record(r) for r in recs))
+            groups.append(SummaryOffset(group_opcode=opcode, group_start=start, group_length=self._pos - start))
+        summary_offset_start = self._pos
+        self._write(b"".join(_record(g) for g in groups))
+        self._write(_record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+                                   summary_crc=0)))
+        self._write(MAGIC)
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+        self.fh.close()
+        os.replace(self.tmp, self.path)
+
+    def abort(self) -> None:
+        """Remove the unfinished file."""
+        try:
+            self.fh.close()
+        finally:
+            self.tmp.unlink(missing_ok=True)
+
+
+def _record(rec) -> bytes:
+    from mcap.data_stream import RecordBuilder
+
+    b = RecordBuilder()
+    rec.write(b)
+    return b.end()
