@@ -6,10 +6,10 @@ import argparse
 import sys
 
 from ..io.bag import recover
-from ..jobs.offline import run_offline, text_progress
+from ..jobs.offline import run_offline
 from ..io.paths import config_file
 from ..jobs.report import make_report
-from .common import run_main
+from .common import Progress, run_main
 
 
 FORMATTER = argparse.ArgumentDefaultsHelpFormatter
@@ -45,12 +45,16 @@ def recover_parser() -> argparse.ArgumentParser:
 
 def offline_main(argv: list[str] | None = None) -> int:
     a = offline_parser().parse_args(argv)
-    res = run_offline(a.bag, a.output, a.gains, a.namespace, a.outputs_only, a.compression, text_progress())
+    with Progress("offline") as bar:
+        res = run_offline(a.bag, a.output, a.gains, a.namespace, a.outputs_only, a.compression, bar)
     c = res.counters
+    how = "batch core" if res.batch else "partly message by message"
     print(f"{res.samples} samples from {res.messages_in} messages in {res.seconds:.2f} s "
-          f"({res.samples / max(res.seconds, 1e-9):,.0f} samples/s end to end; reading and estimating "
-          f"{res.estimate_seconds:.2f} s, {'batch' if res.batch else 'message by message'}) -> {a.output}")
+          f"({res.samples / max(res.seconds, 1e-9):,.0f} samples/s end to end; estimating {res.estimate_seconds:.2f} s, "
+          f"{how}; {res.chunks_copied} input chunks copied as they were) -> {a.output}")
     print(f"rejected {c.rejected}, missing {c.missing}, gaps {c.gaps}, resets {c.resets}, clipped {c.clipped}")
+    if res.unsorted:
+        print("note: the input's chunks were far out of log-time order; they were read in log-time order", file=sys.stderr)
     if res.damage:
         print(f"warning: {res.damage}; what was intact was used", file=sys.stderr)
     return 0

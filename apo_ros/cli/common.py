@@ -17,3 +17,28 @@ def run_main(fn: Callable[[list[str] | None], int], argv: list[str] | None = Non
         return exit_code(exc)
     except KeyboardInterrupt:
         return interrupted
+
+
+class Progress:
+    """A progress bar (tqdm: rate and ETA) for a long bag command, as a ``progress(done,
+    total)`` callback; quiet when stderr is not a terminal. Use as a context manager."""
+
+    def __init__(self, desc: str, unit: str = "msg"):
+        self.desc, self.unit = desc, unit
+        self.bar = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.desc, unit=self.unit, unit_scale=True, disable=None,
+                            file=sys.stderr, dynamic_ncols=True, leave=False)
+        self.bar.total = total
+        self.bar.update(done - self.bar.n)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()

@@ -129,13 +129,65 @@ class ResidualEvaluator:
         return self.flags
 
     def run(self, t_ns: np.ndarray, f_hat: np.ndarray) -> Detection:
-        """``step`` over a record: t_ns (N,) [ns], f_hat (N, p_f) -> Detection (flags, eps)."""
-        F = np.empty(f_hat.shape, dtype=bool)
-        E = np.empty(f_hat.shape)
-        for k in range(len(t_ns)):
-            F[k] = self.step(int(t_ns[k]), f_hat[k])
-            E[k] = self.eps
-        return Detection(F, E)
+        """``step`` over a record: t_ns (N,) [ns], f_hat (N, p_f) -> Detection (flags, eps),
+        continuing from the evaluator's state (so a long record can be fed block by block).
+        Vectorised: the same numbers as ``step`` sample by sample (ε by one ``lfilter`` pass
+        when the period is constant; the flags from the last rise or release before each
+        sample)."""
+        t = np.asarray(t_ns, dtype=np.int64)
+        F = np.asarray(f_hat, dtype=float)
+        N = len(t)
+        p = self.on.size
+        if N == 0:
+            return Detection(np.zeros((0, p), bool), np.zeros((0, p)))
+        if self.t0_ns is None:
+            self.t0_ns = int(t[0])
+        E = self._eps(t, F)
+        mag = np.abs(E)
+        k = np.arange(N)[:, None]
+        rise = mag > self.on
+        rise[t - self.t0_ns < self.warmup_ns] = False
+        quiet = mag < self.off
+        prev_quiet = np.vstack([(self.quiet_since >= 0)[None, :], quiet[:-1]])
+        run_start = np.maximum.accumulate(np.where(quiet & ~prev_quiet, k, -1), axis=0)
+        since = np.where(run_start >= 0, t[np.maximum(run_start, 0)], self.quiet_since[None, :])
+        fall = quiet & (t[:, None] - since >= self.hold_ns)
+        last = np.maximum.accumulate(np.where(rise | fall, k, -1), axis=0)
+        cols = np.arange(p)[None, :]
+        flags = np.where(last >= 0, ~fall[np.maximum(last, 0), cols], self.flags[None, :])
+        self.eps = E[-1].copy()
+        self.flags = flags[-1].copy()
+        self.quiet_since = np.where(quiet[-1], since[-1], -1).astype(np.int64)
+        self.t_ns = int(t[-1])
+        return Detection(flags, E)
+
+    def _eps(self, t: np.ndarray, F: np.ndarray) -> np.ndarray:
+        """ε over a record from the current state, as ``step`` computes it."""
+        tau = self.s.filter_tau
+        if tau == 0:
+            return F.copy()
+        E = np.empty_like(F)
+        if self.t_ns is None:
+            E[0] = F[0]
+            start, prev_t, prev = 1, int(t[0]), F[0]
+        else:
+            start, prev_t, prev = 0, self.t_ns, self.eps
+        if start >= len(t):
+            return E
+        dts = np.diff(np.concatenate([[prev_t], t[start:]]))
+        if np.all(dts == dts[0]):
+            from scipy.signal import lfilter
+
+            a = np.exp(-int(dts[0]) * 1e-9 / tau)  # step's expression: the same double
+            E[start:] = lfilter([1.0 - a], [1.0, -a], F[start:], axis=0, zi=(a * prev)[None, :])[0]
+            return E
+        eps = prev.copy()
+        for j in range(start, len(t)):
+            a = np.exp(-int(dts[j - start]) * 1e-9 / tau)
+            eps *= a
+            eps += (1.0 - a) * F[j]
+            E[j] = eps
+        return E
 
 
 def filtered(t_ns: np.ndarray, f_hat: np.ndarray, tau: float) -> np.ndarray:

@@ -339,8 +339,9 @@ class ObserverCore:
         the ``vertex`` scheme (the ``exact`` one falls back to ``run``): the per-sample maps
         ξ_{k+1} = A_k ξ_k + b_k (A_k, b_k blended for every sample in one product) are built
         vectorised, the recursion is a blocked prefix scan (_affine_scan) and the outputs are
-        vectorised again. Same result as ``run`` (to rounding), tens of times faster. Starts
-        from a reset core."""
+        vectorised again. Same result as ``run`` (to rounding), tens of times faster. Like
+        ``run`` it continues from where the core is (a fresh or reset core starts at the first
+        sample), so a long record can be fed block by block."""
         if self.discretization != "vertex":
             return self.run(t_ns, u, y, theta)
         t_ns = np.asarray(t_ns, dtype=np.int64)
@@ -349,31 +350,42 @@ class ObserverCore:
         g = self.g
         if N == 0:
             return Estimates(np.empty((0, n)), np.empty((0, m)), np.empty((0, self.pf)))
-        dt = np.diff(t_ns)
-        if np.any(dt <= 0):
-            k = int(np.flatnonzero(dt <= 0)[0]) + 1
-            raise StampError(f"stamp {t_ns[k]} ns is not after the previous one ({t_ns[k - 1]} ns)")
         u, y, theta = (np.asarray(a, dtype=float) for a in (u, y, theta))
         rho = blend_weights_many(theta, self.lo, self.hi)  # (N, h)
         v = np.hstack([u, y])  # (N, p + m)
-        A = np.empty((N - 1, nx, nx))
-        b = np.empty((N - 1, nx))
+        fresh = self.t_ns is None
+        if fresh:  # map k: sample k -> k + 1
+            t_all, rho_from, v_from = t_ns, rho[:-1], v[:-1]
+        else:  # map k: sample k - 1 -> k, sample -1 being the core's last one
+            t_all = np.concatenate([[self.t_ns], t_ns])
+            rho_from = np.vstack([self._rho[None, :], rho[:-1]])
+            v_from = np.vstack([np.concatenate([self._u, self._y])[None, :], v[:-1]])
+        dt = np.diff(t_all)
+        if np.any(dt <= 0):
+            k = int(np.flatnonzero(dt <= 0)[0]) + 1
+            raise StampError(f"stamp {t_all[k]} ns is not after the previous one ({t_all[k - 1]} ns)")
+        A = np.empty((len(dt), nx, nx))
+        b = np.empty((len(dt), nx))
         for d in np.unique(dt):  # usually one value
             sel = np.flatnonzero(dt == d)
             if d > self.reset_after_ns:
                 continue
             M = self._vertex_step_matrix(int(d)).reshape(h, nx, nx + p + m)
-            A[sel] = np.einsum("ki,irc->krc", rho[sel], M[:, :, :nx])
-            b[sel] = np.einsum("ki,irc,kc->kr", rho[sel], M[:, :, nx:], v[sel])
+            A[sel] = np.einsum("ki,irc->krc", rho_from[sel], M[:, :, :nx])
+            b[sel] = np.einsum("ki,irc,kc->kr", rho_from[sel], M[:, :, nx:], v_from[sel])
         # a restart (gap longer than reset_after) maps whatever came before to the start value
-        init = v[:, p:] @ self.init_map.T  # z0 with r0 = 0 at every possible restart
-        x0 = np.zeros(nx)
-        x0[:n] = init[0]
+        init = y @ self.init_map.T  # z0 with r0 = 0 at every possible restart (sample k of this block)
         gap = np.flatnonzero(dt > self.reset_after_ns)
         A[gap] = 0.0
         b[gap] = 0.0
-        b[gap, :n] = init[gap + 1]
-        xi = _affine_scan(A, b, x0)
+        if fresh:
+            x0 = np.zeros(nx)
+            x0[:n] = init[0]
+            b[gap, :n] = init[gap + 1]
+            xi = _affine_scan(A, b, x0)
+        else:
+            b[gap, :n] = init[gap]
+            xi = _affine_scan(A, b, self.xi)[1:]
         z = xi[:, :n]
         x_hat = z + y @ g.T2.T
         r = y @ self.Dr.T - z @ self.SC.T
@@ -386,7 +398,6 @@ class ObserverCore:
             inner = np.einsum("kqm,km->kq", Ur, r) + g.sigma * np.einsum("kqm,km->kq", Ur, xi[:, n:])
             f_hat = inner @ g.Gamma.T
         # leave the core as ``run`` would: at the last sample, ready to continue
-        self.reset()
         self.xi = xi[-1].copy()
         self.t_ns = int(t_ns[-1])
         self._u, self._y, self._rho = u[-1].copy(), y[-1].copy(), rho[-1].copy()

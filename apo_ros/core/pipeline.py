@@ -28,6 +28,10 @@ from .observer import ObserverCore
 TOPICS = ("u", "y", "theta")
 OUTPUT_TOPICS = ("x_hat", "residual", "f_hat")
 FAULT_STATE = "fault_state"  # per sample, with detection thresholds: eps, threshold and flag per fault channel
+PLANT_TOPICS = ("u", "y", "theta", "x", "f")
+VECTOR_TYPE = "sensor_msgs/msg/JointState"  # every vector topic of the contract
+DIAGNOSTICS = "/diagnostics"
+DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 THETA_TOL = 1e-9  # relative to the box width: beyond it a theta is clipped and reported
 
 
@@ -35,6 +39,14 @@ def in_namespace(topic: str, namespace: str) -> bool:
     """Whether ``topic`` (e.g. /plant1/f_hat) lies directly in ``namespace`` ('' or '/': any)."""
     namespace = namespace.rstrip("/")
     return not namespace or topic.rpartition("/")[0] == namespace
+
+
+def expected_type(topic: str) -> str | None:
+    """The message type the topic contract gives ``topic`` (``/ns/u`` ... ``/ns/fault_state``:
+    JointState; /diagnostics: DiagnosticArray), None for a topic outside it."""
+    if topic == DIAGNOSTICS:
+        return DIAGNOSTICS_TYPE
+    return VECTOR_TYPE if topic.rpartition("/")[2] in PLANT_TOPICS + OUTPUT_TOPICS + (FAULT_STATE,) else None
 
 
 def output_labels(gains: ObserverGains) -> dict[str, list[str]]:
@@ -108,6 +120,119 @@ class OutputBlock:
     def __len__(self) -> int:
         return len(self.stamp_ns)
 
+    @staticmethod
+    def empty(g: ObserverGains) -> "OutputBlock":
+        z = np.zeros((0, g.pf))
+        return OutputBlock(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, g.n)), np.zeros((0, g.m)),
+                           z, z.astype(bool), z, False)
+
+    @staticmethod
+    def concat(parts: Sequence["OutputBlock"], g: ObserverGains) -> "OutputBlock":
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return OutputBlock.empty(g)
+        if len(parts) == 1:
+            return parts[0]
+        return OutputBlock(*(np.concatenate([getattr(p, f) for p in parts])
+                             for f in ("stamp_ns", "log_ns", "x_hat", "r", "f_hat", "flags", "eps")),
+                           all(p.batch for p in parts))
+
+
+@dataclass
+class InputBlock:
+    """Input messages (u, y, θ) in log-time order, as columns: what ``run_block`` takes.
+
+    topic (K,) int: the index in TOPICS (0 u, 1 y, 2 theta); log_ns, stamp_ns (K,) [ns];
+    row (K,): the message's vector in ``values[topic]`` (the checker's output: the right size,
+    finite, in the model's label order), or -1 when ``raw[k]`` holds (stamp_ns, values, names)
+    or the exception that kept it from decoding - messages that go through the per-message
+    rules, which reject or reorder them exactly as live.
+    """
+
+    topic: np.ndarray
+    log_ns: np.ndarray
+    stamp_ns: np.ndarray
+    row: np.ndarray
+    values: tuple  # three (R_t, size_t) arrays
+    raw: dict
+
+    def __len__(self) -> int:
+        return len(self.topic)
+
+    def take(self, sl: slice) -> "InputBlock":
+        a = sl.start or 0
+        b = len(self) if sl.stop is None else sl.stop
+        raw = {k - a: v for k, v in self.raw.items() if a <= k < b} if self.raw else {}
+        return InputBlock(self.topic[sl], self.log_ns[sl], self.stamp_ns[sl], self.row[sl], self.values, raw)
+
+    def complete_prefix(self) -> int:
+        """The length of the longest prefix after which every later message belongs to a
+        sample newer than the newest one all three topics have reached (the carry)."""
+        ok = self.row >= 0
+        last = []
+        for i in range(len(TOPICS)):
+            s = self.stamp_ns[ok & (self.topic == i)]
+            if not s.size:
+                return len(self)  # a topic is absent: nothing to wait for
+            last.append(int(s.max()))
+        c = min(last)
+        newer = (self.stamp_ns > c) | ~ok
+        older = np.flatnonzero(~newer)
+        return int(older[-1]) + 1 if older.size else 0
+
+    @staticmethod
+    def concat(blocks: Sequence["InputBlock"]) -> "InputBlock":
+        blocks = [b for b in blocks if len(b)]
+        if len(blocks) == 1:
+            return blocks[0]
+        values, raw = [], {}
+        for i in range(len(TOPICS)):
+            values.append(np.concatenate([b.values[i] for b in blocks]))
+        rows, shift, koff = [], np.zeros(len(TOPICS), np.int64), 0
+        for b in blocks:
+            r = b.row.copy()
+            ok = r >= 0
+            r[ok] += shift[b.topic[ok]]
+            rows.append(r)
+            shift += [len(v) for v in b.values]
+            raw.update({k + koff: v for k, v in b.raw.items()})
+            koff += len(b)
+        return InputBlock(np.concatenate([b.topic for b in blocks]), np.concatenate([b.log_ns for b in blocks]),
+                          np.concatenate([b.stamp_ns for b in blocks]), np.concatenate(rows), tuple(values), raw)
+
+    @staticmethod
+    def empty(n_topics: int, sizes: dict) -> "InputBlock":
+        z = np.zeros(0, np.int64)
+        return InputBlock(z, z, z, z, tuple(np.zeros((0, sizes[t])) for t in TOPICS), {})
+
+    @staticmethod
+    def from_messages(decoded: Sequence[tuple], checker: "InputChecker") -> "InputBlock":
+        """From (topic, log_ns, stamp_ns, values, names) tuples - or (topic, log_ns, exception) -
+        checked one by one (``run_decoded``'s input)."""
+        idx = {t: i for i, t in enumerate(TOPICS)}
+        K = len(decoded)
+        topic = np.empty(K, np.int64)
+        log = np.empty(K, np.int64)
+        stamp = np.zeros(K, np.int64)
+        row = np.full(K, -1, np.int64)
+        vals: list[list] = [[] for _ in TOPICS]
+        raw = {}
+        for k, (name, lg, *msg) in enumerate(decoded):
+            i = idx[name]
+            topic[k], log[k] = i, lg
+            if len(msg) == 1:
+                raw[k] = msg[0]
+                continue
+            stamp[k] = msg[0]
+            vec, _ = checker.check(name, msg[1], msg[2])
+            if vec is None:
+                raw[k] = tuple(msg)
+            else:
+                row[k] = len(vals[i])
+                vals[i].append(vec)
+        values = tuple(np.array(v, dtype=float).reshape(len(v), checker.sizes[t]) for v, t in zip(vals, TOPICS))
+        return InputBlock(topic, log, stamp, row, values, raw)
+
 
 @dataclass
 class Event:
@@ -172,6 +297,22 @@ class InputChecker:
                 v = v[perm]
         return v, ""
 
+    def check_many(self, topic: str, values: np.ndarray, names) -> tuple[np.ndarray, np.ndarray]:
+        """``check`` for K messages of one topic with the same ``names`` at once: (the vectors
+        (K, size) in the model's label order, which rows pass (K,) bool). A row that fails would
+        be rejected by ``check`` (the per-message path says why)."""
+        K = len(values)
+        v = np.asarray(values, dtype=float).reshape(K, -1)
+        want = self.sizes[topic]
+        if v.shape[1] != want or K == 0:
+            return np.zeros((K, want)), np.zeros(K, bool)
+        probe, _ = self.check(topic, np.zeros(want), names)  # the labels' verdict (and order)
+        if probe is None:
+            return np.zeros((K, want)), np.zeros(K, bool)
+        if names and list(names) != list(self.labels[topic]):
+            v = v[:, [list(names).index(lab) for lab in self.labels[topic]]]
+        return v, np.all(np.isfinite(v), axis=1)
+
 
 class EstimatorPipeline:
     """The observer's run-time rules between messages and the core, shared by the live node and
@@ -214,6 +355,7 @@ class EstimatorPipeline:
         self.last_output: Output | None = None
         self.last_sample_time: float | None = None
         self._dts: deque[int] = deque(maxlen=16)
+        self._carry: InputBlock | None = None  # run_block: messages of samples not yet complete
 
     # -- events -------------------------------------------------------------------------------
     def _event(self, level: int, kind: str, text: str) -> None:
@@ -285,85 +427,133 @@ class EstimatorPipeline:
         lacking = [t for t in TOPICS if t not in parts]
         self._event(WARN, "missing", f"sample {stamp_ns * 1e-9:.6f} s incomplete (no {', '.join(lacking)}; {why}): dropped")
 
-    # -- a whole record (offline) -----------------------------------------------------------------
+    # -- a whole record, block by block (offline) -----------------------------------------------
     def run_decoded(self, decoded: Sequence[tuple]) -> OutputBlock:
         """Decoded input messages in log-time order - (topic, log_ns, stamp_ns, values, names),
         or (topic, log_ns, exception) for one that did not decode - through the same rules as
-        ``push``, with the same outputs and counters. When the record is clean (``_clean``) and
-        the pipeline fresh, the batch core (``ObserverCore.run_batch``) computes it at once."""
-        clean = None
-        if self.last_stamp is None and not self.pending and self.core.discretization == "vertex":
-            clean = self._clean(decoded)
+        ``push``: ``run_block`` of them as one final block."""
+        return self.run_block(InputBlock.from_messages(decoded, self.checker), final=True)
+
+    def run_block(self, block: "InputBlock", final: bool = True) -> OutputBlock:
+        """Input messages in log-time order (``InputBlock``) through the same rules as ``push``
+        message by message - the same outputs, counters and events - continuing from the
+        pipeline's state, so a long record can be fed block by block.
+
+        Where pushing the messages one by one would pair them one to one and report nothing
+        (``_clean_block``), the batch core (``ObserverCore.run_batch``) and the vectorised
+        evaluator compute the block at once; anything else is pushed message by message. With
+        ``final`` False the messages of the last, possibly incomplete samples (a suffix of the
+        block) are kept back and processed with the next block, so a block boundary never
+        splits a sample."""
+        if self._carry is not None:
+            block = InputBlock.concat([self._carry, block])
+            self._carry = None
+        K = len(block)
+        if not final and K:
+            cut = block.complete_prefix()
+            if cut < K:
+                self._carry = block.take(slice(cut, K))
+                block = block.take(slice(0, cut))
+        parts = []
+        i = 0
+        while self.pending and i < len(block):  # finish what earlier messages left pending first
+            parts.append(self._push_rows(block, i, i + 1))
+            i += 1
+        rest = block.take(slice(i, len(block))) if i else block
+        clean = self._clean_block(rest) if len(rest) else None
         if clean is not None:
-            t, u, y, th, log = clean
-            X, R, F = self.core.run_batch(t, u, y, th)
-            if self.evaluator is not None:
-                flags, eps = self.evaluator.run(t, F)
-            else:
-                flags, eps = np.zeros(F.shape, dtype=bool), np.zeros(F.shape)
-            self._after_batch(t, X, R, F, flags)
-            return OutputBlock(t, log, X, R, F, flags, eps, True)
+            parts.append(self._batch(*clean))
+        elif len(rest):
+            parts.append(self._push_rows(rest, 0, len(rest)))
+        return OutputBlock.concat(parts, self.g) if parts else OutputBlock.empty(self.g)
+
+    def _push_rows(self, block: "InputBlock", a: int, b: int) -> OutputBlock:
         rows: list[tuple[int, Output]] = []
-        for topic, log, *msg in decoded:
-            if len(msg) == 1:
-                self.reject(topic, f"undecodable message ({msg[0]})")
-                continue
-            rows += [(log, o) for o in self.add(topic, *msg)]
+        for k in range(a, b):
+            topic = TOPICS[int(block.topic[k])]
+            r = int(block.row[k])
+            if r >= 0:
+                msg = (int(block.stamp_ns[k]), block.values[int(block.topic[k])][r], ())
+            else:
+                msg = block.raw[k]
+                if isinstance(msg, Exception):
+                    self.reject(topic, f"undecodable message ({msg})")
+                    continue
+            rows += [(int(block.log_ns[k]), o) for o in self.add(topic, *msg)]
         g = self.g
+        n = len(rows)
         return OutputBlock(np.array([o.stamp_ns for _, o in rows], dtype=np.int64),
                            np.array([lg for lg, _ in rows], dtype=np.int64),
-                           np.array([o.x_hat for _, o in rows]).reshape(len(rows), g.n),
-                           np.array([o.r for _, o in rows]).reshape(len(rows), g.m),
-                           np.array([o.f_hat for _, o in rows]).reshape(len(rows), g.pf),
-                           np.array([o.flags for _, o in rows], dtype=bool).reshape(len(rows), g.pf),
+                           np.array([o.x_hat for _, o in rows]).reshape(n, g.n),
+                           np.array([o.r for _, o in rows]).reshape(n, g.m),
+                           np.array([o.f_hat for _, o in rows]).reshape(n, g.pf),
+                           np.array([o.flags for _, o in rows], dtype=bool).reshape(n, g.pf),
                            np.array([o.eps if o.eps is not None else np.zeros(g.pf) for _, o in rows]).reshape(
-                               len(rows), g.pf), False)
+                               n, g.pf), False)
 
-    def _clean(self, decoded: Sequence[tuple]) -> tuple | None:
-        """(t_ns, u, y, theta, log_ns) when pushing these messages one by one would pair them one
-        to one and report nothing, else None: every message decodes and passes the checker; u, y
-        and θ carry the same strictly increasing stamps; the arrival order never leaves more than
-        ``max_pending`` stamps waiting; no gap by the gap rule (every period within
-        ``gap_factor`` of the shortest); θ inside its box (within THETA_TOL)."""
+    def _clean_block(self, block: "InputBlock") -> tuple | None:
+        """(t_ns, u, y, theta, log_ns) when pushing these messages one by one, from the
+        pipeline's current state (nothing pending), would pair them one to one and report
+        nothing; else None: every message passed the checker; u, y and θ carry the same
+        strictly increasing stamps, after the last sample processed; the arrival order never
+        leaves more than ``max_pending`` stamps waiting; no gap by the gap rule (every period
+        within ``gap_factor`` of the shortest one, this block's and the recent ones) and none
+        beyond ``reset_after``; θ inside its box (within THETA_TOL); the ``vertex`` scheme."""
+        if self.core.discretization != "vertex" or self.pending or np.any(block.row < 0):
+            return None
         g = self.g
-        idx = {t: i for i, t in enumerate(TOPICS)}
-        cols: dict[str, list] = {k: [] for k in TOPICS}
-        stamps: dict[str, list] = {k: [] for k in TOPICS}
-        logs: dict[str, list] = {k: [] for k in TOPICS}
-        order = []
-        for topic, log, *msg in decoded:
-            if len(msg) == 1:  # undecodable
-                return None
-            stamp, values, names = msg
-            vec, _ = self.checker.check(topic, values, names)
-            if vec is None:
-                return None
-            cols[topic].append(vec)
-            stamps[topic].append(stamp)
-            logs[topic].append(log)
-            order.append(idx[topic])
-        t = np.array(stamps["u"], dtype=np.int64)
-        if t.size == 0 or any(not np.array_equal(t, np.array(stamps[k], dtype=np.int64)) for k in ("y", "theta")):
+        sel = [np.flatnonzero(block.topic == i) for i in range(len(TOPICS))]
+        t = block.stamp_ns[sel[0]]
+        if t.size == 0 or any(not np.array_equal(t, block.stamp_ns[s]) for s in sel[1:]):
             return None
-        dt = np.diff(t)
-        if np.any(dt <= 0) or (dt.size and dt.max() > self.s.gap_factor * dt.min()):
+        dt = np.diff(t if self.last_stamp is None else np.concatenate([[self.last_stamp], t]))
+        if np.any(dt <= 0):
             return None
-        counts = np.cumsum(np.eye(len(TOPICS), dtype=np.int64)[np.array(order)], axis=0)  # messages per topic so far
+        if dt.size:
+            shortest = min(int(dt.min()), min(self._dts, default=int(dt.min())))
+            if dt.max() > self.s.gap_factor * shortest or dt.max() > self.core.reset_after_ns:
+                return None
+        counts = np.cumsum(np.eye(len(TOPICS), dtype=np.int64)[block.topic], axis=0)  # messages per topic so far
         if int((counts.max(axis=1) - counts.min(axis=1)).max()) > self.s.max_pending:
             return None  # one topic ran so far ahead that the pairing buffer would drop samples
-        size = self.checker.sizes
-        u, y, th = (np.array(cols[k], dtype=float).reshape(len(t), size[k]) for k in TOPICS)
+        u, y, th = (block.values[i][block.row[s]] for i, s in enumerate(sel))
         if th.size and np.any(beyond_box(th, g.theta_lo, g.theta_hi)):
             return None
-        log = np.max(np.array([logs[k] for k in TOPICS], dtype=np.int64), axis=0)
+        log = np.max(np.stack([block.log_ns[s] for s in sel]), axis=0)
         return t, u, y, np.clip(th, g.theta_lo, g.theta_hi), log
 
+    def _batch(self, t, u, y, th, log) -> OutputBlock:
+        X, R, F = self.core.run_batch(t, u, y, th)
+        if self.evaluator is not None:
+            flags, eps = self.evaluator.run(t, F)
+        else:
+            flags, eps = np.zeros(F.shape, dtype=bool), np.zeros(F.shape)
+        self._after_batch(t, X, R, F, flags)
+        return OutputBlock(t, log, X, R, F, flags, eps, True)
+
     def _after_batch(self, t, X, R, F, flags) -> None:
-        """Leave the pipeline as pushing the same samples would have."""
+        """Leave the pipeline as pushing the same samples would have: counters, last stamp, the
+        recent periods and the nominal period by the same update rule as ``_process``."""
+        s0 = self.counters.samples
+        if self.last_stamp is not None:
+            dts, first = np.diff(np.concatenate([[self.last_stamp], t])), 0
+        else:
+            dts, first = np.diff(t), 1  # the first sample ever has no period
+        if dts.size:
+            hist = list(self._dts)
+            j = np.arange(dts.size)  # the period of sample first + j
+            samples = s0 + first + j  # the counter when that sample is processed
+            due = (samples % 64 == 0) | (len(hist) + j + 1 < 16)
+            if self.nominal_dt is None:
+                due[0] = True
+            window = np.concatenate([np.array(hist, dtype=np.int64), dts])
+            if np.any(due):
+                last = int(np.flatnonzero(due)[-1]) + len(hist)  # in window
+                self.nominal_dt = int(np.median(window[max(0, last - 15):last + 1]))
+            self._dts.clear()
+            self._dts.extend(window[-16:].tolist())
         self.counters.samples += len(t)
         self.last_stamp = int(t[-1])
-        self._dts.extend(np.diff(t[-17:]).tolist())
-        self.nominal_dt = int(np.median(self._dts)) if self._dts else None
         self._flags = flags[-1].copy()
         self.last_output = Output(int(t[-1]), X[-1], R[-1], F[-1], self._flags, "ok")
         self.last_sample_time = self.clock()
@@ -448,6 +638,7 @@ class EstimatorPipeline:
         if self.evaluator is not None:
             self.evaluator.reset()
         self.pending.clear()
+        self._carry = None
         self.last_stamp = None
         self.nominal_dt = None
         self._dts.clear()

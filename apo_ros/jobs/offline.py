@@ -1,28 +1,30 @@
 """Offline run: the observer over a bag's u, y, θ, as fast as the core goes, into a new bag (no
-ROS needed: bag.py reads and writes the MCAP, cdr.py the messages).
+ROS needed), streaming: memory does not grow with the bag's length.
 
-The messages go, in the bag's log-time order, through the same ``EstimatorPipeline`` the live
-observer node uses (pairing, checks, core step, evaluator), so the f_hat written here equals
-the live one on the same input. When every input message is well formed and u, y, θ carry the
-same increasing stamps (the normal case) and the gains use the ``vertex`` scheme, the pipeline
-would pair them one to one with no event: the batch core (``ObserverCore.run_batch``) then
-computes the same numbers several times faster. The new bag holds x_hat, residual and f_hat (JointState, stamped
-with their samples' stamps, logged at the log time of the message that completed the sample)
-and, unless ``outputs_only``, a copy of every other message of the input bag.
+The bag is read a block at a time in log-time order (io/chunks.py); each block's u, y, θ are
+decoded as arrays and go through the same ``EstimatorPipeline`` the live observer node uses
+(``run_block``: pairing, checks, core, evaluator), so the f_hat written here equals the live
+one on the same input. Where the messages are clean (the normal case) the batch core and the
+vectorised evaluator compute a block at once; anything unusual goes message by message through
+the same rules. The new bag holds x_hat, residual, f_hat and, with detection thresholds,
+fault_state (JointState, stamped with their samples' stamps, logged at the log time of the
+message that completed the sample) and, unless ``outputs_only``, every other message of the
+input bag: chunks without an old estimate in them are copied as they are (compressed bytes and
+all), the others message by message.
 """
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 
-from ..io.bag import INFINITE_TIME, BagReader, BagWriter
-from ..io.cdr import JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state
+from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, TOPICS, EstimatorPipeline, InputBlock
 from ..errors import BagError
+from ..io.bag import INFINITE_TIME, BagReader, BagWriter
+from ..io.cdr import JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state, decode_joint_states
 from ..io.gains import load_gains
-from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, TOPICS, EstimatorPipeline
 
 OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
                "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
@@ -31,13 +33,21 @@ OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable",
 
 @dataclass
 class OfflineResult:
+    """What ``run_offline`` did: samples estimated, input messages read, seconds end to end
+    (read, decode, estimate, encode, write), the pipeline's counters, the damage found in the
+    input (and ``lost`` messages with it), the seconds spent estimating, whether every block went
+    through the batch core, and how many input chunks were copied unchanged."""
+
     samples: int
     messages_in: int
-    seconds: float  # end to end: read, decode, estimate, encode, write
+    seconds: float
     counters: object
     damage: str
-    estimate_seconds: float = 0.0  # read, decode and estimate (no writing)
-    batch: bool = False  # the clean-input batch path was used
+    estimate_seconds: float = 0.0
+    batch: bool = False
+    lost: int = 0
+    chunks_copied: int = 0
+    unsorted: bool = False
 
 
 def namespaces_in(reader: BagReader) -> list[str]:
@@ -46,43 +56,81 @@ def namespaces_in(reader: BagReader) -> list[str]:
     return sorted(n for n in ns if all(f"{n}/{t}" in reader.topics for t in ("u", "y", "theta")))
 
 
-def _decode_inputs(msgs, inputs: dict) -> list[tuple]:
-    """(topic, log_time, stamp, values, names) of every input message, or (topic, log_time,
-    CdrError) for one that does not decode: decoded once for whichever path runs."""
-    out = []
-    for m in msgs:
-        topic = inputs.get(m.topic)
-        if topic is None:
-            continue
-        try:
-            out.append((topic, m.log_time, *decode_joint_state(m.data)))
-        except CdrError as exc:
-            out.append((topic, m.log_time, exc))
-    return out
+def input_block(block, rows_of: dict[int, np.ndarray], checker) -> InputBlock:
+    """The u, y, θ messages of a read block as the pipeline's ``InputBlock``: decoded as arrays
+    where a topic's messages share one layout (``decode_joint_states``), checked as arrays by the
+    pipeline's checker; anything else decoded one by one and left to the per-message rules.
+    ``rows_of[i]``: the block's rows of TOPICS[i], in log-time order."""
+    sel = np.sort(np.concatenate([rows_of[i] for i in range(len(TOPICS))]))
+    K = len(sel)
+    topic = np.empty(K, np.int64)
+    row = np.full(K, -1, np.int64)
+    stamp = np.zeros(K, np.int64)
+    raw: dict = {}
+    values = []
+    for i, name in enumerate(TOPICS):
+        rows = rows_of[i]
+        where = np.searchsorted(sel, rows)  # their places among the block's input messages
+        topic[where] = i
+        vecs: list[np.ndarray] = []
+        n_ok = 0
+        sizes = block.size[rows]
+        for size in np.unique(sizes):
+            grp = np.flatnonzero(sizes == size)
+            same = np.zeros(len(grp), bool)
+            try:
+                st, vals, names, same = decode_joint_states(block.rows_equal_size(rows[grp]))
+            except CdrError:
+                pass
+            if same.any():
+                lay, st, vals = grp[same], st[same], vals[same]  # decoded as arrays
+                stamp[where[lay]] = st
+                v, ok = checker.check_many(name, vals, names)
+                row[where[lay[ok]]] = n_ok + np.arange(int(ok.sum()))
+                n_ok += int(ok.sum())
+                vecs.append(v[ok])
+                for j in np.flatnonzero(~ok):  # rejected by the checker: the per-message rules say why
+                    raw[int(where[lay[j]])] = (int(st[j]), vals[j], names)
+            for k in grp[~same]:  # another layout: decoded one by one
+                try:
+                    s, v, nm = decode_joint_state(block.data(int(rows[k])))
+                    raw[int(where[k])] = (s, v, nm)
+                    stamp[where[k]] = s
+                except CdrError as exc:
+                    raw[int(where[k])] = exc
+        values.append(np.concatenate(vecs) if vecs else np.zeros((0, checker.sizes[name])))
+    return InputBlock(topic, block.log_time[sel], stamp, row, tuple(values), raw)
 
 
 def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namespace: str | None = None,
-                outputs_only: bool = False, compression: str = "none", progress=None) -> OfflineResult:
-    """The observer over a bag's u, y, θ of one namespace, into a new bag.
+                outputs_only: bool = False, compression: str = "none", progress=None,
+                block_messages: int = 200_000) -> OfflineResult:
+    """The observer over a bag's u, y, θ of one namespace, into a new bag, streaming.
 
     Parameters
     ----------
     bag, out : str or Path
-        The input bag folder and the new one (must not exist, or be empty).
+        The input bag folder and the new one (must not exist, or be empty; it appears complete
+        or not at all).
     gains_path : str or Path
         A gains file.
     namespace : str, optional
         Whose u, y, θ (default: the only namespace that has them).
     outputs_only : bool
-        Write only x_hat, residual, f_hat (default: also a copy of every other input message).
+        Write only x_hat, residual, f_hat, fault_state (default: also a copy of every other
+        input message).
     compression : {"none", "zstd", "lz4"}
+        Of the new chunks (copied chunks keep their own).
     progress : callable(done, total), optional
+        Input messages read so far and in all (from metadata.yaml).
+    block_messages : int
+        Messages per block (memory: a few hundred bytes each, for the block being worked on).
 
     Returns
     -------
     OfflineResult
-        samples, messages in, seconds, the pipeline's counters, the damage found in the input.
     """
+    t0 = time.perf_counter()
     reader = BagReader(bag)
     names = namespaces_in(reader)
     if namespace is None:
@@ -92,68 +140,77 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     namespace = namespace.rstrip("/")
     if namespace not in names:
         raise BagError(f"no {namespace}/u, /y and /theta in the bag (namespaces with them: {names})", str(bag))
+    inputs = [f"{namespace}/{t}" for t in TOPICS]
+    reader.check_types(inputs)
     gf = load_gains(gains_path)
     g = gf.gains
     pipe = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after)
-    inputs = {f"{namespace}/{t}": t for t in TOPICS}
-    out_topics = {t: f"{namespace}/{t}" for t in OUTPUT_TOPICS}
-    encoders = {t: JointStateEncoder(lab, len(lab)) for t, lab in pipe.output_labels.items()}
-    replaced = {f"{namespace}/{t}" for t in OUTPUT_TOPICS + (FAULT_STATE,)}
-    state = None
+    out_names = list(OUTPUT_TOPICS) + ([FAULT_STATE] if gf.detection is not None else [])
+    out_topics = [f"{namespace}/{t}" for t in out_names]
+    encoders = [JointStateEncoder(lab, len(lab)) for lab in pipe.output_labels.values()]
     if gf.detection is not None:  # the evaluator per sample, as the live node publishes it
-        out_topics[FAULT_STATE] = f"{namespace}/{FAULT_STATE}"
-        state = FaultStateEncoder(pipe.output_labels["f_hat"], gf.detection.threshold)
-    t0 = time.perf_counter()
-    total = 2 * max(1, sum(t.count for t in reader.topics.values()))  # read every message, then write
-    msgs = []
-    for m in reader.messages(log_time_order=False):  # file order is twice as fast; sorted below
-        msgs.append(m)
-        if progress is not None and len(msgs) % 20000 == 0:
-            progress(len(msgs), total)
-    msgs.sort(key=lambda m: m.log_time)  # stable (equal log times keep file order); linear when already sorted
-    block = pipe.run_decoded(_decode_inputs(msgs, inputs))
-    core_seconds = time.perf_counter() - t0
+        encoders.append(FaultStateEncoder(pipe.output_labels["f_hat"], gf.detection.threshold))
+    replaced = {f"{namespace}/{t}" for t in OUTPUT_TOPICS + (FAULT_STATE,)}
+    cr = reader.chunk_reader()
+    total = max(1, reader.message_count)
     writer = BagWriter(out, compression=compression, metadata_every=0, crash_safe=False)
-    try:
-        for tname in out_topics.values():
-            writer.add_topic(tname, JOINT_STATE, OUTPUT_QOS)
-        if not outputs_only:
-            for m in msgs:
-                if m.topic in replaced:
-                    continue  # the old estimates are replaced by the new ones
-                info = reader.topics.get(m.topic)
-                if info is not None:
-                    writer.add_topic(m.topic, info.type, info.qos)  # registers once
-                    writer.write(m.topic, m.data, m.log_time, m.publish_time)
-        for j in range(len(block)):
-            stamp, log = int(block.stamp_ns[j]), int(block.log_ns[j])
-            for name, vec in (("x_hat", block.x_hat[j]), ("residual", block.r[j]), ("f_hat", block.f_hat[j])):
-                writer.write(out_topics[name], encoders[name].encode(stamp, vec), log, log)
-            if state is not None:
-                writer.write(out_topics[FAULT_STATE], state.encode(stamp, block.eps[j], block.flags[j]), log, log)
-            if progress is not None and j % 10000 == 0:
-                progress(len(msgs) + (total - len(msgs)) * j // max(1, len(block)), total)
-    finally:
-        writer.close()
+    copied: set[int] = set()  # serial numbers of input chunks copied unchanged
+    estimate = 0.0
+    samples_batch = True
+    with writer:
+        single = len(reader.files) == 1
+        copy_ids: dict[int, str] = {}  # input channel id -> topic (file 0), copied under the same id
+        for ch in cr.channels:
+            if outputs_only or ch.topic in replaced:
+                continue
+            info = reader.topics.get(ch.topic)
+            qos = info.qos if info is not None else []
+            type_name = info.type if info is not None else ch.schema_name
+            if single and ch.id not in writer.chunks.channels:
+                writer.add_topic(ch.topic, type_name, qos, channel_id=ch.id,
+                                 schema=(ch.schema_name, ch.schema_encoding, ch.schema_data), metadata=ch.metadata)
+                copy_ids[ch.id] = ch.topic
+            else:
+                writer.add_topic(ch.topic, type_name, qos)
+        for t in out_topics:
+            writer.add_topic(t, JOINT_STATE, OUTPUT_QOS)
+
+        def on_chunk(raw) -> None:  # a chunk with nothing but copied channels: written as it is
+            if single and raw.counts and all(c in copy_ids for c in raw.counts):
+                writer.copy_chunk(raw, {copy_ids[c]: n for c, n in raw.counts.items()})
+                copied.add(raw.serial)
+
+        topic_ids = None
+        for block, topic_of in reader.blocks(max_messages=block_messages, chunk_reader=cr,
+                                             on_chunk=None if outputs_only else on_chunk):
+            if topic_ids is None:
+                topic_ids = [np.array([c for c, t in enumerate(topic_of) if t == name]) for name in inputs]
+                copy_mask = np.array([not outputs_only and t not in replaced for t in topic_of] + [False])
+            a = time.perf_counter()
+            rows_of = {i: np.flatnonzero(np.isin(block.channel, ids)) for i, ids in enumerate(topic_ids)}
+            ob = pipe.run_block(input_block(block, rows_of, pipe.checker), final=False)
+            estimate += time.perf_counter() - a
+            samples_batch &= ob.batch or not len(ob)
+            _write_outputs(writer, out_topics, encoders, ob)
+            if not outputs_only:
+                rows = np.flatnonzero(copy_mask[block.channel] & ~np.isin(block.chunk, list(copied)))
+                writer.write_block(block, rows, topic_of)
+            if progress is not None:
+                progress(min(cr.read, total), total)
+        ob = pipe.run_block(InputBlock.empty(len(TOPICS), pipe.checker.sizes), final=True)
+        _write_outputs(writer, out_topics, encoders, ob)
     if progress is not None:
         progress(total, total)
-    return OfflineResult(pipe.counters.samples, len(msgs), time.perf_counter() - t0, pipe.counters, reader.damage,
-                         core_seconds, block.batch)
+    return OfflineResult(pipe.counters.samples, cr.read, time.perf_counter() - t0, pipe.counters, reader.damage,
+                         estimate, samples_batch and pipe.counters.samples > 0, reader.lost, len(copied),
+                         reader.unsorted)
 
 
-def text_progress(stream=sys.stderr):
-    tty = stream.isatty()
-    state = {"last": -1}
-
-    def show(done: int, total: int) -> None:
-        pct = min(100, int(100 * done / total))
-        if tty:
-            bar = "#" * (pct // 4)
-            stream.write(f"\r[{bar:<25}] {pct:3d}% {done}/{total} messages")
-            if pct == 100:
-                stream.write("\n")
-            stream.flush()
-        elif pct // 10 != state["last"]:
-            state["last"] = pct // 10
-            stream.write(f"{pct}% ({done}/{total} messages)\n")
-    return show
+def _write_outputs(writer: BagWriter, topics: list[str], encoders: list, ob) -> None:
+    if not len(ob):
+        return
+    rows = [encoders[0].encode_many(ob.stamp_ns, ob.x_hat), encoders[1].encode_many(ob.stamp_ns, ob.r),
+            encoders[2].encode_many(ob.stamp_ns, ob.f_hat)]
+    if len(encoders) > 3:
+        rows.append(encoders[3].encode_many(ob.stamp_ns, ob.eps, ob.flags))
+    writer.write_samples(topics, rows, ob.log_ns)
