@@ -371,8 +371,8 @@ class ObserverCore:
             if d > self.reset_after_ns:
                 continue
             M = self._vertex_step_matrix(int(d)).reshape(h, nx, nx + p + m)
-            A[sel] = np.einsum("ki,irc->krc", rho_from[sel], M[:, :, :nx])
-            b[sel] = np.einsum("ki,irc,kc->kr", rho_from[sel], M[:, :, nx:], v_from[sel])
+            A[sel] = (rho_from[sel] @ M[:, :, :nx].reshape(h, nx * nx)).reshape(-1, nx, nx)  # Σ_i ρ_i A_i, one GEMM
+            b[sel] = _blend_apply(rho_from[sel], M[:, :, nx:], v_from[sel])
         # a restart (gap longer than reset_after) maps whatever came before to the start value
         init = y @ self.init_map.T  # z0 with r0 = 0 at every possible restart (sample k of this block)
         gap = np.flatnonzero(dt > self.reset_after_ns)
@@ -392,7 +392,7 @@ class ObserverCore:
         if self.common_out:
             f_hat = xi @ self.Cf_v[0].T + y @ self.Df_v[0].T
         elif self.linear_in_rho:
-            f_hat = np.einsum("ki,ipc,kc->kp", rho, self.Cf_v, xi) + np.einsum("ki,ipc,kc->kp", rho, self.Df_v, y)
+            f_hat = _blend_apply(rho, self.Cf_v, xi) + _blend_apply(rho, self.Df_v, y)
         else:
             Ur = np.einsum("ki,iqm->kqm", rho, g.U)
             inner = np.einsum("kqm,km->kq", Ur, r) + g.sigma * np.einsum("kqm,km->kq", Ur, xi[:, n:])
@@ -416,23 +416,44 @@ class ObserverCore:
         return Estimates(X, R, Fh)
 
 
-def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, block: int = 2048) -> np.ndarray:
-    """ξ_0 = x0, ξ_{k+1} = A_k ξ_k + b_k for all k, without a Python loop per sample: inside a
-    block the maps (A_k, b_k) are composed by a prefix scan (log2(block) batched products:
-    (A2, b2)∘(A1, b1) = (A2 A1, A2 b1 + b2)), then applied to the state entering the block."""
+def _blend_apply(rho: np.ndarray, M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Σ_i ρ_ki M_i v_k for every k (rho (K, h), M (h, r, c), v (K, c) -> (K, r)) as one GEMM:
+    the outer products ρ_k ⊗ v_k (K, h c) times M stacked as (h c, r)."""
+    K, h = rho.shape
+    c = v.shape[1]
+    return (rho[:, :, None] * v[:, None, :]).reshape(K, h * c) @ M.transpose(0, 2, 1).reshape(h * c, -1)
+
+
+def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, block: int = 4) -> np.ndarray:
+    """ξ_0 = x0, ξ_{k+1} = A_k ξ_k + b_k for all k (A (N, nx, nx), b (N, nx) -> ξ (N + 1, nx)),
+    without a Python loop per sample: the maps are composed inside blocks of ``block`` by a
+    prefix scan vectorised over every block at once (log2(block) batched products,
+    (A2, b2)∘(A1, b1) = (A2 A1, A2 b1 + b2)); the blocks' whole maps are scanned the same way,
+    recursively, for the state entering each block, which the partial maps then carry through."""
     N1, nx = b.shape
     xi = np.empty((N1 + 1, nx))
     xi[0] = x0
-    cur = x0
-    for s0 in range(0, N1, block):
-        Ab, bb = A[s0:s0 + block].copy(), b[s0:s0 + block].copy()
-        off = 1
-        while off < len(bb):
-            bb[off:] += np.einsum("krc,kc->kr", Ab[off:], bb[:-off])
-            Ab[off:] = Ab[off:] @ Ab[:-off]
-            off *= 2
-        xi[s0 + 1:s0 + 1 + len(bb)] = Ab @ cur + bb
-        cur = xi[s0 + len(bb)]
+    nb = N1 // block
+    if nb < 2:  # short: one map after the other
+        cur = np.asarray(x0, float)
+        for k in range(N1):
+            cur = A[k] @ cur + b[k]
+            xi[k + 1] = cur
+        return xi
+    full = nb * block
+    Ab = A[:full].reshape(nb, block, nx, nx).copy()
+    bb = b[:full].reshape(nb, block, nx).copy()
+    off = 1
+    while off < block:
+        bb[:, off:] += (Ab[:, off:] @ bb[:, :-off, :, None])[..., 0]
+        Ab[:, off:] = Ab[:, off:] @ Ab[:, :-off]
+        off *= 2
+    entry = _affine_scan(Ab[:, -1], bb[:, -1], x0, block)  # (nb + 1, nx): the state entering each block
+    xi[1:full + 1] = ((Ab @ entry[:-1, None, :, None])[..., 0] + bb).reshape(full, nx)
+    cur = entry[-1]
+    for k in range(full, N1):
+        cur = A[k] @ cur + b[k]
+        xi[k + 1] = cur
     return xi
 
 

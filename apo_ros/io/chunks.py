@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Iterator, Sequence
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 1, 2, 3, 4, 5, 6, 7
@@ -101,7 +102,9 @@ class MessageBlock:
         L = int(sizes[0])
         if np.any(sizes != L):
             return None
-        return self.buf[self.start[rows][:, None] + np.arange(L)]
+        if L == 0 or len(self.buf) < L:
+            return np.zeros((len(rows), L), np.uint8)
+        return sliding_window_view(self.buf, L)[self.start[rows]]  # a row copy each: no (R, L) index array
 
 
 def _empty_block() -> MessageBlock:
@@ -213,7 +216,7 @@ def _message_columns(buf: np.ndarray, offs: np.ndarray):
         return z, z, z, np.zeros(0, np.uint32), z
     if int(offs.max()) + MESSAGE_HEADER > buf.size or int(offs.min()) < 0:
         raise ChunkDamage("a message index points past the chunk")
-    head = buf[offs[:, None] + np.arange(MESSAGE_HEADER)].view(_MSG_HEAD).ravel()
+    head = sliding_window_view(buf, MESSAGE_HEADER)[offs].view(_MSG_HEAD).ravel()
     length = head["len"].astype(np.int64)
     if np.any(head["op"] != OP_MESSAGE) or np.any(length < MESSAGE_HEADER - 9) or \
             np.any(offs + 9 + length > buf.size):
@@ -385,8 +388,8 @@ class ChunkReader:
         for f in self.files:
             if f.indexed:
                 refs = sorted(f.chunks, key=lambda c: (c.start, c.offset))
-                if any(b.offset < a.offset and b.start < a.end for a, b in zip(refs, refs[1:])):
-                    self.unsorted = True  # chunks far out of log order in the file: sorted here
+                if any(b.offset < a.offset for a, b in zip(refs, refs[1:])):
+                    self.unsorted = True  # chunks out of log order in the file: read in log order here
                 sources += [c for c in refs if start_ns is None or c.end >= start_ns]
         sources.sort(key=lambda c: (c.start, c.file, c.offset))
         pending: list[tuple[tuple, MessageBlock]] = []  # (file-order key, block) not yet emitted
@@ -689,20 +692,15 @@ def _compact(b: MessageBlock) -> MessageBlock:
         return b
     starts = b.start - MESSAGE_HEADER
     lens = b.size + MESSAGE_HEADER
-    new_start = np.concatenate([[0], np.cumsum(lens)[:-1]])
-    buf = b.buf[ragged_index(starts, lens)]
-    return MessageBlock(b.channel, b.log_time, b.publish_time, b.sequence, new_start + MESSAGE_HEADER, b.size, buf,
-                        b.chunk)
-
-
-def ragged_index(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Indices of the concatenated ranges [starts[i], starts[i] + lengths[i])."""
-    lengths = np.asarray(lengths, dtype=np.int64)
-    total = int(lengths.sum())
-    if total == 0:
-        return np.zeros(0, np.int64)
-    out_start = np.cumsum(lengths) - lengths
-    return np.repeat(np.asarray(starts, dtype=np.int64) - out_start, lengths) + np.arange(total)
+    new_start = np.empty(len(b), np.int64)
+    parts, at = [], 0
+    for L in np.unique(lens).tolist():  # one row copy per record, grouped by length (a topic's are alike)
+        rows = np.flatnonzero(lens == L)
+        parts.append(sliding_window_view(b.buf, L)[starts[rows]].ravel())
+        new_start[rows] = at + np.arange(len(rows), dtype=np.int64) * L
+        at += len(rows) * L
+    return MessageBlock(b.channel, b.log_time, b.publish_time, b.sequence, new_start + MESSAGE_HEADER, b.size,
+                        np.concatenate(parts), b.chunk)
 
 
 def _message_indexes(raw: bytes, offsets: dict, base: int) -> dict:
@@ -760,8 +758,12 @@ def message_records(channel: np.ndarray, sequence: np.ndarray, log_time: np.ndar
         rows[:, :MESSAGE_HEADER] = hb
         rows[:, MESSAGE_HEADER:] = data
     else:
-        out[ragged_index(offs, np.full(K, MESSAGE_HEADER))] = hb.ravel()
-        out[ragged_index(offs + MESSAGE_HEADER, lens)] = src[ragged_index(start, lens)]
+        start = np.asarray(start, dtype=np.int64)
+        for L in np.unique(lens).tolist():  # records of one length at a time, each a row copy
+            rows = np.flatnonzero(lens == L)
+            dst = sliding_window_view(out, MESSAGE_HEADER + L, writeable=True)
+            body = sliding_window_view(src, L)[start[rows]] if L else np.zeros((len(rows), 0), np.uint8)
+            dst[offs[rows]] = np.hstack([hb[rows], body])
     return out, offs
 
 
@@ -984,6 +986,8 @@ class ChunkWriter:
         """Remove the unfinished file."""
         try:
             self.fh.close()
+        except OSError:  # e.g. its buffer cannot be written to a full disk: it goes anyway
+            pass
         finally:
             self.tmp.unlink(missing_ok=True)
 

@@ -37,7 +37,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from ..io.cdr import JOINT_STATE, JointStateEncoder
-from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, in_namespace
+from ..core.topics import FAULT_STATE, OUTPUT_TOPICS, in_namespace
 
 VECTOR_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)

@@ -20,7 +20,7 @@ from typing import Callable, Iterator
 
 from foxglove.websocket import PlaybackCommand, PlaybackState, PlaybackStatus
 
-from ..core.pipeline import in_namespace
+from ..core.topics import in_namespace
 from ..io.bag import BagMessage, BagReader
 from .server import DEFAULT_HOST, DEFAULT_PORT, MESSAGE_BACKLOG, ViewServer, say
 
