@@ -8,7 +8,7 @@ import sys
 from ..io.bag import recover
 from ..jobs.offline import run_offline
 from ..io.paths import config_file
-from ..jobs.report import make_report
+from ..jobs.report import ENVELOPE_BINS, RAW_LIMIT, make_report
 from .common import Progress, run_main
 
 
@@ -54,7 +54,7 @@ def offline_main(argv: list[str] | None = None) -> int:
           f"{how}; {res.chunks_copied} input chunks copied as they were) -> {a.output}")
     print(f"rejected {c.rejected}, missing {c.missing}, gaps {c.gaps}, resets {c.resets}, clipped {c.clipped}")
     if res.unsorted:
-        print("note: the input's chunks were far out of log-time order; they were read in log-time order", file=sys.stderr)
+        print("note: the input's chunks are out of log-time order in the file; they were read in log-time order", file=sys.stderr)
     if res.damage:
         print(f"warning: {res.damage}; what was intact was used", file=sys.stderr)
     return 0
@@ -62,9 +62,15 @@ def offline_main(argv: list[str] | None = None) -> int:
 
 def report_main(argv: list[str] | None = None) -> int:
     a = report_parser().parse_args(argv)
-    rep = make_report(a.bag, a.out, a.namespace)
+    with Progress("report") as bar:
+        rep = make_report(a.bag, a.out, a.namespace, bar)
     print(rep.table)
+    how = (f"min/max envelopes of {ENVELOPE_BINS} bins per curve (more than {RAW_LIMIT} samples)" if rep.envelope
+           else "every sample")
+    print(f"samples: {', '.join(f'{ns} {n}' for ns, n in rep.samples.items())}; figures show {how}")
     print("figures: " + " ".join(str(f) for f in rep.files))
+    if rep.late:
+        print(f"note: {rep.late} messages stamped before samples already aligned were left out", file=sys.stderr)
     if rep.damage:
         print(f"warning: {rep.damage}; what was intact was used", file=sys.stderr)
     return 0
@@ -72,7 +78,9 @@ def report_main(argv: list[str] | None = None) -> int:
 
 def recover_main(argv: list[str] | None = None) -> int:
     a = recover_parser().parse_args(argv)
-    print(recover(a.bag))
+    with Progress("recover") as bar:
+        note = recover(a.bag, bar)
+    print(note)
     return 0
 
 

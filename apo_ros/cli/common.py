@@ -33,7 +33,9 @@ class Progress:
 
             self.bar = tqdm(total=total, desc=self.desc, unit=self.unit, unit_scale=True, disable=None,
                             file=sys.stderr, dynamic_ncols=True, leave=False)
-        self.bar.total = total
+        if total != self.bar.total:
+            self.bar.total = total
+            self.bar.refresh()
         self.bar.update(done - self.bar.n)
 
     def __enter__(self):

@@ -35,23 +35,54 @@ class RunMetrics:
     duration: float = 0.0
 
 
+class WindowFinder:
+    """``fault_windows_from_truth`` over a run given block by block (samples in time order).
+
+    Parameters
+    ----------
+    p : int
+        Number of fault channels.
+    min_gap : float
+        [s] nonzero stretches of one channel closer than this are one window.
+    """
+
+    def __init__(self, p: int, min_gap: float = 0.5):
+        self.min_gap = min_gap
+        self.start: list[float | None] = [None] * p
+        self.last: list[float | None] = [None] * p
+        self.closed: list[list[tuple[float, float]]] = [[] for _ in range(p)]
+
+    def add(self, t: np.ndarray, f: np.ndarray) -> None:
+        """``t`` (K,) [s], ascending and after every earlier block's; ``f`` (K, p) the true faults."""
+        for j in range(f.shape[1]):
+            tn = t[f[:, j] != 0]
+            if not tn.size:
+                continue
+            if self.last[j] is None:
+                self.start[j] = tn[0]
+            elif tn[0] - self.last[j] > self.min_gap:
+                self.closed[j].append((self.start[j], self.last[j]))
+                self.start[j] = tn[0]
+            for k in np.flatnonzero(tn[1:] - tn[:-1] > self.min_gap):
+                self.closed[j].append((self.start[j], tn[k]))
+                self.start[j] = tn[k + 1]
+            self.last[j] = tn[-1]
+
+    def windows(self) -> list[tuple[int, float, float]]:
+        """(channel, start, end) [s], by channel, then by time."""
+        out = []
+        for j, closed in enumerate(self.closed):
+            spans = closed + ([(self.start[j], self.last[j])] if self.last[j] is not None else [])
+            out += [(j, float(a), float(b)) for a, b in spans]
+        return out
+
+
 def fault_windows_from_truth(t: np.ndarray, f: np.ndarray, min_gap: float = 0.5) -> list[tuple[int, float, float]]:
-    """(channel, start, end) of the intervals where the true f_j is nonzero (for bags)."""
-    out = []
-    for j in range(f.shape[1]):
-        on = f[:, j] != 0
-        if not on.any():
-            continue
-        idx = np.flatnonzero(on)
-        starts = [idx[0]]
-        ends = []
-        for a, b in zip(idx[:-1], idx[1:]):
-            if t[b] - t[a] > min_gap:
-                ends.append(a)
-                starts.append(b)
-        ends.append(idx[-1])
-        out += [(j, float(t[s]), float(t[e])) for s, e in zip(starts, ends)]
-    return out
+    """(channel, start, end) of the intervals where the true f_j is nonzero (for bags): nonzero
+    stretches closer than ``min_gap`` [s] are one window; ``t`` (N,) [s], ``f`` (N, p_f)."""
+    w = WindowFinder(f.shape[1], min_gap)
+    w.add(np.asarray(t, float), np.asarray(f))
+    return w.windows()
 
 
 def seconds_from_start(t_ns: np.ndarray) -> np.ndarray:
@@ -59,6 +90,148 @@ def seconds_from_start(t_ns: np.ndarray) -> np.ndarray:
     window's end (t = 15 s) compares equal to it (k * 1e-9 would give 15.000000000000002)."""
     t_ns = np.asarray(t_ns, dtype=np.int64)
     return (t_ns - t_ns[0]) / 1e9 if t_ns.size else np.zeros(0)
+
+
+class MetricsAccumulator:
+    """``compute_metrics`` over a run given block by block, in bounded memory: running sums,
+    extrema and first/last times, so that a bag of any length gets exact metrics (``report``).
+    ``compute_metrics`` is this with one block, so both follow one rule.
+
+    Parameters
+    ----------
+    windows : list of (channel, start, end)
+        [s] the fault windows, on the time axis of ``add`` (a window no sample falls in is left out).
+    p : int
+        Number of fault channels.
+    labels, settle, grace, start_settle :
+        As for ``compute_metrics``.
+    """
+
+    def __init__(self, windows: list[tuple[int, float, float]], p: int, labels: list[str] | None = None,
+                 settle: float = 1.0, grace: float = 1.0, start_settle: float = 2.0):
+        self.windows = list(windows)
+        self.p = p
+        self.labels = labels or [f"f{j + 1}" for j in range(p)]
+        self.settle, self.grace, self.start_settle = settle, grace, start_settle
+        W = len(self.windows)
+        self.seen = np.zeros(W, bool)  # a sample inside [a, b]
+        self.amp = np.zeros(W)
+        self.n_settled = np.zeros(W, np.int64)
+        self.sum_err2 = np.zeros(W)
+        self.sum_f2 = np.zeros(W)
+        self.max_err = np.full(W, -np.inf)
+        self.first_flag = np.full(W, np.nan)  # [s] first flag of the window's channel in [a, b + grace]
+        self.last_above = np.full(W, np.nan)  # [s] last time in (b, b + 5] with |f_hat| >= 5 % of amp
+        self.last_after = np.full(W, np.nan)  # [s] last sample in (b, b + 5]
+        self.n_free = 0
+        self.sum_free2 = np.zeros(p)
+        self.max_free = np.zeros(p)
+        self.max_r = -np.inf
+        self.prev_flags = np.zeros(p, bool)
+        self.with_flags = None
+        self.false_alarms = np.zeros(p, np.int64)
+        self.isolation = np.zeros(p, np.int64)
+        self.n_state = 0
+        self.sum_state2 = None
+        self.states_ok: bool | None = None
+        self.t_last = 0.0
+        self.n = 0
+
+    def add(self, t: np.ndarray, f: np.ndarray, f_hat: np.ndarray, flags: np.ndarray | None = None,
+            x: np.ndarray | None = None, x_hat: np.ndarray | None = None, r: np.ndarray | None = None) -> None:
+        """One block: ``t`` (K,) [s] ascending, after every earlier block's; the others as for
+        ``compute_metrics``, K rows each (``flags``, ``x``/``x_hat`` and ``r`` given for every
+        block or for none: a block without x or x_hat leaves the state RMSE out)."""
+        if not len(t):
+            return
+        self.n += len(t)
+        self.t_last = float(t[-1])
+        if self.with_flags is None:
+            self.with_flags = flags is not None
+        absf = np.abs(f)
+        for k, (j, a, b) in enumerate(self.windows):  # first every inside sample: amp is final for "after"
+            inside = (t >= a) & (t <= b)
+            if inside.any():
+                self.seen[k] = True
+                self.amp[k] = np.maximum(self.amp[k], absf[inside, j].max())  # NaN stays NaN, as in max()
+                settled = inside & (t >= a + self.settle)
+                if settled.any():
+                    err = f_hat[settled, j] - f[settled, j]
+                    self.n_settled[k] += err.size
+                    self.sum_err2[k] += float(np.sum(err ** 2))
+                    self.sum_f2[k] += float(np.sum(f[settled, j] ** 2))
+                    self.max_err[k] = np.maximum(self.max_err[k], np.abs(err).max())
+        any_fault = np.zeros(len(t), bool)
+        own = np.zeros((len(t), self.p), bool)
+        for k, (j, a, b) in enumerate(self.windows):
+            if not self.seen[k]:  # no sample inside (yet: and none later can be before this block's)
+                continue
+            near = (t >= a) & (t <= b + self.grace)
+            any_fault |= near
+            own[:, j] |= near
+            if flags is not None and np.isnan(self.first_flag[k]):
+                hit = np.flatnonzero(flags[:, j] & near)
+                if hit.size:
+                    self.first_flag[k] = float(t[hit[0]])
+            after = np.flatnonzero((t > b) & (t <= b + 5.0))
+            if after.size:
+                self.last_after[k] = float(t[after[-1]])
+                above = after[np.abs(f_hat[after, j]) >= 0.05 * self.amp[k]]
+                if above.size:
+                    self.last_above[k] = float(t[above[-1]])
+        free = (t >= self.start_settle) & ~any_fault
+        if free.any():
+            self.n_free += int(free.sum())
+            self.sum_free2 += np.sum(f_hat[free] ** 2, axis=0)
+            self.max_free = np.maximum(self.max_free, np.abs(f_hat[free]).max(axis=0))
+            if r is not None:
+                self.max_r = float(np.maximum(self.max_r, np.abs(r[free]).max()))
+        if flags is not None:
+            ext = np.vstack([self.prev_flags[None, :], flags]).astype(np.int8)
+            rising = np.diff(ext, axis=0) == 1  # (K, p): a flag's rising edge at each sample
+            rising &= (t >= self.start_settle)[:, None]
+            self.false_alarms += np.sum(rising & ~any_fault[:, None], axis=0)
+            self.isolation += np.sum(rising & any_fault[:, None] & ~own, axis=0)
+            self.prev_flags = flags[-1].astype(bool)
+        if x is None or x_hat is None:
+            self.states_ok = False
+        elif self.states_ok is not False:
+            self.states_ok = True
+            sel = t >= self.start_settle
+            d2 = np.sum((x[sel] - x_hat[sel]) ** 2, axis=0)
+            self.sum_state2 = d2 if self.sum_state2 is None else self.sum_state2 + d2
+            self.n_state += int(sel.sum())
+
+    def result(self) -> RunMetrics:
+        """The metrics of every block so far."""
+        p = self.p
+        faults = []
+        for k, (j, a, b) in enumerate(self.windows):
+            if not self.seen[k]:
+                continue
+            n = self.n_settled[k]
+            rmse = float(np.sqrt(self.sum_err2[k] / n)) if n else np.nan
+            frms = float(np.sqrt(self.sum_f2[k] / n)) if n else np.nan
+            delay = None
+            if self.with_flags:
+                delay = None if np.isnan(self.first_flag[k]) else float(self.first_flag[k] - a)
+            if np.isnan(self.last_above[k]):
+                recovery = 0.0
+            elif self.last_above[k] == self.last_after[k]:
+                recovery = None  # still above at the end of the look-ahead (or of the record)
+            else:
+                recovery = float(self.last_above[k] - b)
+            faults.append(FaultMetrics(j, self.labels[j], a, b, float(self.amp[k]), frms, rmse,
+                                       float(self.max_err[k]) if n else np.nan, delay, recovery))
+        if self.n_free:
+            ff_rms, ff_max = np.sqrt(self.sum_free2 / self.n_free), self.max_free.copy()
+        else:
+            ff_rms, ff_max = np.full(p, np.nan), np.full(p, np.nan)
+        srmse = np.full(0, np.nan)
+        if self.states_ok and self.sum_state2 is not None:
+            srmse = np.sqrt(self.sum_state2 / self.n_state) if self.n_state else np.full(len(self.sum_state2), np.nan)
+        return RunMetrics(faults, ff_rms, ff_max, self.max_r if (self.n_free and self.max_r > -np.inf or np.isnan(self.max_r)) else np.nan, self.false_alarms.copy(),
+                          self.isolation.copy(), srmse, dict(channels=self.labels), self.t_last)
 
 
 def compute_metrics(t: np.ndarray, f: np.ndarray, f_hat: np.ndarray, windows: list[tuple[int, float, float]],
@@ -91,58 +264,10 @@ def compute_metrics(t: np.ndarray, f: np.ndarray, f_hat: np.ndarray, windows: li
     -------
     RunMetrics
     """
-    t = t - t[0]
-    p = f.shape[1]
-    labels = labels or [f"f{j + 1}" for j in range(p)]
-    faults = []
-    windows = [(j, a, b) for j, a, b in windows if np.any((t >= a) & (t <= b))]  # outside the record: no figures
-    for j, a, b in windows:
-        a_rel, b_rel = a, b
-        inside = (t >= a_rel) & (t <= b_rel)
-        settled = inside & (t >= a_rel + settle)
-        amp = float(np.abs(f[inside, j]).max()) if inside.any() else 0.0
-        err = f_hat[settled, j] - f[settled, j]
-        rmse = float(np.sqrt(np.mean(err ** 2))) if err.size else np.nan
-        frms = float(np.sqrt(np.mean(f[settled, j] ** 2))) if err.size else np.nan
-        delay = None
-        if flags is not None:
-            hit = np.flatnonzero(flags[:, j] & (t >= a_rel) & (t <= b_rel + grace))
-            delay = float(t[hit[0]] - a_rel) if hit.size else None
-        after = (t > b_rel) & (t <= b_rel + 5.0)
-        above = np.flatnonzero(after & (np.abs(f_hat[:, j]) >= 0.05 * amp))
-        recovery = float(t[above[-1]] - b_rel) if above.size else 0.0
-        if above.size and above[-1] == np.flatnonzero(after)[-1]:
-            recovery = None  # still above at the end of the look-ahead (or of the record)
-        faults.append(FaultMetrics(j, labels[j], a, b, amp, frms, rmse,
-                                   float(np.abs(err).max()) if err.size else np.nan, delay, recovery))
-    free = t >= start_settle
-    for j, a, b in windows:
-        free &= ~((t >= a) & (t <= b + grace))
-    ff_rms = np.sqrt(np.mean(f_hat[free] ** 2, axis=0)) if free.any() else np.full(p, np.nan)
-    ff_max = np.abs(f_hat[free]).max(axis=0) if free.any() else np.full(p, np.nan)
-    r_max = float(np.abs(r[free]).max()) if (r is not None and free.any()) else np.nan
-    false = np.zeros(p, dtype=int)
-    isolation = np.zeros(p, dtype=int)
-    if flags is not None:
-        any_fault = np.zeros_like(t, dtype=bool)
-        for _, a, b in windows:
-            any_fault |= (t >= a) & (t <= b + grace)
-        for j in range(p):
-            own = np.zeros_like(t, dtype=bool)
-            for jj, a, b in windows:
-                if jj == j:
-                    own |= (t >= a) & (t <= b + grace)
-            rising = np.flatnonzero(np.diff(flags[:, j].astype(np.int8)) == 1) + 1
-            if flags[0, j]:
-                rising = np.concatenate([[0], rising])
-            rising = rising[t[rising] >= start_settle]
-            false[j] = int(np.sum(~any_fault[rising]))
-            isolation[j] = int(np.sum(any_fault[rising] & ~own[rising]))
-    srmse = np.full(0, np.nan)
-    if x is not None and x_hat is not None:
-        sel = t >= start_settle
-        srmse = np.sqrt(np.mean((x[sel] - x_hat[sel]) ** 2, axis=0))
-    return RunMetrics(faults, ff_rms, ff_max, r_max, false, isolation, srmse, dict(channels=labels), float(t[-1]))
+    t = np.asarray(t, float)
+    acc = MetricsAccumulator(windows, f.shape[1], labels, settle, grace, start_settle)
+    acc.add(t - t[0], f, f_hat, flags, x, x_hat, r)
+    return acc.result()
 
 
 def _fmt(v, spec=".4f") -> str:

@@ -20,6 +20,19 @@ def _mpl():
     return plt
 
 
+def _save(plt, fig, path: Path) -> None:
+    """The figure as PNG, atomically (a temporary name, then renamed; removed on failure)."""
+    tmp = path.with_suffix(".tmp.png")
+    try:
+        fig.savefig(tmp, dpi=110)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    finally:
+        plt.close(fig)
+
+
 def paper_figures(out_dir: str | Path, t: np.ndarray, runs: dict[str, dict], f_true: np.ndarray | None,
                   windows: list[tuple[int, float, float]], title: str = "", channels: list[str] | None = None) -> list[Path]:
     """``runs``: name -> {"r": (N, m), "f_hat": (N, p_f), "flags": (N, p_f) or None}; ``channels``
@@ -64,10 +77,7 @@ def paper_figures(out_dir: str | Path, t: np.ndarray, runs: dict[str, dict], f_t
         fig.suptitle(f"{ftitle}{' - ' + title if title else ''}")
         fig.tight_layout()
         path = out / fname
-        tmp = path.with_suffix(".tmp.png")
-        fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        tmp.replace(path)
+        _save(plt, fig, path)
         files.append(path)
     return files
 
@@ -91,8 +101,5 @@ def tradeoff_figure(path: str | Path, faults, points, noise_std: float, title: s
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    _save(plt, fig, path)
     return path
