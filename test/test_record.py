@@ -192,3 +192,43 @@ def test_play_keeps_the_original_timing_scaled_by_rate_and_the_recorded_qos(tmp_
     slope = np.polyfit(stamp - stamp[0], wall - wall[0], 1)[0]
     assert slope == pytest.approx(0.5, rel=0.03)  # half the recorded spacing at --rate 2
     assert (wall[-1] - wall[0]) * 1e-9 == pytest.approx((stamp[-1] - stamp[0]) * 1e-9 / 2, rel=0.05)
+
+
+def test_record_onto_a_full_disk_keeps_a_recoverable_bag_with_its_true_count(tmp_path):
+    """A 600 KiB file system fills up within seconds at 500 Hz: record ends with the project's
+    error line naming the file (exit 2, no traceback), leaves no temporary file, and its
+    metadata.yaml counts exactly the messages the file holds; recover (elsewhere) completes it."""
+    import shutil
+    import subprocess
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(disk)], capture_output=True,
+                             text=True, timeout=30)
+    assert mounted.returncode == 0, f"this test mounts a small tmpfs (as root): {mounted.stderr}"
+    try:
+        with ros_test(tmp_path) as rt:
+            rec = _record(rt, disk / "bag", "--namespace", "/full")
+            rt.spin_for(1.0)
+            plant = rt.plant("/full", {"rate": 500.0, "duration": -1.0, "wait_for_subscribers": 1})
+            code = rec.wait(60)
+            plant.stop()
+        out = rec.output()
+        assert code == 2, out
+        assert "Traceback" not in out and "error (bag error): " in out and "bag_0.mcap: cannot write (No space left" in out, out
+        assert "recover" in out and "recorded" in out, out
+        assert not [p.name for p in (disk / "bag").iterdir() if p.name.endswith(".tmp") or p.name.startswith(".")]
+        meta = (disk / "bag" / "metadata.yaml").read_text()
+        import yaml
+
+        count = yaml.safe_load(meta)["rosbag2_bagfile_information"]["message_count"]
+        copy = tmp_path / "copy"
+        shutil.copytree(disk / "bag", copy)
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True, timeout=30)
+    held = sum(1 for _ in BagReader(copy).messages())
+    assert count == held > 1000, (count, held)
+    from apo_ros.io.bag import recover
+
+    recover(copy)
+    assert sum(len(v) for v in read_rosbags(copy).values()) == held

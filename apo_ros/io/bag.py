@@ -23,6 +23,7 @@ lz4-compressed if asked). Offline outputs are written chunked and indexed from t
 from __future__ import annotations
 
 import json
+import functools
 import os
 import re
 import sys
@@ -36,7 +37,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from .. import __version__
-from ..core.pipeline import expected_type
+from ..core.topics import expected_type
 from ..errors import BagError
 from .chunks import ChunkReader, ChunkWriter, MessageBlock, message_records
 from .files import atomic_write_text, load_yaml
@@ -170,6 +171,59 @@ def write_metadata(folder: Path, doc: dict) -> None:
 _COMPRESSION = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}
 
 
+class _DirectFile:
+    """The crash-safe recording's file: the mcap writer hands it one whole record per ``write``,
+    which goes straight to the OS (no buffer: a SIGKILL loses nothing written); a write that
+    fails (a full disk) cuts the file back to the last whole record, so the file holds exactly
+    the messages counted."""
+
+    def __init__(self, path: Path):
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self.pos = 0
+
+    def write(self, data) -> int:
+        view = memoryview(data)
+        done = 0
+        try:
+            while done < len(view):
+                done += os.write(self.fd, view[done:])
+        except OSError:
+            os.ftruncate(self.fd, self.pos)
+            raise
+        self.pos += done
+        return done
+
+    def tell(self) -> int:
+        return self.pos
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+def _output(method):
+    """An output bag's write (not a recording's): an OSError (a full disk, a file system gone
+    read-only) aborts the bag, leaving nothing behind, and is a BagError naming the file."""
+    @functools.wraps(method)
+    def guarded(self, *args, **kw):
+        try:
+            return method(self, *args, **kw)
+        except OSError as exc:
+            if self.crash_safe:
+                raise
+            self.abort()
+            raise BagError(f"cannot write ({exc.strerror or exc}); the unfinished bag was removed",
+                           str(self.path)) from None
+    return guarded
+
+
+RESERVE_BYTES = 256 * 1024  # kept free by a recording for its metadata.yaml, should the disk fill up
+
+
 class BagWriter:
     """Writes a bag folder: one MCAP file plus metadata.yaml (rosbag2 v9).
 
@@ -213,9 +267,12 @@ class BagWriter:
         self.metadata_every = metadata_every
         self._last_meta = 0.0
         self.closed = False
+        self.failed = False
+        self._reserve = self.folder / ".apo_reserve"
         try:
             if crash_safe:  # unchunked, every message flushed to the OS; rewritten indexed at close
-                self.fh = open(self.path, "wb")
+                self._reserve.write_bytes(bytes(RESERVE_BYTES))  # room for metadata.yaml should the disk fill up
+                self.fh = _DirectFile(self.path)
                 self.writer = Writer(self.fh, use_chunking=False, compression=CompressionType.NONE)
                 self.writer.start(profile="ros2", library=f"apo_ros {__version__}")
                 self.chunks = None
@@ -265,16 +322,29 @@ class BagWriter:
             self.start_ns = int(start)
         self.end_ns = max(self.end_ns, int(end))
         if self.metadata_every and time.monotonic() - self._last_meta > self.metadata_every:
-            self._write_metadata()
+            try:
+                self._write_metadata()
+            except OSError:  # no room for it now (its temporary file is removed): again at the next interval
+                pass
 
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """One message (the recorder's path; offline outputs use ``write_rows``)."""
         info = self.topics[topic]
         pub = int(log_time_ns if publish_time_ns is None else publish_time_ns)
         if self.crash_safe:
-            self.writer.add_message(self._channels[topic], log_time=int(log_time_ns), data=data, publish_time=pub,
-                                    sequence=info.count & 0xFFFFFFFF)
-            self.fh.flush()  # to the OS: a SIGKILL loses nothing written so far
+            try:
+                self.writer.add_message(self._channels[topic], log_time=int(log_time_ns), data=data, publish_time=pub,
+                                        sequence=info.count & 0xFFFFFFFF)
+                self.fh.flush()  # to the OS: a SIGKILL loses nothing written so far
+            except OSError as exc:  # e.g. a full disk: what is written stays, counted
+                self.failed = True
+                self._release_reserve()
+                try:
+                    self._write_metadata()  # the true count, in the room kept for it
+                except OSError:
+                    pass
+                raise BagError(f"cannot write ({exc.strerror or exc}) after {self.count} messages; what was written "
+                               f"is kept: `apo_ros recover {self.folder}` completes it", str(self.path)) from None
         else:
             self._pending.append((self._channels[topic], info.count & 0xFFFFFFFF, int(log_time_ns), pub, data))
             if len(self._pending) >= 50_000:
@@ -282,6 +352,7 @@ class BagWriter:
         info.count += 1
         self._seen(log_time_ns, log_time_ns, 1)
 
+    @_output
     def _flush_pending(self) -> None:
         if not self._pending:
             return
@@ -293,6 +364,7 @@ class BagWriter:
                                      np.array(pub, np.int64), src=src, start=np.cumsum(size) - size, size=size)
         self.chunks.write_records(recs, offs, np.array(ch), np.array(log, np.int64))
 
+    @_output
     def write_rows(self, topic: str, rows: np.ndarray, log_ns: np.ndarray, publish_ns: np.ndarray | None = None) -> None:
         """K messages of one topic at once: ``rows`` (K, L) uint8 their bytes (an encoder's
         ``encode_many``), log times (K,) [ns] (publish times default to them)."""
@@ -309,6 +381,7 @@ class BagWriter:
         info.count += K
         self._seen(int(log.min()), int(log.max()), K)
 
+    @_output
     def write_samples(self, topics: list[str], rows: list[np.ndarray], log_ns: np.ndarray) -> None:
         """K samples of several topics at once, interleaved sample by sample in the file (a
         chunk then covers a stretch of time): ``rows[i]`` (K, L_i) uint8 the messages of
@@ -333,6 +406,7 @@ class BagWriter:
         self.chunks.write_records(merged.ravel(), offs, ch, np.repeat(log, len(topics)))
         self._seen(int(log.min()), int(log.max()), K * len(topics))
 
+    @_output
     def write_block(self, block: MessageBlock, rows: np.ndarray, topic_of: list[str]) -> None:
         """Messages of a read block (``rows`` of it) copied as they are (data, log and publish
         time, sequence); ``topic_of[channel]`` names each channel's topic here."""
@@ -348,6 +422,7 @@ class BagWriter:
             self.topics[t].count += int(n)
         self._seen(int(sub.log_time.min()), int(sub.log_time.max()), len(rows))
 
+    @_output
     def copy_chunk(self, chunk, counts: dict[str, int]) -> None:
         """A chunk of another file written as it is (``ChunkReader``'s raw chunk, whose channel
         ids this file uses for the same topics); ``counts`` its messages per topic."""
@@ -369,22 +444,60 @@ class BagWriter:
         if self.closed:
             return
         self.closed = True
-        if self.crash_safe:
+        if not self.crash_safe:
+            try:
+                self._flush_pending()
+                self.chunks.close()
+                self._write_metadata()
+            except OSError as exc:
+                self.abort()
+                raise BagError(f"cannot write ({exc.strerror or exc}); the unfinished bag was removed",
+                               str(self.path)) from None
+            return
+        problem = None
+        self._release_reserve()
+        try:
             self.writer.finish()
             self.fh.close()
-            # the crash-safe file is unchunked and in arrival order; the finished one is chunked
-            # and indexed (what rosbag2 writes; indexed readers need no time order)
-            _rewrite(self.path, self.path, self.compression)
-        else:
-            self._flush_pending()
-            self.chunks.close()
-        self._write_metadata()
+        except OSError as exc:  # a full disk: the file stays as written (a cut-short recording)
+            problem = exc
+            try:
+                self.fh.close()
+            except OSError:
+                pass
+        if problem is None:
+            try:  # the crash-safe file is unchunked and in arrival order; the finished one is chunked
+                # and indexed (what rosbag2 writes; indexed readers need no time order)
+                _rewrite(self.path, self.path, self.compression)
+            except OSError as exc:  # its temporary file is removed; the original stays
+                problem = exc
+        try:
+            self._write_metadata()  # the true count of what the file holds
+        except OSError as exc:
+            problem = problem or exc
+        if problem is not None:
+            raise BagError(f"cannot finish the recording ({problem.strerror or problem}); its {self.count} messages "
+                           f"are kept in {self.file_name} as written: `apo_ros recover {self.folder}` completes it",
+                           str(self.path)) from None
+
+    def _release_reserve(self) -> None:
+        try:
+            self._reserve.unlink()
+        except FileNotFoundError:
+            pass
 
     def abort(self) -> None:
-        """Stop without finishing (an offline run that failed): the partial file is removed."""
+        """Stop without finishing (an offline run that failed): the partial file and the
+        metadata.yaml written so far are removed, and the folder if it is then empty."""
         self.closed = True
         if self.chunks is not None:
             self.chunks.abort()
+        if not self.crash_safe:
+            (self.folder / "metadata.yaml").unlink(missing_ok=True)
+            try:
+                self.folder.rmdir()
+            except OSError:
+                pass
 
     def __enter__(self):
         return self
@@ -396,7 +509,7 @@ class BagWriter:
             self.close()
 
 
-def _rewrite(src: Path, dst: Path, compression: str) -> tuple[int, str]:
+def _rewrite(src: Path, dst: Path, compression: str, tick=None) -> tuple[int, str]:
     """Copy every readable message of ``src`` into a complete, chunked and indexed ``dst``
     (streaming: bounded memory). Returns the number of messages and the damage found in
     ``src`` ('' if none). ``dst`` may be ``src``: the new file replaces it atomically."""
@@ -419,6 +532,8 @@ def _rewrite(src: Path, dst: Path, compression: str) -> tuple[int, str]:
                                          start=block.start, size=block.size)
             w.write_records(recs, offs, cid, block.log_time)
             n += len(block)
+            if tick is not None:
+                tick(len(block))
         w.close()
     except BaseException:
         w.abort()
@@ -587,36 +702,51 @@ def _metadata_agrees(folder: Path, counts: dict[Path, int]) -> bool:
     return reader.message_count == total and sum(t.count for t in reader.topics.values()) == total
 
 
-def recover(folder: str | Path) -> str:
+def recover(folder: str | Path, progress=None) -> str:
     """Make a cut-short or damaged bag complete again: every intact message (a damaged chunk
     costs only its own) is rewritten, streaming, into a complete, indexed MCAP file, and
     metadata.yaml is rebuilt from it; a damaged file is kept as <name>.damaged beside it. A
-    complete bag whose metadata agrees is left alone."""
+    complete bag whose metadata agrees is left alone. ``progress(done, total)``: messages
+    handled so far over the passes (total None while the first pass counts them)."""
     folder = Path(folder)
+    done, total = 0, None
+
+    def tick(n: int) -> None:
+        nonlocal done
+        done += n
+        if progress is not None:
+            progress(done if total is None else min(done, total), total)
+
     if not folder.is_dir():
         raise BagError("no such bag folder", str(folder))
     files = sorted(folder.glob("*.mcap"))
     if not files:
         raise BagError("no .mcap file in the folder", str(folder))
+    (folder / ".apo_reserve").unlink(missing_ok=True)  # a killed recording's reserved room: free it first
     report = []
     scans: dict[Path, ChunkReader] = {}
     counts: dict[Path, int] = {}
     try:
         for path in files:
             scans[path] = r = ChunkReader([path])
-            counts[path] = sum(len(b) for b in r.blocks())
+            counts[path] = 0
+            for b in r.blocks():
+                counts[path] += len(b)
+                tick(len(b))
     except OSError as exc:
         raise BagError(f"cannot read ({exc.strerror or exc})", str(folder)) from None
     if not any(s.damage for s in scans.values()) and _metadata_agrees(folder, counts):
         return (f"{folder}: complete ({sum(counts.values())} messages in {len(files)} file(s), "
                 "metadata.yaml agrees): nothing changed")
+    damaged = sum(counts[p] for p in files if scans[p].damage)
+    total = done + damaged + sum(counts.values())  # then the rewrites and the metadata pass
     try:
         for path in files:
             scan = scans[path]
             if scan.damage:
                 kept = path.with_name(path.name + ".damaged")
                 os.replace(path, kept)
-                n, _ = _rewrite(kept, path, "none")
+                n, _ = _rewrite(kept, path, "none", tick)
                 lost = f", {scan.lost} messages lost" if scan.lost else ""
                 report.append(f"{'; '.join(scan.damage)}{lost}; rewrote the {n} intact messages into {path.name} "
                               f"(original kept as {kept.name})")
@@ -644,6 +774,7 @@ def recover(folder: str | Path) -> str:
                                                  ch.metadata.get("topic_type_hash", ""))
                 topics[ch.topic].count += int(n)
             n_file += len(block)
+            tick(len(block))
             if len(block):
                 lo, hi = int(block.log_time.min()), int(block.log_time.max())
                 s_file = lo if s_file is None else min(s_file, lo)

@@ -24,7 +24,7 @@ import time
 import rclpy
 from rclpy.node import Node
 
-from ..errors import ApoError, error_line
+from ..errors import ApoError, error_line, exit_code
 from ..io.bag import BagWriter
 from .messages import is_apo_topic, qos_to_dict, subscription_qos
 from .spinning import run_node
@@ -121,15 +121,26 @@ def main(argv: list[str] | None = None) -> int:
         print(error_line(exc), file=sys.stderr)
         return 2
 
+    closing: list[int] = []
+
     def finish(node: Recorder) -> None:
-        writer.close()
+        try:
+            writer.close()
+        except ApoError as exc:  # e.g. a full disk: the bag is kept as written, with its true count
+            print(error_line(exc), file=sys.stderr)
+            closing.append(exit_code(exc))
         counts = ", ".join(f"{t.name} {t.count}" for t in writer.topics.values())
         print(f"recorded {writer.count} messages into {args.output}: {counts}", file=sys.stderr)
 
     code = run_node(["record", *ros_args], lambda: Recorder(writer, args.topics, args.namespace),
                     lambda node: node.run(args.duration), finish)
     if not writer.closed:  # rclpy never started: the empty bag is still closed properly
-        writer.close()
+        try:
+            writer.close()
+        except ApoError as exc:
+            print(error_line(exc), file=sys.stderr)
+            closing.append(exit_code(exc))
+    code = code or (closing[0] if closing else 0)
     if code == 0 and writer.count == 0 and not args.allow_empty:
         print(f"error: record: nothing was recorded into {args.output} (--allow-empty accepts that)", file=sys.stderr)
         return 1
