@@ -17,8 +17,9 @@ from common import ROOT, save
 from apo_ros.io.bag import BagReader
 from apo_ros.io.gains import load_gains
 from apo_ros.core.observer import ObserverCore
-from apo_ros.jobs.offline import _clean_inputs, _decode_inputs, run_offline
-from apo_ros.core.pipeline import EstimatorPipeline
+from apo_ros.io.cdr import decode_joint_state
+from apo_ros.jobs.offline import run_offline
+import numpy as np
 
 
 def main():
@@ -36,7 +37,14 @@ def main():
     t_read = time.perf_counter() - t0
     inputs = {f"{a.namespace}/{t}": t for t in ("u", "y", "theta")}
     t0 = time.perf_counter()
-    t, u, y, th, _ = _clean_inputs(_decode_inputs(msgs, inputs), EstimatorPipeline(g, gf.detection))
+    series = {name: {} for name in inputs.values()}  # stamp -> values, per input topic
+    for m in msgs:
+        if m.topic in inputs:
+            stamp, values, _ = decode_joint_state(m.data)
+            series[inputs[m.topic]][stamp] = values
+    keys = sorted(set(series["u"]) & set(series["y"]) & set(series["theta"]))
+    t = np.array(keys, dtype=np.int64)
+    u, y, th = (np.array([series[k][s] for s in keys]) for k in ("u", "y", "theta"))
     t_decode = time.perf_counter() - t0
     N = len(t)
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every benchmark, one after the other (about 45 minutes; the soak alone is 10). Results go to
+# Every benchmark, one after the other (about 75 minutes; the soak alone is 10, generating the long bags once 25). Results go to
 # bench/results/<name>.{json,md}. ROS benchmarks run inside the private network namespace.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -12,3 +12,4 @@ $py bench/offline_throughput.py
 $py bench/design_scaling.py
 $py bench/tradeoff.py
 tools/netns.sh --private $py bench/soak.py
+tools/netns.sh --private $py bench/long_bags.py  # generates /tmp/apo_long/l10, l60 first (about 25 min once)

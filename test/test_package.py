@@ -49,7 +49,8 @@ def _imports(paths) -> set[str]:
 
 
 def _third_party(names: set[str]) -> set[str]:
-    local = {"apo_ros", "bench"} | {p.stem for p in (ROOT / "test").glob("*.py")} | {p.stem for p in (ROOT / "bench").glob("*.py")}
+    local = {"apo_ros", "bench"} | {p.stem for p in (ROOT / "test").glob("*.py")} | {p.stem for p in (ROOT / "bench").glob("*.py")} \
+        | {p.stem for p in (ROOT / "tools").glob("*.py")}
     return {n for n in names if n not in sys.stdlib_module_names and n not in local and n != "__future__"}
 
 
@@ -78,7 +79,7 @@ def test_package_xml_dependencies_match_the_imports_and_the_pip_requirements():
     # every key is one rosdistro knows (looked up in rosdep/python.yaml and jazzy/distribution.yaml)
     ros_packages = {k for k, _ in IMPORTS.values() if k and not k.startswith("python3-") and k != "mcap-ros2-support"}
     assert deps["exec_depend"] - ros_packages <= {"python3-numpy", "python3-scipy", "python3-yaml", "python3-matplotlib",
-                                                  "python3-cvxpy-pip", "mcap-ros2-support"}
+                                                  "python3-cvxpy-pip", "mcap-ros2-support", "python3-tqdm"}
     assert "python3-cvxpy" not in deps["exec_depend"]  # not a rosdep key
     # the pip path installs all of it
     req = {re.split(r"[=<>\[ ]", line.strip())[0].lower()

@@ -35,6 +35,8 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
     ("tradeoff", "Estimation trade-off", "f1 RMSE against fault-free noise on the circuit, APO and PIPO over their "
      "knobs: `bench/tradeoff.py`"),
     ("soak", "Soak", "10 minutes at 1 kHz: drops and memory: `bench/soak.py`"),
+    ("long_bags", "Bags of any length", "`offline`, `report`, `recover` and `play` on 10- and 60-minute 1 kHz "
+     "recordings, each a process (wall time, peak RSS), against a raw read of the same bag: `bench/long_bags.py`"),
 ]
 
 

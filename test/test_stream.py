@@ -1,0 +1,260 @@
+"""Bags of any length (issue 13), on small bags: the streaming offline run equals the message-by-
+message pipeline whatever the block size, its output reads back value for value with rosbags and
+the mcap reader; report's streaming metrics equal an in-memory computation over arrays read by
+rosbags (with every sample plotted and with envelopes); chunks far out of log order are sorted
+and said so; a damaged chunk in the middle costs offline, report and recover exactly its own
+messages. The long bags themselves are in bench/long_bags.py."""
+import io
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.exceptions import EndOfFile
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+from rosbags.rosbag2 import Reader as RosbagsReader
+
+from apo_ros.core.pipeline import EstimatorPipeline
+from apo_ros.io.bag import BagReader, BagWriter, recover
+from apo_ros.io.cdr import JOINT_STATE, decode_joint_state
+from apo_ros.io.gains import load_gains
+from apo_ros.jobs.offline import run_offline
+from apo_ros.jobs.report import make_report
+from apo_ros.sim.metrics import compute_metrics, fault_windows_from_truth
+from apo_ros.sim.simulation import channel_names
+from conftest import ROOT
+from test_bag import TYPESTORE, assert_same, read_mcap, read_rosbags
+
+sys.path.insert(0, str(ROOT / "tools"))
+from make_long_bag import write_long_bag  # noqa: E402
+
+GAINS = ROOT / "config" / "circuit_apo.yaml"
+INPUTS = ["/circuit/u", "/circuit/y", "/circuit/theta"]
+
+
+@pytest.fixture(scope="module")
+def long_bag(tmp_path_factory):
+    """32 s at 1 kHz from the plant simulation: the paper scenario's faults, zstd chunks."""
+    folder = tmp_path_factory.mktemp("stream") / "l32"
+    write_long_bag(folder, 32 / 60)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def offline_out(long_bag, tmp_path_factory):
+    out = tmp_path_factory.mktemp("stream_out") / "o32"
+    res = run_offline(long_bag, out, GAINS)
+    assert res.samples == 32_000 and res.batch and res.chunks_copied > 0
+    return out
+
+
+def pipeline_message_by_message(folder):
+    """f_hat per stamp and the counters of the live node's pipeline fed one message at a time."""
+    gf = load_gains(GAINS)
+    pipe = EstimatorPipeline(gf.gains, gf.detection, gf.runtime.discretization, gf.runtime.reset_after)
+    want = {}
+    for m in BagReader(folder).messages(INPUTS):
+        for o in pipe.add(m.topic.rsplit("/", 1)[1], *decode_joint_state(m.data)):
+            want[o.stamp_ns] = o.f_hat
+    return want, pipe.counters
+
+
+def test_offline_equals_the_message_by_message_pipeline_in_any_block_size(long_bag, offline_out, tmp_path):
+    want, counters = pipeline_message_by_message(long_bag)
+    small = tmp_path / "small_blocks"
+    res = run_offline(long_bag, small, GAINS, block_messages=7_919, outputs_only=True)  # blocks end mid-sample
+    assert res.counters == counters and res.samples == len(want) == 32_000
+    for folder in (offline_out, small):
+        got = {s: v for _, s, v in read_rosbags(folder)["/circuit/f_hat"]}
+        assert sorted(got) == sorted(want)
+        assert max(np.abs(got[s] - want[s]).max() for s in want) <= 1e-12
+    # read back by two independent readers, value for value, inputs copied with their chunks
+    assert_same(read_rosbags(offline_out), read_mcap(offline_out))
+    src, out = read_rosbags(long_bag), read_rosbags(offline_out)
+    for t in src:
+        assert [(a, b) for a, b, _ in src[t]] == [(a, b) for a, b, _ in out[t]], t
+        assert all(np.array_equal(x, y) for (_, _, x), (_, _, y) in zip(src[t], out[t])), t
+
+
+def in_memory_metrics(folder):
+    """The metrics from arrays held in memory, read by rosbags: samples = stamps shared by f_hat,
+    residual and f; flags from fault_state's effort[]; x and x_hat at every sample."""
+    series = {}
+    with RosbagsReader(folder) as r:
+        for conn, _, raw in r.messages():
+            if conn.topic.rsplit("/", 1)[1] not in ("f_hat", "residual", "f", "x", "x_hat", "fault_state"):
+                continue
+            m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+            stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            value = np.array(m.effort) if conn.topic.endswith("fault_state") else np.array(m.position)
+            series.setdefault(conn.topic.rsplit("/", 1)[1], {})[stamp] = value
+            if conn.topic.endswith("f_hat"):
+                labels = list(m.name)
+    keys = sorted(set(series["f_hat"]) & set(series["residual"]) & set(series["f"]))
+    get = lambda k: np.array([series[k][s] for s in keys])  # noqa: E731
+    t = (np.array(keys) - keys[0]) / 1e9
+    f = get("f")
+    return compute_metrics(t, f, get("f_hat"), fault_windows_from_truth(t, f), get("fault_state") > 0.5,
+                           get("x"), get("x_hat"), get("residual"), channel_names(labels)), len(keys)
+
+
+def assert_metrics_close(a, b, rtol=1e-12):
+    assert len(a.faults) == len(b.faults) > 0
+    for fa, fb in zip(a.faults, b.faults):
+        for k in ("channel", "label", "start", "end"):
+            assert getattr(fa, k) == getattr(fb, k)
+        for k in ("amplitude", "f_rms", "rmse", "max_err", "detection_delay", "recovery"):
+            x, y = getattr(fa, k), getattr(fb, k)
+            assert (x is None) == (y is None), k
+            if x is not None:
+                assert abs(x - y) <= rtol * max(abs(x), 1e-300), (k, x, y)
+    for k in ("fault_free_rms", "fault_free_max", "residual_fault_free_max", "state_rmse", "false_alarms",
+              "isolation_errors", "duration"):
+        np.testing.assert_allclose(np.asarray(getattr(a, k), float), np.asarray(getattr(b, k), float), rtol=rtol,
+                                   atol=0, err_msg=k)
+
+
+def test_report_streams_metrics_equal_to_an_in_memory_computation(offline_out, tmp_path):
+    want, n = in_memory_metrics(offline_out)
+    assert sum(fm.detection_delay is not None for fm in want.faults) == 2  # both faults flagged
+    every = make_report(offline_out, tmp_path / "every")
+    env = make_report(offline_out, tmp_path / "envelope", raw_limit=1_000)  # figures from min/max envelopes
+    assert not every.envelope and env.envelope and every.samples == env.samples == {"/circuit": n}
+    for rep in (every, env):
+        assert_metrics_close(rep.metrics["/circuit"], want)
+        assert rep.table == every.table and not rep.late
+        assert [f.name for f in rep.files] == ["fig2_residual_r1.png", "fig3_residual_r2.png", "fig4_fault_f1.png",
+                                              "fig5_fault_f2.png"]
+        assert all(f.stat().st_size > 20_000 for f in rep.files)
+
+
+def test_chunks_far_out_of_log_order_are_sorted_and_said_so(long_bag, tmp_path):
+    """The input's second half written before its first: offline reads in log-time order (the
+    same f_hat as the ordered bag) and says that the chunks were out of order."""
+    src = tmp_path / "shuffled"
+    msgs = list(BagReader(long_bag).messages(INPUTS))
+    half = len(msgs) // 2
+    with BagWriter(src, metadata_every=0, crash_safe=False) as w:
+        for t in INPUTS:
+            w.add_topic(t, JOINT_STATE, BagReader(long_bag).topics[t].qos)
+        for m in msgs[half:] + msgs[:half]:
+            w.write(m.topic, m.data, m.log_time, m.publish_time)
+    with open(src / "shuffled_0.mcap", "rb") as fh:
+        ci = make_reader(fh).get_summary().chunk_indexes
+    assert ci[0].message_start_time > ci[-1].message_end_time  # really out of order in the file
+    p = subprocess.run([sys.executable, "-m", "apo_ros", "offline", str(src), "-o", str(tmp_path / "out"),
+                        "--gains", str(GAINS), "--outputs-only"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "out of log-time order" in p.stderr
+    want, _ = pipeline_message_by_message(long_bag)
+    got = {s: v for _, s, v in read_rosbags(tmp_path / "out")["/circuit/f_hat"]}
+    assert sorted(got) == sorted(want) and max(np.abs(got[s] - want[s]).max() for s in want) <= 1e-12
+
+
+def _damage_middle_chunk(folder):
+    """Scribble over the middle of the middle chunk; returns every message as (topic, log time,
+    data) and the damaged chunk's ones, read before the damage."""
+    path = next(folder.glob("*.mcap"))
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        ci = sorted(reader.get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+        everything = []
+        for _, c, m in reader.iter_messages(log_time_order=False):
+            everything.append((c.topic, m.log_time, bytes(m.data)))
+    k = len(ci) // 2
+    with open(path, "rb") as fh:  # the messages in chunk k, by mcap's own record reader
+        fh.seek(ci[k].chunk_start_offset)
+        records = StreamReader(io.BytesIO(fh.read(ci[k].chunk_length)), skip_magic=True).records  # its messages
+        fh.seek(0)
+        topic_of = {cid: c.topic for cid, c in make_reader(fh).get_summary().channels.items()}
+    inside = []
+    try:
+        for r in records:
+            if isinstance(r, Message):
+                inside.append((topic_of[r.channel_id], r.log_time, bytes(r.data)))
+    except EndOfFile:  # the chunk alone has no footer
+        pass
+    data = bytearray(path.read_bytes())
+    at = ci[k].chunk_start_offset + ci[k].chunk_length // 2
+    data[at:at + 64] = b"\xff" * 64
+    path.write_bytes(bytes(data))
+    return everything, inside
+
+
+def test_a_damaged_middle_chunk_costs_offline_report_and_recover_exactly_that_chunk(offline_out, tmp_path):
+    import shutil
+
+    bag = tmp_path / "damaged"
+    shutil.copytree(offline_out, bag)
+    everything, inside = _damage_middle_chunk(bag)
+    assert 0 < len(inside) < len(everything) // 4
+    gone = set(inside)
+    assert len(gone) == len(inside)  # (topic, log time, data) tells every message apart
+    intact = [e for e in everything if e not in gone]
+    # offline: every complete sample of the intact messages estimated, the loss reported exactly
+    res = run_offline(bag, tmp_path / "off", GAINS, outputs_only=True)
+    assert res.lost == len(inside) and "skipped" in res.damage
+    stamps = {}
+    for topic, _, data in intact:
+        if topic in INPUTS:
+            stamps.setdefault(decode_joint_state(data)[0], set()).add(topic)
+    complete = sum(len(v) == 3 for v in stamps.values())
+    assert res.samples == complete
+    # report: the samples f_hat, residual and f of the intact messages share
+    rep = make_report(bag, tmp_path / "rep")
+    have = {}
+    for topic, _, data in intact:
+        name = topic.rsplit("/", 1)[1]
+        if name in ("f_hat", "residual", "f"):
+            have.setdefault(decode_joint_state(data)[0], set()).add(name)
+    assert rep.samples["/circuit"] == sum(len(v) == 3 for v in have.values()) and "skipped" in rep.damage
+    # recover: a complete bag of every intact message
+    note = recover(bag)
+    assert "lost" in note or "skipped" in note, note
+    back = read_rosbags(bag)
+    assert sum(len(v) for v in back.values()) == len(intact)
+
+
+@pytest.fixture()
+def small_disks(tmp_path):
+    """A read-only and a 300 KiB file system (tmpfs, mounted as root), unmounted afterwards."""
+    ro, full = tmp_path / "ro", tmp_path / "full"
+    made = []
+    try:
+        for d, opts in ((ro, "ro,size=1m"), (full, "size=300k")):
+            d.mkdir()
+            p = subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(d)], capture_output=True, text=True,
+                               timeout=30)
+            assert p.returncode == 0, f"this test mounts small file systems (as root): {p.stderr}"
+            made.append(d)
+        yield ro, full
+    finally:
+        for d in made:
+            subprocess.run(["umount", "-l", str(d)], capture_output=True, timeout=30)
+
+
+def test_output_paths_that_cannot_be_written_end_with_the_error_line_and_leave_nothing(small_disks, tmp_path):
+    ro, full = small_disks
+    (tmp_path / "a_file").write_text("x")
+    ref = str(ROOT / "bags" / "paper_circuit")
+    cases = [
+        (["offline", ref, "-o", str(ro / "out"), "--gains", str(GAINS)], "Read-only file system", ro),
+        (["offline", ref, "-o", str(tmp_path / "a_file" / "out"), "--gains", str(GAINS)], "Not a directory", None),
+        (["offline", ref, "-o", str(full / "out"), "--gains", str(GAINS)], "No space left on device", full),
+        (["report", ref, "--out", str(ro / "rep")], "Read-only file system", ro),
+        (["report", ref, "--out", str(full / "rep")], "No space left on device", None),  # filled up first
+    ]
+    for args, why, empty in cases:
+        if args[0] == "report" and empty is None:
+            (full / "filler").write_bytes(bytes(250 * 1024))  # room for one figure or two, not four
+        p = subprocess.run([sys.executable, "-m", "apo_ros", *args], capture_output=True, text=True, timeout=120,
+                           cwd=ROOT)
+        assert p.returncode == 2 and "Traceback" not in p.stderr, (args, p.stderr)
+        assert p.stderr.startswith("error (") and why in p.stderr and (str(ro) in p.stderr or str(full) in p.stderr
+                                                                      or "a_file" in p.stderr), (args, p.stderr)
+        if empty is not None:  # nothing half-written left behind
+            assert not list(empty.iterdir()), (args, list(empty.iterdir()))
+        leftovers = [f for f in full.rglob("*") if ".tmp" in f.name or f.name.startswith(".")]
+        assert not leftovers, (args, leftovers)

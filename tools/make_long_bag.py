@@ -1,0 +1,111 @@
+"""Write a long recording from the plant simulation, for the long-bag tests and benchmarks:
+u, y, θ, x and f of one namespace, as the recorder records the plant node (JointState, stamped
+with the sample's time, logged 50 µs later), chunked and indexed like a closed recording.
+
+    .venv/bin/python tools/make_long_bag.py --minutes 10 -o /tmp/long10
+    .venv/bin/python tools/make_long_bag.py --minutes 60 --rate 1000 --compression zstd -o /tmp/long60
+
+The scenario is the model's default one (the paper scenario for the circuit) with its fault
+windows repeated every ``--period`` seconds, so faults come and go over the whole recording.
+No ROS. Memory: one block of samples (``--block``) at a time. The bags are not committed.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+LATENCY_NS = 50_000  # log time = stamp + 50 µs, as if received a little after it was stamped
+T0_NS = 1_765_000_000_000_000_000  # the first stamp (a plausible wall-clock time)
+
+
+def repeated(sc, period: float, duration: float):
+    """The scenario with its fault windows repeated every ``period`` seconds up to ``duration``."""
+    import copy
+
+    out = sc.with_(duration=duration)
+    faults = []
+    k = 0
+    while k * period < duration:
+        for w in sc.faults:
+            if w.start + k * period < duration:
+                v = copy.copy(w)
+                v.start, v.end = w.start + k * period, min(w.end + k * period, duration)
+                faults.append(v)
+        k += 1
+    out.faults = faults
+    return out
+
+
+def write_long_bag(folder: str | Path, minutes: float, rate: float = 1000.0, model_path: str | None = None,
+                   compression: str = "zstd", period: float = 40.0, namespace: str = "/circuit",
+                   block: int = 20_000, progress=None) -> int:
+    """Write the bag; returns the number of samples. See the module docstring."""
+    import numpy as np
+
+    from apo_ros.core.model import load_model
+    from apo_ros.io.bag import INFINITE_TIME, BagWriter
+    from apo_ros.io.cdr import JOINT_STATE, JointStateEncoder
+    from apo_ros.io.paths import config_file
+    from apo_ros.sim.scenario import ScenarioStream, default_scenario
+
+    model = load_model(model_path or config_file("circuit.yaml"))
+    sc = repeated(default_scenario(model).with_(rate=rate), period, minutes * 60.0)
+    qos = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
+            "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
+            "liveliness_lease_duration": INFINITE_TIME, "avoid_ros_namespace_conventions": False}]
+    lab = model.labels
+    labels = {"u": lab.inputs, "y": lab.outputs, "theta": tuple(q.name for q in model.parameters),
+              "x": lab.states, "f": lab.faults}
+    enc = {t: JointStateEncoder(list(v), len(v)) for t, v in labels.items()}
+    topics = [f"{namespace}/{t}" for t in labels]
+    stream = ScenarioStream(model, sc, t0_ns=T0_NS)
+    n = sc.n_samples
+    with BagWriter(folder, compression=compression, metadata_every=0, crash_safe=False) as w:
+        for t in topics:
+            w.add_topic(t, JOINT_STATE, qos)
+        done = 0
+        while done < n:
+            b = _next_block(stream, min(block, n - done))
+            series = {"u": b.u, "y": b.y, "theta": b.theta, "x": b.x, "f": b.f}
+            rows = [enc[t].encode_many(b.t_ns, series[t]) for t in labels]  # u, y, theta first, as the plant publishes
+            w.write_samples(topics, rows, np.asarray(b.t_ns) + LATENCY_NS)
+            done += len(b.t_ns)
+            if progress is not None:
+                progress(done, n)
+    return n
+
+
+def _next_block(stream, count: int):
+    try:  # the vectorised plant run, where this version has it
+        return stream.next_block(count, vectorised=True)
+    except TypeError:
+        return stream.next_block(count)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("-o", "--output", required=True, help="new bag folder")
+    ap.add_argument("--minutes", type=float, default=10.0, help="length of the recording")
+    ap.add_argument("--rate", type=float, default=1000.0, help="[Hz] sample rate")
+    ap.add_argument("--model", help="plant model file (default: the circuit)")
+    ap.add_argument("--compression", choices=("none", "zstd", "lz4"), default="zstd", help="of the chunks")
+    ap.add_argument("--period", type=float, default=40.0, help="[s] the scenario's fault windows repeat this often")
+    ap.add_argument("--namespace", default="/circuit", help="of the topics")
+    a = ap.parse_args(argv)
+    from apo_ros.cli.common import Progress
+
+    t0 = time.perf_counter()
+    with Progress("simulate and write", unit="sample") as bar:
+        n = write_long_bag(a.output, a.minutes, a.rate, a.model, a.compression, a.period, a.namespace, progress=bar)
+    print(f"{n} samples ({5 * n} messages) in {time.perf_counter() - t0:.1f} s -> {a.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
