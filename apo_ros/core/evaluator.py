@@ -131,9 +131,9 @@ class ResidualEvaluator:
     def run(self, t_ns: np.ndarray, f_hat: np.ndarray) -> Detection:
         """``step`` over a record: t_ns (N,) [ns], f_hat (N, p_f) -> Detection (flags, eps),
         continuing from the evaluator's state (so a long record can be fed block by block).
-        Vectorised: the same numbers as ``step`` sample by sample (ε by one ``lfilter`` pass
-        when the period is constant; the flags from the last rise or release before each
-        sample)."""
+        Vectorised: the same numbers as ``step`` sample by sample, to rounding (ε by
+        ``first_order`` when the period is constant; the flags from the last rise or release
+        before each sample)."""
         t = np.asarray(t_ns, dtype=np.int64)
         F = np.asarray(f_hat, dtype=float)
         N = len(t)
@@ -176,10 +176,8 @@ class ResidualEvaluator:
             return E
         dts = np.diff(np.concatenate([[prev_t], t[start:]]))
         if np.all(dts == dts[0]):
-            from scipy.signal import lfilter
-
             a = np.exp(-int(dts[0]) * 1e-9 / tau)  # step's expression: the same double
-            E[start:] = lfilter([1.0 - a], [1.0, -a], F[start:], axis=0, zi=(a * prev)[None, :])[0]
+            E[start:] = first_order(a, (1.0 - a) * F[start:], prev)
             return E
         eps = prev.copy()
         for j in range(start, len(t)):
@@ -188,6 +186,27 @@ class ResidualEvaluator:
             eps += (1.0 - a) * F[j]
             E[j] = eps
         return E
+
+
+def first_order(a: float, c: np.ndarray, e0: np.ndarray, block: int = 64) -> np.ndarray:
+    """E_k = a E_{k-1} + c_k for k = 0..N-1 with E_{-1} = e0 (c (N, p), e0 (p,) -> E (N, p)),
+    vectorised: each block of ``block`` samples is one product with the lower-triangular matrix
+    of a^(j-i), the state entering it carried over by a^(j+1); equal to the recursion to rounding."""
+    N, p = c.shape
+    nb = -(-N // block)
+    C = np.zeros((nb * block, p))
+    C[:N] = c
+    j = np.arange(block)
+    d = j[:, None] - j[None, :]
+    L = np.where(d >= 0, a ** np.maximum(d, 0), 0.0)  # (block, block)
+    Z = L @ C.reshape(nb, block, p)  # each block's response from a zero state
+    P = (a ** (j + 1))[:, None]  # how the entering state decays through the block
+    out = np.empty((nb, block, p))
+    s = np.asarray(e0, float)
+    for k in range(nb):
+        out[k] = P * s + Z[k]
+        s = out[k, -1]
+    return out.reshape(-1, p)[:N]
 
 
 def filtered(t_ns: np.ndarray, f_hat: np.ndarray, tau: float) -> np.ndarray:
