@@ -52,8 +52,12 @@ class BagPlayer:
                        if t == "/diagnostics" or in_namespace(t, namespace)}
         self.start_ns, self.end_ns = self.reader.start_ns, self.reader.end_ns
         if self.end_ns <= self.start_ns:  # metadata without a usable range: read it off the messages
-            times = [m.log_time for m in self.reader.messages(self.topics, log_time_order=False)]
-            self.start_ns, self.end_ns = (min(times), max(times)) if times else (0, 0)
+            lo, hi = None, 0
+            for block, _ in self.reader.blocks(list(self.topics)):
+                if len(block):
+                    lo = int(block.log_time[0]) if lo is None else lo
+                    hi = max(hi, int(block.log_time[-1]))
+            self.start_ns, self.end_ns = (lo, hi) if lo is not None else (0, 0)
         self.lock = threading.Lock()
         self.status = PlaybackStatus.Paused
         self.speed = 1.0
