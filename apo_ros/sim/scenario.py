@@ -358,7 +358,10 @@ class ScenarioStream:
         self.rng_d = np.random.Generator(np.random.PCG64(sd))
         self.rng_n = np.random.Generator(np.random.PCG64(sn))
 
-    def next_block(self, count: int) -> PlantRecord:
+    def next_block(self, count: int, vectorised: bool = True) -> PlantRecord:
+        """The next ``count`` samples. ``vectorised``: the plant over the block at once
+        (``DescriptorPlant.run``, the random draws in one call each: the same numbers as one
+        sample at a time); False: sample by sample (``state``/``advance``), the reference."""
         m, sc = self.model, self.sc
         k = np.arange(self.k, self.k + count, dtype=np.int64)
         rel_ns = k * sc.period_ns  # scenario time from the start, integer ns
@@ -371,6 +374,14 @@ class ScenarioStream:
             f[:, w.channel] += w.value(rel_ns, u[:, channel_input[w.channel]])
         theta = np.stack([s(t) for s in sc.theta], axis=1) if m.l else np.zeros((count, 0))
         theta = m.clip_theta(theta)
+        dt = sc.period_ns * 1e-9
+        if vectorised:  # a generator's stream does not depend on how the draws are grouped
+            d = self.rng_d.uniform(-1.0, 1.0, (count, m.q)) * sc.d_amplitude
+            noise = self.rng_n.standard_normal((count, m.m)) * sc.noise_std
+            x = self.plant.run(dt, theta, u, f, d)
+            y = np.einsum("ij,kj->ki", m.C, x) + np.einsum("ij,kj->ki", m.H, d) + noise
+            self.k += count
+            return PlantRecord(t_ns, u, f, d, theta, x, y)
         d = np.empty((count, m.q))
         noise = np.empty((count, m.m))
         for i in range(count):  # one draw per sample, in order
@@ -378,7 +389,6 @@ class ScenarioStream:
             noise[i] = self.rng_n.standard_normal(m.m) * sc.noise_std
         x = np.empty((count, m.n))
         y = np.empty((count, m.m))
-        dt = sc.period_ns * 1e-9
         for i in range(count):
             x[i] = self.plant.state(theta[i], u[i], f[i], d[i])
             y[i] = self.plant.output(x[i], d[i]) + noise[i]
@@ -387,7 +397,8 @@ class ScenarioStream:
         return PlantRecord(t_ns, u, f, d, theta, x, y)
 
 
-def run_plant(model: PlantModel, sc: Scenario) -> PlantRecord:
+def run_plant(model: PlantModel, sc: Scenario, vectorised: bool = True) -> PlantRecord:
     """The plant over the whole scenario: a PlantRecord with t_ns (N,) [int ns], u (N, p),
-    f (N, p_f), d (N, q), theta (N, l), x (N, n), y (N, m) (y with the sensor noise)."""
-    return ScenarioStream(model, sc).next_block(sc.n_samples)
+    f (N, p_f), d (N, q), theta (N, l), x (N, n), y (N, m) (y with the sensor noise).
+    ``vectorised``: see ``ScenarioStream.next_block``."""
+    return ScenarioStream(model, sc).next_block(sc.n_samples, vectorised)
