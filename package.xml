@@ -38,6 +38,8 @@
   <exec_depend>python3-tqdm</exec_depend>
   <!-- foxglove-sdk (apo_ros view: the Foxglove WebSocket server, playback control, layouts) has no
        rosdep key: it comes from pip (requirements.txt) -->
+  <!-- ray (apo_ros batch and montecarlo: the task engine) and pyarrow (their Parquet and CSV
+       tables) have no rosdep keys: they come from pip (requirements.txt) -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -44,6 +44,7 @@ setup(
         "setuptools",
         "numpy>=2.0", "scipy>=1.13", "cvxpy>=1.5", "clarabel>=0.9", "mcap>=1.2", "zstandard>=0.22", "lz4>=4.0", "tqdm>=4.60", "PyYAML>=6.0",
         "matplotlib>=3.8", "foxglove-sdk>=0.30",
+        "ray>=2.40", "pyarrow>=15",
     ],
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-std-msgs", "ros-jazzy-sensor-msgs",

@@ -30,6 +30,7 @@ IMPORTS = {
     "mcap": ("mcap-ros2-support", "mcap"), "zstandard": ("mcap-ros2-support", "zstandard"),
     "lz4": ("mcap-ros2-support", "lz4"), "tqdm": ("python3-tqdm", "tqdm"),
     "foxglove": (None, "foxglove-sdk"),  # no rosdep key: from pip only (a comment in package.xml says so)
+    "ray": (None, "ray"), "pyarrow": (None, "pyarrow"),  # no rosdep keys either: from pip only
 }
 TEST_IMPORTS = {"pytest": ("python3-pytest", "pytest"), "hypothesis": ("python3-hypothesis", "hypothesis"),
                 "rosbags": ("python3-rosbags-pip", "rosbags"), "catkin_pkg": ("python3-catkin-pkg", "catkin-pkg")}

@@ -14,4 +14,5 @@ COMMANDS = {  # name: (module, function, one line of help)
     "report": ("apo_ros.cli.bags", "report_entry", "figures and metrics from a bag"),
     "recover": ("apo_ros.cli.bags", "recover_entry", "make a cut-short or damaged bag complete again"),
     "view": ("apo_ros.cli.view", "entry", "the topics (live) or a bag on a Foxglove WebSocket server, for Foxglove"),
+    "batch": ("apo_ros.cli.fleet", "batch_entry", "every bag of a fleet through the offline pipeline: one table (Parquet, CSV)"),
 }
