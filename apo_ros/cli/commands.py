@@ -15,4 +15,5 @@ COMMANDS = {  # name: (module, function, one line of help)
     "recover": ("apo_ros.cli.bags", "recover_entry", "make a cut-short or damaged bag complete again"),
     "view": ("apo_ros.cli.view", "entry", "the topics (live) or a bag on a Foxglove WebSocket server, for Foxglove"),
     "batch": ("apo_ros.cli.fleet", "batch_entry", "every bag of a fleet through the offline pipeline: one table (Parquet, CSV)"),
+    "montecarlo": ("apo_ros.cli.fleet", "montecarlo_entry", "randomised runs of a design: ROC, delays, isolation, thresholds for a false-alarm rate"),
 }

@@ -59,3 +59,45 @@ def batch_main(argv: list[str] | None = None) -> int:
 
 def batch_entry() -> int:
     return run_main(batch_main)
+
+
+def montecarlo_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="montecarlo", formatter_class=FORMATTER,
+                                 description="N randomised runs of a design drawn from a spec file: per actuator the "
+                                             "ROC (detection probability vs false alarms per hour), delay quantiles, "
+                                             "isolation rate, f_hat RMSE quantiles; figures and tables in DIR")
+    ap.add_argument("model", help="plant model file")
+    ap.add_argument("gains", help="gains file designed for it, with detection thresholds (design --calibrate)")
+    ap.add_argument("--runs", type=int, default=200, help="how many runs")
+    ap.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the tables and figures")
+    ap.add_argument("--spec", help="spec file (format apo_ros/montecarlo/1, docs/fleet.md); default: the built-in one")
+    ap.add_argument("--target-false-alarms", type=float, metavar="RATE",
+                    help="[1/h] choose per actuator the threshold for at most this false-alarm rate and write a copy "
+                         "of the gains with it (provenance and confidence interval in its header)")
+    ap.add_argument("--gains-out", help="where that copy goes (default: DIR/gains_<RATE>fa.yaml)")
+    ap.add_argument("--chunk", type=int, help="runs per task (default: about four tasks per worker)")
+    ap.add_argument("--no-plots", action="store_true", help="do not draw the figures")
+    _engine_options(ap)
+    return ap
+
+
+def montecarlo_main(argv: list[str] | None = None) -> int:
+    from ..jobs.montecarlo import run_montecarlo, summary_table
+
+    a = montecarlo_parser().parse_args(argv)
+    with Progress("montecarlo", unit="run") as bar:
+        res = run_montecarlo(a.model, a.gains, a.runs, a.output, a.spec, a.target_false_alarms, a.gains_out,
+                             a.engine, a.ray, a.workers, a.chunk, not a.no_plots, bar)
+    print(summary_table(res))
+    e = res.engine
+    print(f"{len(res.runs)} runs in {res.seconds:.1f} s ({len(res.runs) / max(res.seconds, 1e-9):.1f} runs/s) on "
+          f"{e.engine} ({e.address}, {e.workers} workers, up in {e.startup_seconds:.1f} s) -> {a.output}")
+    if res.chosen:
+        print(f"gains with the chosen thresholds: {res.chosen['gains']}")
+    for f in res.failed[:10]:
+        print(f"  run {f['index']} failed: {f['error']}", file=sys.stderr)
+    return 0 if not res.failed else 1
+
+
+def montecarlo_entry() -> int:
+    return run_main(montecarlo_main)
