@@ -181,3 +181,8 @@ def _run_ray(fn, tasks, address, n, info) -> Iterator[tuple[int, Any]]:
             import shutil
 
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def probe(_: Any) -> int:
+    """A task that does nothing but say which process ran it (start-up cost measurements)."""
+    return os.getpid()
