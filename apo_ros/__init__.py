@@ -17,7 +17,8 @@ The library API (everything below imports no ROS; the rclpy nodes live in ``apo_
 
 Files: ``load_gains`` / ``write_gains`` (the ROS 2 parameter file the observer node reads),
 ``BagReader`` (rosbag2 MCAP bags), ``run_offline`` (the observer over a bag into a new bag),
-``make_report`` (figures and metrics from a bag). Every bad input raises a subclass of
+``make_report`` (figures and metrics from a bag), ``run_batch`` (every bag of a fleet, one
+table) and ``run_montecarlo`` (randomised runs: ROC, delays, thresholds; docs/fleet.md). Every bad input raises a subclass of
 ``ApoError`` naming the file, field or parameter at fault. See docs/ for the formats, the
 estimator and its tuning.
 """
@@ -54,6 +55,9 @@ _API = {
     # bags
     "BagReader": "io.bag", "BagWriter": "io.bag", "run_offline": "jobs.offline", "OfflineResult": "jobs.offline",
     "make_report": "jobs.report",
+    # fleets
+    "run_batch": "jobs.batch", "BatchResult": "jobs.batch", "run_montecarlo": "jobs.montecarlo",
+    "MonteCarloResult": "jobs.montecarlo",
     # errors
     "ApoError": "errors", "ModelError": "errors", "AssumptionError": "errors", "DesignError": "errors",
     "GainsError": "errors", "ScenarioError": "errors", "BagError": "errors", "ParameterError": "errors",

@@ -33,6 +33,7 @@ def main():
     ap.add_argument("--seconds", type=float, default=20.0, help="length of each bag at 1 kHz")
     ap.add_argument("--repeats", type=int, default=2, help="runs of each configuration (the fastest counts)")
     a = ap.parse_args()
+    load0 = os.getloadavg()[0]
     assert os.environ.get("APO_NETNS") == "private", "run through tools/netns.sh --private (Ray)"
     tmp = Path(tempfile.mkdtemp(prefix="apo_bench_batch_"))
     try:
@@ -72,7 +73,8 @@ def main():
                   "| engine | 1 worker | 2 workers |", "| --- | --- | --- |"]
         for e in ("processes", "ray"):
             lines.append(f"| {e} | {noop[(e, 1)]:.2f} | {noop[(e, 2)]:.2f} |")
-        lines += ["", f"Machine: {os.cpu_count()} cores, shared with other work while measured (the speedup is what "
+        lines += ["", f"Machine: {os.cpu_count()} cores, shared with other work while measured (load average "
+                  f"{load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end; the speedup is what "
                   "2 workers got of it)."]
         save("batch", res, "\n".join(lines))
     finally:

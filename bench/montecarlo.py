@@ -41,6 +41,7 @@ def main():
     ap.add_argument("--runs-1", type=int, default=1000, help="runs with 1 worker (runs/s is compared)")
     ap.add_argument("--engine", default="ray", choices=("ray", "processes"))
     a = ap.parse_args()
+    load0 = os.getloadavg()[0]
     if a.engine == "ray":
         assert os.environ.get("APO_NETNS") == "private", "run through tools/netns.sh --private (Ray)"
     model_path = ROOT / "config" / "circuit.yaml"
@@ -76,7 +77,8 @@ def main():
                   f"| per sample (`state` + `advance`): the baseline | {plant['per_sample_seconds']:.3f} |",
                   f"| ratio | {plant['ratio']:.1f}x |", "",
                   f"Largest difference of x between the two, relative: {plant['max_rel_difference']:.1e}. "
-                  f"Machine: {os.cpu_count()} cores, shared with other work while measured.", "",
+                  f"Machine: {os.cpu_count()} cores, shared with other work while measured (load average "
+                  f"{load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end.", "",
                   f"What the {rows[2]['runs']} runs of 2 workers found (default spec, config/circuit_apo.yaml; thresholds "
                   "for at most 1 false alarm per hour):", "", table2, "", "![ROC](montecarlo.png)"]
         save("montecarlo", res, "\n".join(lines))

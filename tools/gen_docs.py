@@ -4,6 +4,7 @@
 * the parameter tables in docs/nodes.md (between the `<!-- generated: ... -->` markers)
 * docs/reliability.md              from test/catalogue.py (every bad input the suite tests)
 * docs/benchmarks.md               from bench/results/*.md (what each benchmark measured)
+* docs/fleet.md                    the batch table's columns and the montecarlo spec defaults
 
     .venv/bin/python tools/gen_docs.py            # write
     .venv/bin/python tools/gen_docs.py --check    # exit 1 and name what is out of date
@@ -35,6 +36,10 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
     ("tradeoff", "Estimation trade-off", "f1 RMSE against fault-free noise on the circuit, APO and PIPO over their "
      "knobs: `bench/tradeoff.py`"),
     ("soak", "Soak", "10 minutes at 1 kHz: drops and memory: `bench/soak.py`"),
+    ("batch", "Fleet batch", "`apo_ros batch` over 20 bags, 1 against 2 workers, Ray and plain processes, and the "
+     "engines' start-up cost: `bench/batch.py`"),
+    ("montecarlo", "Monte-Carlo", "`apo_ros montecarlo` runs of 40 s at 1 kHz with 1 and 2 workers, and the vectorised "
+     "plant against the per-sample one: `bench/montecarlo.py`"),
 ]
 
 
@@ -55,6 +60,27 @@ def nodes_md(current: str) -> str:
         return pat.sub(lambda m: m.group(1) + nodes_markdown_table(node) + "\n" + m.group(2), text)
 
     return fill(fill(current, "observer"), "plant")
+
+
+def fleet_md(current: str) -> str:
+    """docs/fleet.md's generated blocks: the batch table's columns and the spec file's defaults."""
+    import yaml
+
+    from apo_ros.jobs.batch import COLUMNS
+    from apo_ros.jobs.montecarlo import DEFAULT_SPEC
+
+    blocks = {
+        "batch columns": "| column | type | meaning |\n| --- | --- | --- |\n"
+                         + "\n".join(f"| `{n}` | {t.rstrip('_')} | {m} |" for n, t, m in COLUMNS),
+        "spec defaults": "```yaml\n" + yaml.safe_dump(DEFAULT_SPEC, sort_keys=False, default_flow_style=None).strip()
+                         + "\n```",
+    }
+    for name, body in blocks.items():
+        pat = re.compile(rf"(<!-- generated: {name} \(python tools/gen_docs.py\) -->\n).*?(<!-- end generated -->)", re.S)
+        if not pat.search(current):
+            raise SystemExit(f"docs/fleet.md: no generated block for {name}")
+        current = pat.sub(lambda m: m.group(1) + body + "\n" + m.group(2), current)
+    return current
 
 
 def reliability_md() -> str:
@@ -120,6 +146,7 @@ def targets() -> dict[Path, str]:
         nodes: nodes_md(nodes.read_text()),
         ROOT / "docs" / "reliability.md": reliability_md(),
         ROOT / "docs" / "benchmarks.md": benchmarks_md(),
+        ROOT / "docs" / "fleet.md": fleet_md((ROOT / "docs" / "fleet.md").read_text()),
     }
 
 

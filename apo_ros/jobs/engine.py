@@ -140,6 +140,7 @@ def ray_init(address: str | None, workers: int) -> tuple[str, str | None]:
     kw: dict = dict(log_to_driver=False, logging_level="ERROR", runtime_env={"env_vars": dict(_THREAD_ENV)})
     try:
         if address:
+            _reachable(address)
             ray.init(address=address, **kw)
             return address, None
         if not (os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_TOKEN_PATH")):
@@ -151,6 +152,20 @@ def ray_init(address: str | None, workers: int) -> tuple[str, str | None]:
         raise ParameterError(f"cannot reach the Ray cluster at {address!r}: {' '.join(str(exc).split())[:300]}"
                              if address else f"cannot start Ray on this machine: {' '.join(str(exc).split())[:300]}",
                              "--ray") from None
+
+
+def _reachable(address: str, timeout: float = 5.0) -> None:
+    """A HOST:PORT address must answer a TCP connection within ``timeout`` s (else Ray's own
+    connection retries take minutes to fail); ray:// and 'auto' are left to Ray."""
+    import socket
+
+    if "://" in address or ":" not in address:
+        return
+    host, _, port = address.rpartition(":")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except (OSError, ValueError) as exc:
+        raise ParameterError(f"no Ray cluster answers at {address} ({exc})", "--ray") from None
 
 
 def _run_ray(fn, tasks, address, n, info) -> Iterator[tuple[int, Any]]:
