@@ -79,7 +79,7 @@ def test_package_xml_dependencies_match_the_imports_and_the_pip_requirements():
     # every key is one rosdistro knows (looked up in rosdep/python.yaml and jazzy/distribution.yaml)
     ros_packages = {k for k, _ in IMPORTS.values() if k and not k.startswith("python3-") and k != "mcap-ros2-support"}
     assert deps["exec_depend"] - ros_packages <= {"python3-numpy", "python3-scipy", "python3-yaml", "python3-matplotlib",
-                                                  "python3-cvxpy-pip", "mcap-ros2-support"}
+                                                  "python3-cvxpy-pip", "mcap-ros2-support", "python3-tqdm"}
     assert "python3-cvxpy" not in deps["exec_depend"]  # not a rosdep key
     # the pip path installs all of it
     req = {re.split(r"[=<>\[ ]", line.strip())[0].lower()
