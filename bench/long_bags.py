@@ -262,11 +262,11 @@ def main() -> None:
     res["recover_killed_10"] = dict(seconds=rec["seconds"], rss_mb=rec["rss_mb"], written=written, recovered=back)
     rows.append(f"| `recover` of a SIGKILLed 10 min recording ({written:,} messages written) | {rec['seconds']:.1f} s "
                 f"| {back:,} recovered | {rec['rss_mb']:.0f} MB | |")
-    big = d / f"l{lengths[-1]}"
-    first, open_s = first_message_seconds(big, "/circuit/u")
-    res["play_first_message"] = dict(bag=big.name, seconds=first, open_seconds=open_s)
-    rows.append(f"| `play` of the {lengths[-1]} min bag: start to first message received | {first:.2f} s | "
-                f"opening the bag and reading its first message: {open_s * 1e3:.0f} ms | | |")
+    for m in lengths:  # the same for both lengths: nothing in play's start grows with the bag
+        first, open_s = first_message_seconds(d / f"l{m}", "/circuit/u")
+        res[f"play_first_message_{m}"] = dict(seconds=first, open_seconds=open_s)
+        rows.append(f"| `play` of the {m} min bag: process start to first message received here | {first:.2f} s | "
+                    f"of which opening the bag and reading its first message {open_s * 1e3:.0f} ms | | |")
     worst = in_memory_check(d / "o10")
     res["report_metrics_max_relative_difference_10"] = worst
     res["load_after"] = os.getloadavg()[0]
