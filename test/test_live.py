@@ -313,9 +313,12 @@ def test_demo_runs_the_paper_scenario_and_reports_metrics_from_the_topics(tmp_pa
         assert value(f"{f} {w} s: back below 5 % after [s]") < 1.0
         assert value(f"fault-free stretches: false alarms, {f}") == 0
     status = [ln for ln in out.replace("\r", "\n").splitlines() if re.match(r"\s*[0-9.]+ s \| e1 ", ln)]
-    assert status, out  # the status line: time | per channel f_hat/f | samples | state, within 80 columns
+    assert status, out  # the status line: time | per channel f/f_hat | samples | state (cut to a terminal's width)
     assert all(re.match(r"\s*[0-9.]+ s \| e1 \S+ \| e2 \S+ \| \d+ samples($| \| (OK|WARN|ERROR|STALE): )", ln)
-               and len(ln) <= 80 for ln in status), status
+               for ln in status), status
+    from apo_ros.ros.demo import status_line
+
+    assert status_line.__defaults__ == (80,)  # on a terminal: its width, 80 columns without one
 
 
 def test_subset_of_actuators_end_to_end_over_topics(tmp_path):
