@@ -57,3 +57,16 @@ def exit_code(exc: ApoError) -> int:
 def error_line(exc: ApoError) -> str:
     """The one line every command and node prints for a project error: 'error (<kind>): <where>: <what>'."""
     return f"error ({type(exc).__name__.replace('Error', ' error').lower()}): {exc}"
+
+
+def quote(value, limit: int = 60) -> str:
+    """A short repr of ``value`` for an error message: at most ``limit`` characters, built
+    without walking more than a few elements (a value from a hostile file may be huge, or
+    share one list a million times)."""
+    import reprlib
+
+    r = reprlib.Repr()
+    r.maxlevel, r.maxlist, r.maxtuple, r.maxdict, r.maxset = 2, 4, 4, 3, 3
+    r.maxstring = r.maxother = r.maxlong = limit
+    text = r.repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."

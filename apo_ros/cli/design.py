@@ -12,6 +12,7 @@ from ..io.gains import RuntimeSettings
 from ..core.model import load_model
 from ..core.pipo import PipoOptions
 from ..jobs.design import Calibration, run_design, tradeoff_table, write_design
+from ..io.files import check_writable, write_failed
 from .common import run_main
 
 
@@ -97,9 +98,13 @@ def main(argv: list[str] | None = None) -> int:
     pipo = PipoOptions(decay_rate=args.decay_rate, t1_method=args.t1, solver=args.solver, rate=args.rate)
     cal = Calibration(args.calibration_scenario, args.noise_std, args.calibration_duration) if args.calibrate else None
     command = "design " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    if args.output:  # before any work: a design can take minutes
+        check_writable(args.output, "--output")
+    if args.tradeoff_plot:
+        check_writable(args.tradeoff_plot, "--tradeoff-plot")
     try:
         run = run_design(args.model, args.observer, apo, pipo, cal, RuntimeSettings(args.discretization),
-                         command=command, omega=args.omega)
+                         command=command, omega=args.omega, notify=lambda text: print(text, file=sys.stderr))
     except DesignError:
         print("no gains file written", file=sys.stderr)
         raise
@@ -108,7 +113,10 @@ def main(argv: list[str] | None = None) -> int:
         print("bandwidth-noise trade-off (this plant, this loop shape; one LMI per point):")
         print(tradeoff_table(run, apo, args.tradeoff_plot))
     if args.output:
-        write_design(run, args.output)
+        try:
+            write_design(run, args.output)
+        except OSError as exc:  # e.g. the disk filled up while we designed: nothing half-written is left
+            raise write_failed(exc, args.output, "--output") from None
         print(f"wrote {args.output}")
     else:
         print("nothing written (no -o/--output given)", file=sys.stderr)

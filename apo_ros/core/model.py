@@ -22,12 +22,13 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import ModelError
+from ..errors import ModelError, quote
 from ..io.files import file_sha256, load_yaml
+from .limits import MAX_PARAMETERS, MAX_SIGNALS, MAX_STATES, size_refusal
 
 MODEL_FORMAT = "apo_ros/model/1"
-MAX_PARAMETERS = 10
-MAX_DIMENSION = 256
+
+MAX_DIMENSION = max(MAX_STATES, MAX_SIGNALS)  # rows and columns of any matrix, checked before its entries
 
 
 @dataclass(frozen=True)
@@ -219,7 +220,7 @@ def _evaluate(text: str, constants: Mapping[str, float], where: str) -> float:
     try:
         tree = ast.parse(text.strip(), mode="eval")
     except (SyntaxError, ValueError):
-        raise ModelError(f"cannot parse expression {text!r}", where) from None
+        raise ModelError(f"cannot parse expression {quote(text)}", where) from None
 
     def ev(node: ast.AST) -> float:
         if isinstance(node, ast.Expression):
@@ -228,31 +229,31 @@ def _evaluate(text: str, constants: Mapping[str, float], where: str) -> float:
             return float(node.value)
         if isinstance(node, ast.Name):
             if node.id not in constants:
-                raise ModelError(f"unknown constant {node.id!r} in {text!r}", where)
+                raise ModelError(f"unknown constant {quote(node.id)} in {quote(text)}", where)
             return constants[node.id]
         if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
             a, b = ev(node.left), ev(node.right)
             if isinstance(node.op, ast.Pow) and abs(b) > 64:
-                raise ModelError(f"exponent too large in {text!r}", where)
+                raise ModelError(f"exponent too large in {quote(text)}", where)
             return _BINOPS[type(node.op)](a, b)
         if isinstance(node, ast.UnaryOp) and type(node.op) in _UNOPS:
             return _UNOPS[type(node.op)](ev(node.operand))
-        raise ModelError(f"only numbers, constants and + - * / ** are allowed: {text!r}", where)
+        raise ModelError(f"only numbers, constants and + - * / ** are allowed: {quote(text)}", where)
 
     try:
         value = ev(tree)
     except ZeroDivisionError:
-        raise ModelError(f"division by zero in {text!r}", where) from None
+        raise ModelError(f"division by zero in {quote(text)}", where) from None
     except (OverflowError, RecursionError):
-        raise ModelError(f"expression overflows: {text!r}", where) from None
+        raise ModelError(f"expression overflows: {quote(text)}", where) from None
     if isinstance(value, complex):
-        raise ModelError(f"expression is complex: {text!r}", where)
+        raise ModelError(f"expression is complex: {quote(text)}", where)
     return float(value)
 
 
 def _scalar(value: Any, constants: Mapping[str, float], where: str) -> float:
     if isinstance(value, bool):
-        raise ModelError(f"expected a number, got {value!r}", where)
+        raise ModelError(f"expected a number, got {quote(value)}", where)
     if isinstance(value, (int, float)):
         out = float(value)
     elif isinstance(value, str):
@@ -278,7 +279,9 @@ def _matrix(value: Any, shape: tuple[int | None, int | None], constants, where: 
     nrows = len(value)
     ncols = len(value[0]) if nrows else 0
     if nrows > MAX_DIMENSION or ncols > MAX_DIMENSION:
-        raise ModelError(f"matrix larger than {MAX_DIMENSION}x{MAX_DIMENSION}", where)
+        raise ModelError(f"{nrows}x{ncols} matrix, larger than {MAX_DIMENSION}x{MAX_DIMENSION} (at most "
+                         f"{MAX_STATES} states and {MAX_SIGNALS} inputs, outputs, disturbances; docs/formats.md, "
+                         "size limits)", where)
     for i, row in enumerate(value):
         if len(row) != ncols:
             raise ModelError(f"row {i} has {len(row)} entries, row 0 has {ncols}", where)
@@ -299,7 +302,7 @@ def _affine(value: Any, shape, param_names: Sequence[str], constants, where: str
         unknown = [k for k in value if k != "constant" and k not in param_names]
         if unknown:
             raise ModelError(
-                f"unknown term {unknown[0]!r}; terms are 'constant' and the parameter names {list(param_names)}",
+                f"unknown term {quote(unknown[0])}; terms are 'constant' and the parameter names {list(param_names)}",
                 where,
             )
         if "constant" not in value:
@@ -339,7 +342,7 @@ def _fault_labels(raw: Any, inputs: tuple[str, ...]) -> tuple[str, ...] | None:
         raise ModelError("expected a non-empty list of input labels, one per column of F", "labels.faults")
     unknown = [v for v in vals if v not in inputs]
     if unknown:
-        raise ModelError(f"{unknown[0]!r} is not an input; fault channels are named after inputs {list(inputs)}",
+        raise ModelError(f"{quote(unknown[0])} is not an input; fault channels are named after inputs {list(inputs)}",
                          "labels.faults")
     if len(set(vals)) != len(vals):
         raise ModelError("names must be distinct", "labels.faults")
@@ -354,11 +357,11 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
         raise ModelError("a model file must be a YAML mapping", source)
     fmt = doc.get("format", MODEL_FORMAT)
     if fmt != MODEL_FORMAT:
-        raise ModelError(f"unsupported format {fmt!r}, expected {MODEL_FORMAT!r}", "format")
+        raise ModelError(f"unsupported format {quote(fmt)}, expected {MODEL_FORMAT!r}", "format")
     known = {"format", "name", "description", "constants", "parameters", "labels", "E", "C", "H", "A", "B", "F", "R"}
     unknown = sorted(set(map(str, doc)) - known)
     if unknown:
-        raise ModelError(f"unknown field (known fields: {sorted(known)})", unknown[0])
+        raise ModelError(f"unknown field (known fields: {sorted(known)})", quote(unknown[0]).strip("'"))
 
     # named constants, each a number or an expression over the ones before it
     constants: dict[str, float] = {}
@@ -367,7 +370,7 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
         raise ModelError("expected a mapping name: value", "constants")
     for key, val in raw_constants.items():
         if not isinstance(key, str) or not key.isidentifier():
-            raise ModelError(f"constant name {key!r} is not an identifier", "constants")
+            raise ModelError(f"constant name {quote(key)} is not an identifier", "constants")
         constants[key] = _scalar(val, constants, f"constants.{key}")
 
     # parameters θ and their box (3)
@@ -377,7 +380,8 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
     if not isinstance(raw_params, list):
         raise ModelError("expected a list of {name, min, max}", "parameters")
     if len(raw_params) > MAX_PARAMETERS:
-        raise ModelError(f"{len(raw_params)} parameters, at most {MAX_PARAMETERS} (2^l vertices)", "parameters")
+        raise ModelError(f"{len(raw_params)} parameters, at most {MAX_PARAMETERS} (2^l vertices; docs/formats.md, "
+                         "size limits)", "parameters")
     params = []
     for j, rp in enumerate(raw_params):
         where = f"parameters[{j}]"
@@ -385,7 +389,7 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
             raise ModelError("expected a mapping with name, min and max", where)
         name = rp["name"]
         if not isinstance(name, str) or not name.isidentifier() or name == "constant":
-            raise ModelError(f"parameter name {name!r} must be an identifier other than 'constant'", f"{where}.name")
+            raise ModelError(f"parameter name {quote(name)} must be an identifier other than 'constant'", f"{where}.name")
         lo = _scalar(rp["min"], constants, f"{where}.min")
         hi = _scalar(rp["max"], constants, f"{where}.max")
         if not lo < hi:
@@ -399,6 +403,9 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
     n = E.shape[0]
     if E.shape != (n, n) or n == 0:
         raise ModelError(f"E must be square and non-empty, got {E.shape[0]}x{E.shape[1]}", "E")
+    too_large = size_refusal(n, 2 ** len(params))
+    if too_large:
+        raise ModelError(f"model too large: {too_large} (docs/formats.md, size limits)", "E")
     C = _matrix(doc.get("C"), (None, n), constants, "C")
     m = C.shape[0]
     if m == 0:

@@ -5,9 +5,14 @@ The live observer node and the offline bag run both feed messages into ``Estimat
 same messages in, same estimates out.
 
 Pairing: a sample is complete when u, y and θ with the same stamp have arrived, in any order.
-At most ``max_pending`` stamps wait (oldest dropped first). Each topic arrives in order, so when
-a sample completes, older incomplete ones can never complete: they are dropped and counted as
-missing (the core integrates over the true dt). A complete sample older than the last one
+Each topic has at most ``max_pending`` stamps waiting for the others (``PAIRING_RULE``): one
+more drops that topic's waiting stamp farthest from the newest stamp of the other topics - the
+oldest when a topic falls silent, the newest when one topic runs ahead of the rest or a
+publisher floods it with stamps nothing else has - so an unpaired flood on one input cannot
+push out the samples the others complete. A stamp that only one topic ever sent is counted as
+``unpaired`` on that topic (health names it). Each topic arrives in order, so when a sample
+completes, older incomplete ones can never complete: they are dropped and counted as missing
+(the core integrates over the true dt). A complete sample older than the last one
 processed means the source restarted or a bag looped: the observer is reset and continues from
 it. A message repeating a stamp on its topic is ignored. A message with a wrong number of
 values, non-finite values or unknown labels is rejected; θ outside its box is clipped.
@@ -252,6 +257,12 @@ class Counters:
     resets: int = 0
     clipped: int = 0
     errors: int = 0
+    unpaired: int = 0  # dropped stamps only one topic sent (among missing): a flood, or both others lost
+    oversized: int = 0  # messages refused by size before decoding (``too_large``)
+
+
+PAIRING_RULE = ("each topic keeps at most pairing.max_pending stamps waiting for the other topics; one more "
+                "drops its waiting stamp farthest from the newest stamp the other topics sent")
 
 
 @dataclass(frozen=True)
@@ -345,6 +356,10 @@ class EstimatorPipeline:
                                     {"u": gains.p, "y": gains.m, "theta": gains.theta_lo.size})
         self.output_labels = output_labels(gains)
         self.pending: OrderedDict[int, dict] = OrderedDict()
+        self._waiting: dict[str, dict[int, None]] = {t: {} for t in TOPICS}  # per topic: its stamps in pending
+        self._latest: dict[str, int] = {}  # per topic: the stamp of its last accepted message
+        self._unpaired: dict[str, list] = {}  # per topic: [unpaired drops, time of the last one, of its event]
+        self.conditions: dict[str, tuple[int, str]] = {}  # set_condition: kind -> (level, text) until cleared
         self.last_stamp: int | None = None
         self.nominal_dt: int | None = None
         self.counters = Counters()
@@ -401,17 +416,19 @@ class EstimatorPipeline:
         slot = self.pending.get(stamp_ns)
         if slot is None:
             slot = self.pending[stamp_ns] = {}
-            while len(self.pending) > self.s.max_pending:
-                old, parts = self.pending.popitem(last=False)
-                self._missing(old, parts, "pairing buffer full")
-        if topic in slot:
+        elif topic in slot:
             self.counters.duplicates += 1
             self._event(WARN, "duplicate", f"{topic}: second message with stamp {stamp_ns * 1e-9:.6f} s; ignored")
             return []
         slot[topic] = vec
+        self._latest[topic] = stamp_ns
         if len(slot) < len(TOPICS):
+            waiting = self._waiting[topic]
+            waiting[stamp_ns] = None
+            if len(waiting) > self.s.max_pending:
+                self._evict(topic, waiting)
             return []
-        del self.pending[stamp_ns]
+        self._drop_slot(stamp_ns)
         if self.last_stamp is not None and stamp_ns < self.last_stamp:
             self.counters.resets += 1
             self._event(WARN, "backwards", f"stamps went back {(self.last_stamp - stamp_ns) * 1e-9:.3f} s "
@@ -419,13 +436,70 @@ class EstimatorPipeline:
             self.reset(keep_counters=True)
         else:
             for old in [s for s in self.pending if s < stamp_ns]:
-                self._missing(old, self.pending.pop(old), "newer sample complete")
+                self._missing(old, self._drop_slot(old), "newer sample complete")
         return [self._process(Sample(stamp_ns, slot["u"], slot["y"], slot["theta"]))]
+
+    def _drop_slot(self, stamp_ns: int) -> dict:
+        parts = self.pending.pop(stamp_ns)
+        for t in parts:
+            self._waiting[t].pop(stamp_ns, None)
+        return parts
+
+    def _evict(self, topic: str, waiting: dict) -> None:
+        """``PAIRING_RULE``: ``topic`` has one stamp too many waiting; drop the one farthest from
+        the newest stamp of the other topics (the oldest when they have sent nothing yet)."""
+        ref = max((self._latest[t] for t in TOPICS if t != topic and t in self._latest), default=None)
+        lo = min(waiting)
+        if ref is None:
+            old = lo
+        else:
+            hi = max(waiting)
+            old = hi if hi - ref > ref - lo else lo
+        self._missing(old, self._drop_slot(old), f"more than {self.s.max_pending} {topic} stamps waiting")
 
     def _missing(self, stamp_ns: int, parts: dict, why: str) -> None:
         self.counters.missing += 1
+        if len(parts) == 1:  # a stamp only one topic sent: counted per topic, reported once per event_hold
+            (topic,) = parts
+            self.counters.unpaired += 1
+            now = self.clock()
+            rec = self._unpaired.setdefault(topic, [0, now, -1e18])
+            rec[0] += 1
+            rec[1] = now
+            if now - rec[2] > self.s.event_hold:
+                rec[2] = now
+                others = ", ".join(t for t in TOPICS if t != topic)
+                self._event(WARN, "unpaired", f"{topic}: messages whose stamps no {others} message has "
+                                              f"(unpaired; {why}): dropped")
+            return
         lacking = [t for t in TOPICS if t not in parts]
         self._event(WARN, "missing", f"sample {stamp_ns * 1e-9:.6f} s incomplete (no {', '.join(lacking)}; {why}): dropped")
+
+    def unpaired_topics(self) -> list[str]:
+        """The topics that sent stamps no other topic had within the last ``event_hold`` (a
+        flood on one input, or its partners lost), most such messages first."""
+        now = self.clock()
+        recent = [(rec[0], t) for t, rec in self._unpaired.items() if now - rec[1] <= self.s.event_hold]
+        return [t for _, t in sorted(recent, reverse=True)]
+
+    def set_condition(self, kind: str, level: int | None, text: str = "") -> None:
+        """A condition seen outside the messages (e.g. another node on our output topics) that
+        holds the status at ``level`` with ``text`` until it is cleared (``level`` None)."""
+        if level is None:
+            self.conditions.pop(kind, None)
+        elif self.conditions.get(kind) != (level, text):
+            self.conditions[kind] = (level, text)
+            self._event(level, kind, text)
+
+    def too_large(self, topic: str, nbytes: int, limit: int) -> bool:
+        """Whether a message of ``nbytes`` (serialised) on ``topic`` exceeds ``limit``: then it
+        is counted (``oversized``) and reported, and must be dropped before it is decoded."""
+        if nbytes <= limit:
+            return False
+        self.counters.oversized += 1
+        self._event(ERROR, "oversized", f"{topic}: a message of {nbytes} bytes, more than the {limit} its "
+                                        "dimensions allow (messages.max_bytes): dropped before decoding")
+        return True
 
     # -- a whole record, block by block (offline) -----------------------------------------------
     def run_decoded(self, decoded: Sequence[tuple]) -> OutputBlock:
@@ -638,6 +712,9 @@ class EstimatorPipeline:
         if self.evaluator is not None:
             self.evaluator.reset()
         self.pending.clear()
+        for w in self._waiting.values():
+            w.clear()
+        self._latest.clear()
         self._carry = None
         self.last_stamp = None
         self.nominal_dt = None
@@ -659,20 +736,30 @@ class EstimatorPipeline:
                 errors = e
             elif e.level == WARN and warns is None:
                 warns = e
+        cond = sorted(self.conditions.values(), reverse=True)
+        if cond and cond[0][0] == ERROR:
+            return ERROR, cond[0][1]
         if errors is not None:
             return ERROR, errors.text
         if self.last_sample_time is None:
             return STALE, "waiting for u, y, theta"
+        flooding = self.unpaired_topics()
         if now - self.last_sample_time > self.s.stale_after:
             seen = {t for parts in self.pending.values() for t in parts}
-            silent = [t for t in TOPICS if t not in seen]
+            silent = [t for t in TOPICS if t not in seen and t not in flooding]
             why = f" (silent: {', '.join(silent)})" if silent and seen else ""
+            if flooding:
+                why += f" (unpaired messages on {', '.join(flooding)})"
             return STALE, f"no complete sample for {now - self.last_sample_time:.1f} s{why}"
         parts = []
         out = self.last_output
         if out is not None and out.flags.any():
             parts.append("fault detected: " + ", ".join(lab for j, lab in enumerate(self.g.labels["faults"]) if out.flags[j]))
-        if warns is not None:
+        if flooding:
+            parts.append(f"unpaired messages on {', '.join(flooding)} (stamps the other inputs never sent: another "
+                         f"publisher on {flooding[0]}?), dropped")
+        parts += [text for level, text in cond if level == WARN]
+        if warns is not None and not (flooding and warns.kind == "unpaired"):
             parts.append(warns.text)
         if parts:
             return WARN, "; ".join(parts)
@@ -697,7 +784,9 @@ class EstimatorPipeline:
         for j, lab in enumerate(inputs):
             kv.append((f"fault.{lab}", "true" if flags[j] else "false"))
         c = self.counters
-        kv += [(k, str(getattr(c, k))) for k in ("samples", "rejected", "duplicates", "missing", "gaps", "resets", "clipped", "errors")]
+        kv += [(k, str(getattr(c, k))) for k in ("samples", "rejected", "duplicates", "missing", "gaps", "resets", "clipped",
+                                                 "errors", "unpaired", "oversized")]
+        kv += [(f"unpaired.{t}", str(rec[0])) for t, rec in sorted(self._unpaired.items())]
         if out is not None:
             kv.append(("stamp", f"{out.stamp_ns * 1e-9:.9f}"))
         if self.events:

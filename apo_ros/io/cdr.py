@@ -172,6 +172,17 @@ def decode_joint_states(rows: np.ndarray, fields: tuple[str, ...] = ("position",
     return (*out, names, same)
 
 
+def joint_state_max_bytes(labels, slack: float = 4.0, extra: int = 4096) -> int:
+    """The largest serialised JointState an input topic with ``labels`` accepts: a full message
+    of that size (a 256-character frame_id, the names, position, velocity and effort) times
+    ``slack``, plus ``extra`` bytes. Anything larger cannot be a valid sample and is dropped
+    before it is decoded (the observer's ``messages.max_bytes`` = 0)."""
+    size = len(labels)
+    v = np.zeros(size)
+    full = len(encode_joint_state(0, v, labels, "f" * 256, velocity=v, effort=v))
+    return int(full * slack) + extra
+
+
 class JointStateEncoder:
     """``encode_joint_state`` for fixed labels and size, with everything but the stamp and the
     values encoded once (the per-sample path of the observer node)."""

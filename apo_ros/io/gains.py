@@ -18,9 +18,9 @@ import numpy as np
 import yaml
 
 from ..core.observer_gains import ObserverGains
-from ..errors import GainsError
+from ..errors import GainsError, quote
 from ..core.evaluator import DetectionSettings
-from .files import atomic_write_text, load_yaml
+from .files import atomic_write_text, load_yaml, load_yaml_text
 
 GAINS_FORMAT = "apo_ros/gains/2"
 READ_FORMATS = ("apo_ros/gains/1", GAINS_FORMAT)  # 1: before fault channels (p_f = p) and the model digest
@@ -85,7 +85,8 @@ def _represent_floatstr(dumper, data):
 
 
 class _Dumper(yaml.SafeDumper):
-    pass
+    def ignore_aliases(self, data) -> bool:
+        return True  # a parameter file never has anchors or aliases (ROS refuses them, so does load_gains)
 
 
 _Dumper.add_representer(_Flow, _represent_flow)
@@ -175,13 +176,19 @@ def write_gains(path: str | Path, gf: GainsFile, header: str = "") -> None:
 # reading
 
 
-def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+def _flatten(d: Any, prefix: str = "", _open: tuple = ()) -> dict[str, Any]:
+    """The nested ``ros__parameters`` mapping as ROS sees it: {'a.b.c': value}. A mapping met
+    twice on one path (a recursive structure) or below 16 levels is refused, and a key is named
+    by at most a short prefix; the loaders never hand aliases in (GAINS_YAML refuses them), so
+    nothing here expands a shared mapping."""
     out = {}
     if isinstance(d, dict):
+        if id(d) in _open or len(_open) >= 16:
+            raise GainsError("nested too deep, or a mapping that contains itself", prefix[:80] or "ros__parameters")
         for k, v in d.items():
             key = f"{prefix}.{k}" if prefix else str(k)
             if isinstance(v, dict):
-                out.update(_flatten(v, key))
+                out.update(_flatten(v, key, _open + (id(d),)))
             else:
                 out[key] = v
     return out
@@ -207,20 +214,20 @@ class _Params:
     def string(self, name: str, default: Any = ...) -> str:
         v = self.get(name, default)
         if not isinstance(v, str):
-            raise self.err(f"must be a string, got {v!r}", name)
+            raise self.err(f"must be a string, got {quote(v)}", name)
         return v
 
     def integer(self, name: str) -> int:
         v = self.get(name)
         if isinstance(v, bool) or not isinstance(v, int):
-            raise self.err(f"must be an integer, got {v!r}", name)
+            raise self.err(f"must be an integer, got {quote(v)}", name)
         return v
 
     def real(self, name: str, default: Any = ..., positive: bool = False, nonneg: bool = False) -> float:
         v = self.get(name, default)
         if isinstance(v, bool) or not isinstance(v, float):
             hint = " (write 1.0, not 1)" if isinstance(v, int) and not isinstance(v, bool) else ""
-            raise self.err(f"must be a float, got {v!r}{hint}", name)
+            raise self.err(f"must be a float, got {quote(v)}{hint}", name)
         if not math.isfinite(v):
             raise self.err(f"must be finite, got {v}", name)
         if positive and v <= 0:
@@ -267,10 +274,10 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
     P = _Params(flat, source)
     fmt = P.string("format", GAINS_FORMAT)
     if fmt not in READ_FORMATS:
-        raise P.err(f"unsupported format {fmt!r}, expected {GAINS_FORMAT!r}", "format")
+        raise P.err(f"unsupported format {quote(fmt)}, expected {GAINS_FORMAT!r}", "format")
     kind = P.string("observer_type")
     if kind not in ("apo", "pipo"):
-        raise P.err(f"must be 'apo' or 'pipo', got {kind!r}", "observer_type")
+        raise P.err(f"must be 'apo' or 'pipo', got {quote(kind)}", "observer_type")
     n, m, p, l, h = (P.integer(f"dims.{k}") for k in ("n", "m", "p", "l", "h"))
     pf = P.integer("dims.p_f") if fmt == GAINS_FORMAT else p
     for k, v in dict(n=n, m=m, p=p).items():
@@ -346,7 +353,7 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
             raise P.err(f"A22 of vertex {i + 1} is singular (the plant would not be index 1)", "intersample.A22.data")
     disc = P.string("observer.discretization", "vertex")
     if disc not in ("exact", "vertex"):
-        raise P.err(f"must be 'exact' or 'vertex', got {disc!r}", "observer.discretization")
+        raise P.err(f"must be 'exact' or 'vertex', got {quote(disc)}", "observer.discretization")
     runtime = RuntimeSettings(disc, P.real("observer.reset_after", RuntimeSettings.reset_after, positive=True))
     detection = _detection(P, pf, None)
     prov = {k[len("design."):]: v for k, v in flat.items() if k.startswith("design.")}
@@ -410,10 +417,7 @@ def _ros_params(doc: Any, source: str) -> dict:
 
 
 def load_gains_text(text: str, source: str = "<gains>") -> GainsFile:
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise GainsError(f"not valid YAML ({' '.join(str(exc).split())})", source) from None
+    doc = load_yaml_text(text, source, GainsError)
     return gains_from_flat(_flatten(_ros_params(doc, source)), source)
 
 
@@ -477,7 +481,7 @@ def require_model_match(gf: GainsFile, model, where: str, allow: bool = False, w
     if not diffs:
         return
     name = f" '{gf.model.name}'" if gf.model.name else ""
-    text = (f"designed for model{name}, not for {model.source or model.name!r}: " + "; ".join(diffs))
+    text = (f"designed for model{name}, not for {quote(model.source or model.name)}: " + "; ".join(diffs))
     structural = any(" in the gains, " in d and d.split(" = ")[0] in ("n", "m", "p", "p_f", "l") for d in diffs)
     if structural:
         raise GainsError(text + " (the dimensions differ: these gains cannot run against this model)", where)

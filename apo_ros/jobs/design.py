@@ -16,6 +16,7 @@ from ..core.observer_gains import error_dynamics
 from ..core.tuning import dc_gain, response_at
 from ..core.evaluator import DetectionSettings
 from ..io.gains import GainsFile, ModelIdentity, RuntimeSettings, write_gains
+from ..core.limits import design_estimate
 from ..core.model import PlantModel, load_model
 from ..core.pipo import PipoOptions, design_pipo
 from ..sim.scenario import load_scenario
@@ -100,9 +101,14 @@ def tuning_summary(res: DesignResult, omega: float | None = None, sensor_noise: 
 
 def run_design(model_path: str | Path, kind: str = "apo", apo: ApoOptions = ApoOptions(),
                pipo: PipoOptions = PipoOptions(), calibration: Calibration | None = None,
-               runtime: RuntimeSettings = RuntimeSettings(), command: str = "", omega: float | None = 2.5) -> DesignRun:
-    """Design from a model file; raises ModelError / AssumptionError / DesignError. Writes nothing."""
+               runtime: RuntimeSettings = RuntimeSettings(), command: str = "", omega: float | None = 2.5,
+               notify=None) -> DesignRun:
+    """Design from a model file; raises ModelError / AssumptionError / DesignError. Writes nothing.
+    ``notify(text)`` gets the estimate of the design's time and memory once the model is loaded
+    (``core.limits.design_estimate``; the model's size was checked against the limits then)."""
     model = load_model(model_path)
+    if notify is not None:
+        notify(f"model {model_path}: n={model.n}, h={model.h}; {design_estimate(model.n, model.h).text()}")
     try:
         res = design_apo(model, apo) if kind == "apo" else design_pipo(model, pipo)
         res.verification.raise_if_failed(f"{kind.upper()} design")

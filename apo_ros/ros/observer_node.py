@@ -34,9 +34,10 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from ..core.pipeline import FAULT_STATE, LEVEL_NAMES, EstimatorPipeline, PipelineSettings, status_name
-from ..errors import ApoError, GainsError, ParameterError, error_line
-from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state
+from ..core.pipeline import ERROR, FAULT_STATE, LEVEL_NAMES, TOPICS, EstimatorPipeline, PipelineSettings, status_name
+from ..core.reporting import StatusLimiter
+from ..errors import ApoError, GainsError, ParameterError, error_line, quote
+from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state, joint_state_max_bytes
 from ..io.gains import DETECTION_KEYS, detection_with, gains_fit, gains_from_flat, load_gains
 from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
 from .params import OBSERVER_PARAMS, help_text, wants_help
@@ -44,6 +45,10 @@ from .spinning import guarded, run_node, spin_events
 
 NODE_PARAMS = {p.name for p in OBSERVER_PARAMS} | {"use_sim_time"}  # not part of the gains
 LIVE_NODE_PARAMS = {p.name for p in OBSERVER_PARAMS if p.live}
+
+
+def _full_name(namespace: str, name: str) -> str:
+    return f"{namespace.rstrip('/')}/{name}"
 
 
 def _plain(p: Parameter):
@@ -72,6 +77,8 @@ class _Observer:
         self._subs: list = []
         self._timers: list = []
         self._last_reported = None
+        self.limiter = StatusLimiter(self.options["diagnostics.period"])
+        self._graph_text = ""  # the last conflict on our output topics that was logged
         self.create_service(Trigger, "~/reset", self._on_reset)
         # our own callback checks every value's type, so that a refusal names the parameter
         for name in self.get_parameters_by_prefix(""):
@@ -84,7 +91,7 @@ class _Observer:
             self.declare_parameter(name, default)
         value = self.get_parameter(name).value
         if type(value) is not type(default):
-            raise ParameterError(f"must be {type(default).__name__}, got {value!r}", f"parameter '{name}'")
+            raise ParameterError(f"must be {type(default).__name__}, got {quote(value)}", f"parameter '{name}'")
         return value
 
     # -- building ---------------------------------------------------------------------------------
@@ -99,13 +106,19 @@ class _Observer:
     def _configure(self) -> None:
         """Load and validate the gains, build the pipeline, publishers, subscriptions, timer.
         Raises ApoError (nothing is left half-built)."""
+        o = self.options
+        if isinstance(o["messages.max_bytes"], bool) or o["messages.max_bytes"] < 0:
+            raise ParameterError(f"must be >= 0, got {quote(o['messages.max_bytes'])}", "parameter 'messages.max_bytes'")
+        if not o["graph.check_period"] > 0:
+            raise ParameterError(f"must be > 0, got {quote(o['graph.check_period'])}", "parameter 'graph.check_period'")
         gf = self._load_gains()
         g = gf.gains
-        o = self.options
         settings = PipelineSettings(max_pending=o["pairing.max_pending"], event_hold=o["diagnostics.hold"],
                                     stale_after=o["stale_after"])
         self.pipeline = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, settings)
         self.gains_file = gf
+        self.max_bytes = {t: o["messages.max_bytes"] or joint_state_max_bytes(self.pipeline.checker.labels[t])
+                          for t in TOPICS}
         out = self.pipeline.output_labels
         self.pub_x = VectorPublisher(self, "x_hat", out["x_hat"])
         self.pub_r = VectorPublisher(self, "residual", out["residual"])
@@ -134,7 +147,9 @@ class _Observer:
         self.diag_timer = self.create_timer(self.options["diagnostics.period"],
                                             guarded(self.context, lambda: self.publish_diagnostics(force=True)),
                                             clock=steady)
-        self._timers = [self.diag_timer]
+        self.graph_timer = self.create_timer(self.options["graph.check_period"],
+                                             guarded(self.context, self.check_graph), clock=steady)
+        self._timers = [self.diag_timer, self.graph_timer]
 
     def _teardown(self) -> None:
         for t in self._timers:
@@ -154,11 +169,17 @@ class _Observer:
         labels = pipeline.checker.labels[topic]
         layout = JointStateEncoder(labels, len(labels))  # the layout the plant sends: decoded in place
         context = self.context
+        limit = self.max_bytes[topic]
 
         def cb(data: bytes) -> None:
             if not self.active:
                 return
             try:
+                if len(data) > limit:  # the earliest rclpy lets us look: before any copy or decode
+                    pipeline.too_large(topic, len(data), limit)
+                    del data
+                    self.publish_diagnostics()
+                    return
                 try:
                     fast = layout.decode(data)
                     if fast is not None:
@@ -199,6 +220,8 @@ class _Observer:
             key = (level, message if level != 3 else "stale")
             if not force and key == self._last_reported:
                 return
+            if not self.limiter.allow(level, force):
+                return  # a repeated WARN/ERROR within diagnostics.period: counted, sent with the next status
             self._last_reported = key
         arr = DiagnosticArray()
         out = pipe.last_output if pipe is not None else None
@@ -207,12 +230,40 @@ class _Observer:
                               hardware_id=getattr(self, "hardware_id", ""))
         if pipe is not None:
             kv = pipe.key_values() + [("active", "true" if self.active else "false"),
-                                      ("gains_file", self.options["gains_file"] or "(parameters)")]
+                                      ("gains_file", self.options["gains_file"] or "(parameters)"),
+                                      ("repeated", str(self.limiter.repeated))]
             st.values = [KeyValue(key=k, value=v) for k, v in kv]
         arr.status = [st]
         self.diag_pub.publish(arr)
         if level >= 2 and not force:
             self.get_logger().warn(f"{LEVEL_NAMES[level]}: {message}", throttle_duration_sec=1.0)
+
+    def check_graph(self) -> None:
+        """One observer per namespace: ERROR naming every other node that publishes on one of
+        our output topics (the graph API lists the publishers per topic; a second node of our
+        own name shows as one publisher more than we made)."""
+        pipe = self.pipeline
+        if pipe is None:
+            return
+        me = (self.get_name(), self.get_namespace())
+        found = []
+        for pub in self._pubs:
+            infos = self.get_publishers_info_by_topic(pub.topic_name)
+            others = sorted({_full_name(i.node_namespace, i.node_name) for i in infos
+                             if (i.node_name, i.node_namespace) != me})
+            if sum((i.node_name, i.node_namespace) == me for i in infos) > 1:
+                others.append(_full_name(me[1], me[0]) + " (another node of this name)")
+            found += [f"{o} on {pub.topic_name}" for o in others]
+        text = ""
+        if found:
+            text = ("another node publishes this observer's outputs: " + "; ".join(found[:6])
+                    + " - run one observer per namespace (-r __ns:=/other)")
+        pipe.set_condition("graph", ERROR if text else None, text)
+        if text != self._graph_text:
+            self._graph_text = text
+            if text:
+                self.get_logger().error(text)
+            self.publish_diagnostics()
 
     # -- live changes -----------------------------------------------------------------------------
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -261,7 +312,7 @@ class _Observer:
     def _plan_option(self, name: str, value):
         spec = next(p for p in OBSERVER_PARAMS if p.name == name)
         if isinstance(value, bool) or not isinstance(value, spec.type) or not value > 0:
-            raise ParameterError(f"must be a positive {spec.type_name}, got {value!r}", f"parameter '{name}'")
+            raise ParameterError(f"must be a positive {spec.type_name}, got {quote(value)}", f"parameter '{name}'")
 
         def set_option():
             self.options[name] = value
@@ -270,8 +321,10 @@ class _Observer:
                 self.pipeline.s = PipelineSettings(
                     max_pending=self.options["pairing.max_pending"], event_hold=self.options["diagnostics.hold"],
                     stale_after=self.options["stale_after"], gap_factor=s.gap_factor)
+                self.limiter.period = self.options["diagnostics.period"]
                 if name == "diagnostics.period":
-                    self.destroy_timer(self.diag_timer)
+                    for t in self._timers:
+                        self.destroy_timer(t)
                     self._start_timer()
         return set_option
 
@@ -370,14 +423,14 @@ def make_observer(**kw) -> Node:
     finally:
         probe.destroy_node()
     if not isinstance(lifecycle, bool):
-        raise ParameterError(f"must be a bool, got {lifecycle!r}", "parameter 'lifecycle'")
+        raise ParameterError(f"must be a bool, got {quote(lifecycle)}", "parameter 'lifecycle'")
     return ManagedObserverNode(**kw) if lifecycle else ObserverNode(**kw)
 
 
 def _run(node) -> int:
     executor = node.options["executor"]
     if executor not in ("single", "events"):
-        raise ParameterError(f"must be 'single' or 'events', got {executor!r}", "parameter 'executor'")
+        raise ParameterError(f"must be 'single' or 'events', got {quote(executor)}", "parameter 'executor'")
     spin_events(node, lambda: not node.done, executor=executor)
     return 0
 

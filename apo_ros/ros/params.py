@@ -55,11 +55,17 @@ OBSERVER_PARAMS = (
               "run as a managed (lifecycle) node: configure, activate, deactivate, cleanup, shutdown"),
     NodeParam("pairing.max_pending", int, 64, "stamps",
               "stamps waiting for their other topics (u, y, theta) before the oldest is dropped as missing", live=True),
-    NodeParam("diagnostics.period", float, 0.5, "s", "/diagnostics is published on every change and at least this often",
-              live=True),
+    NodeParam("diagnostics.period", float, 0.5, "s", "/diagnostics is published on every change and at least this often; "
+              "a WARN/ERROR change is held back when one of that level went out less than this long ago (the next "
+              "status counts them as 'repeated')", live=True),
     NodeParam("diagnostics.hold", float, 1.0, "s", "an input anomaly keeps the status at WARN/ERROR for this long",
               live=True),
     NodeParam("stale_after", float, 0.5, "s", "without a complete sample for this long the status is STALE", live=True),
+    NodeParam("messages.max_bytes", int, 0, "bytes",
+              "an input message larger than this is dropped before it is decoded (counted as 'oversized'); 0: "
+              "from the gains' dims (4 x a full JointState of that size + 4096)"),
+    NodeParam("graph.check_period", float, 1.0, "s",
+              "how often the observer looks for other nodes publishing on its output topics (ERROR naming them)"),
     NodeParam("executor", str, "events", "",
               "'events' (EventsExecutor in our own loop: zero drops up to 4 kHz here) or 'single' "
               "(SingleThreadedExecutor: up to 2 kHz, higher latency)"),

@@ -21,10 +21,25 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from ..io.bag import BagReader
-from ..errors import ApoError, ParameterError, error_line
+from ..errors import ApoError, BagError, ParameterError, error_line, quote
 from .messages import ns_to_stamp, qos_from_dicts
 from .recorder import msg_class
 from .spinning import run_node
+
+
+def resolve_types(reader: BagReader, topics: list[str] | None = None) -> dict[str, type]:
+    """The message class of every topic to play; BagError naming the topic and its type for one
+    this installation cannot resolve (checked before ROS starts: nothing is published)."""
+    out = {}
+    for name in [t for t in reader.topics if topics is None or t in topics]:
+        type_name = reader.topics[name].type
+        try:
+            out[name] = msg_class(type_name)
+        except (ValueError, ImportError, AttributeError) as exc:
+            why = "not a ROS 2 message type name" if isinstance(exc, ValueError) else "no such message type here"
+            raise BagError(f"cannot play its type {quote(type_name)}: {why} (a package missing, or a misspelt name in "
+                           f"the bag; --topics can leave it out)", f"{reader.folder}: topic {name}") from None
+    return out
 
 
 class Player(Node):
@@ -35,10 +50,11 @@ class Player(Node):
         missing = [t for t in (topics or []) if t not in reader.topics]
         if missing:
             raise ApoError(f"not in the bag (it has {sorted(reader.topics)})", f"topic {missing[0]}")
+        self.types = resolve_types(reader, names)
         self.pubs = {}
         for name in names:
             info = reader.topics[name]
-            self.pubs[name] = self.create_publisher(msg_class(info.type), name, qos_from_dicts(info.qos))
+            self.pubs[name] = self.create_publisher(self.types[name], name, qos_from_dicts(info.qos))
         self.clock_pub = None
         if clock:
             self.clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(
@@ -102,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         reader = BagReader(args.bag)
+        resolve_types(reader, args.topics)
     except ApoError as exc:
         print(error_line(exc), file=sys.stderr)
         return 2

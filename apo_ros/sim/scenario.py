@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, quote
 from ..io.files import load_yaml
 from ..core.model import PlantModel
 from .plant import DescriptorPlant
@@ -58,7 +58,7 @@ PAPER_SCENARIO: dict[str, Any] = {
 
 def _num(v: Any, where: str, positive=False, nonneg=False) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ScenarioError(f"expected a number, got {v!r}", where)
+        raise ScenarioError(f"expected a number, got {quote(v)}", where)
     v = float(v)
     if not math.isfinite(v):
         raise ScenarioError(f"must be finite, got {v}", where)
@@ -84,7 +84,7 @@ class Signal:
                 raise ScenarioError(f"a term is a mapping with one key of {sorted(self.KINDS)}", w)
             (kind, spec), = term.items()
             if kind not in self.KINDS:
-                raise ScenarioError(f"unknown term {kind!r}, known: {sorted(self.KINDS)}", w)
+                raise ScenarioError(f"unknown term {quote(kind)}, known: {sorted(self.KINDS)}", w)
             if kind == "constant":
                 spec = {"value": spec} if not isinstance(spec, dict) else spec
             if not isinstance(spec, dict):
@@ -96,10 +96,10 @@ class Signal:
                         "ramp": {"start", "slope"}, "pulse": {"start", "end", "value"}}[kind]
             extra = set(spec) - allowed
             if extra:
-                raise ScenarioError(f"unknown field {sorted(extra)[0]!r} (fields: {sorted(allowed)})", f"{w}.{kind}")
+                raise ScenarioError(f"unknown field {quote(sorted(extra)[0])} (fields: {sorted(allowed)})", f"{w}.{kind}")
             missing = required - set(spec)
             if missing:
-                raise ScenarioError(f"missing field {sorted(missing)[0]!r}", f"{w}.{kind}")
+                raise ScenarioError(f"missing field {quote(sorted(missing)[0])}", f"{w}.{kind}")
             vals = {key: _num(val, f"{w}.{kind}.{key}") for key, val in spec.items()}
             self.terms.append((kind, vals))
 
@@ -194,12 +194,12 @@ def _by_label(raw: Any, labels: tuple[str, ...], where: str, required: bool) -> 
     out = {}
     for key, val in raw.items():
         if key not in labels:
-            raise ScenarioError(f"unknown name {key!r}; the model's names are {list(labels)}", where)
+            raise ScenarioError(f"unknown name {quote(key)}; the model's names are {list(labels)}", where)
         out[labels.index(key)] = val
     if required:
         missing = [lab for i, lab in enumerate(labels) if i not in out]
         if missing:
-            raise ScenarioError(f"missing {missing[0]!r}", where)
+            raise ScenarioError(f"missing {quote(missing[0])}", where)
     return out
 
 
@@ -208,7 +208,7 @@ def scenario_from_dict(doc: Any, model: PlantModel, source: str = "<scenario>") 
         raise ScenarioError("a scenario file must be a YAML mapping", source)
     fmt = doc.get("format", SCENARIO_FORMAT)
     if fmt != SCENARIO_FORMAT:
-        raise ScenarioError(f"unsupported format {fmt!r}, expected {SCENARIO_FORMAT!r}", "format")
+        raise ScenarioError(f"unsupported format {quote(fmt)}, expected {SCENARIO_FORMAT!r}", "format")
     known = {"format", "name", "duration", "rate", "seed", "inputs", "faults", "theta", "disturbance", "noise", "initial_state"}
     extra = sorted(set(map(str, doc)) - known)
     if extra:
@@ -221,7 +221,7 @@ def scenario_from_dict(doc: Any, model: PlantModel, source: str = "<scenario>") 
         raise ScenarioError("more than 1e8 samples", "duration")
     seed = doc.get("seed", 1)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ScenarioError(f"expected a non-negative integer, got {seed!r}", "seed")
+        raise ScenarioError(f"expected a non-negative integer, got {quote(seed)}", "seed")
     lab = model.labels
     raw_in = _by_label(doc.get("inputs"), lab.inputs, "inputs", required=False)
     inputs = [Signal(raw_in.get(j, []), f"inputs.{lab.inputs[j]}") for j in range(model.p)]
@@ -230,7 +230,7 @@ def scenario_from_dict(doc: Any, model: PlantModel, source: str = "<scenario>") 
     if isinstance(raw_faults, dict):
         unmonitored = [k for k in raw_faults if k in lab.inputs and k not in lab.faults]
         if unmonitored:
-            raise ScenarioError(f"input {unmonitored[0]!r} is not a fault channel of the model (fault channels: "
+            raise ScenarioError(f"input {quote(unmonitored[0])} is not a fault channel of the model (fault channels: "
                                 f"{list(lab.faults)}; see labels.faults)", "faults")
     for j, wins in _by_label(raw_faults, lab.faults, "faults", required=False).items():
         if not isinstance(wins, list):
@@ -241,7 +241,7 @@ def scenario_from_dict(doc: Any, model: PlantModel, source: str = "<scenario>") 
                 raise ScenarioError("a fault window is {start, end, gain} or {start, end, signal}", wh)
             extra = set(w) - {"start", "end", "gain", "signal"}
             if extra:
-                raise ScenarioError(f"unknown field {sorted(extra)[0]!r}", wh)
+                raise ScenarioError(f"unknown field {quote(sorted(extra)[0])}", wh)
             start, end = _num(w["start"], f"{wh}.start"), _num(w["end"], f"{wh}.end")
             if end < start:
                 raise ScenarioError(f"end ({end}) before start ({start})", wh)
