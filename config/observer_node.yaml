@@ -20,10 +20,16 @@
       # stamps waiting for their other topics (u, y, theta) before the oldest is dropped as missing [stamps]. Default 64. Live.
       max_pending: 64
     diagnostics:
-      # /diagnostics is published on every change and at least this often [s]. Default 0.5. Live.
+      # /diagnostics is published on every change and at least this often; a WARN/ERROR change is held back when one of that level went out less than this long ago (the next status counts them as 'repeated') [s]. Default 0.5. Live.
       period: 0.5
       # an input anomaly keeps the status at WARN/ERROR for this long [s]. Default 1.0. Live.
       hold: 1.0
+    messages:
+      # an input message larger than this is dropped before it is decoded (counted as 'oversized'); 0: from the gains' dims (4 x a full JointState of that size + 4096) [bytes]. Default 0.
+      max_bytes: 0
+    graph:
+      # how often the observer looks for other nodes publishing on its output topics (ERROR naming them) [s]. Default 1.0.
+      check_period: 1.0
     # From the gains file:
     #   observer.discretization (string, default 'vertex'): 'vertex' (blended per-vertex ZOH, fast) or 'exact' (one matrix exponential per sample)
     #   observer.reset_after (double, default 1.0) [s]: a longer gap between samples restarts the observer

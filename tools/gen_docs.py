@@ -30,6 +30,8 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
      "bag, and the whole `offline` command: `bench/offline_throughput.py`"),
     ("design_scaling", "Design scaling", "one LMI solve (checks, T1/T2/S, LMI, verification) on random models, "
      "n x h grid, Clarabel against SCS and the formulations: `bench/design_scaling.py`"),
+    ("design_limits", "Design cost by model size", "the whole `design` workflow (default tuning) on random "
+     "models against the upper estimate the size limits print (`apo_ros.core.limits`): `bench/design_limits.py`"),
     ("any_plant", "The default tuning on other plants", "10 seeded random plants (3 inputs, 2 fault channels), "
      "the acceptance scenario, the old default in the same run: `bench/any_plant.py`"),
     ("tradeoff", "Estimation trade-off", "f1 RMSE against fault-free noise on the circuit, APO and PIPO over their "

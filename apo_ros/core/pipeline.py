@@ -286,7 +286,7 @@ class InputChecker:
         v = np.asarray(values, dtype=float)
         if v.ndim != 1 or v.size != want:
             return None, f"{topic}: {v.size} values, expected {want}"
-        if not np.all(np.isfinite(v)):
+        if not np.isfinite(v).all():
             bad = int(np.flatnonzero(~np.isfinite(v))[0])
             return None, f"{topic}: non-finite value {v[bad]} at index {bad}"
         if names:
@@ -358,6 +358,7 @@ class EstimatorPipeline:
         self.pending: OrderedDict[int, dict] = OrderedDict()
         self._waiting: dict[str, dict[int, None]] = {t: {} for t in TOPICS}  # per topic: its stamps in pending
         self._latest: dict[str, int] = {}  # per topic: the stamp of its last accepted message
+        self._others = {t: tuple(o for o in TOPICS if o != t) for t in TOPICS}
         self._unpaired: dict[str, list] = {}  # per topic: [unpaired drops, time of the last one, of its event]
         self.conditions: dict[str, tuple[int, str]] = {}  # set_condition: kind -> (level, text) until cleared
         self.last_stamp: int | None = None
@@ -448,7 +449,9 @@ class EstimatorPipeline:
     def _evict(self, topic: str, waiting: dict) -> None:
         """``PAIRING_RULE``: ``topic`` has one stamp too many waiting; drop the one farthest from
         the newest stamp of the other topics (the oldest when they have sent nothing yet)."""
-        ref = max((self._latest[t] for t in TOPICS if t != topic and t in self._latest), default=None)
+        latest = self._latest
+        a, b = self._others[topic]
+        ref = max(latest[a], latest[b]) if a in latest and b in latest else latest.get(a, latest.get(b))
         lo = min(waiting)
         if ref is None:
             old = lo
@@ -746,10 +749,10 @@ class EstimatorPipeline:
         flooding = self.unpaired_topics()
         if now - self.last_sample_time > self.s.stale_after:
             seen = {t for parts in self.pending.values() for t in parts}
-            silent = [t for t in TOPICS if t not in seen and t not in flooding]
+            silent = [t for t in TOPICS if t not in seen]
             why = f" (silent: {', '.join(silent)})" if silent and seen else ""
-            if flooding:
-                why += f" (unpaired messages on {', '.join(flooding)})"
+            if flooding:  # what fills pending is the flood, not a sign the others are quiet
+                why = f" (unpaired messages on {', '.join(flooding)})"
             return STALE, f"no complete sample for {now - self.last_sample_time:.1f} s{why}"
         parts = []
         out = self.last_output

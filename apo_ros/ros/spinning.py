@@ -28,10 +28,20 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
         from rclpy.executors import SingleThreadedExecutor
         ex = SingleThreadedExecutor(context=node.context)
     ex.add_node(node)
+    if executor == "events":  # every event until the period is up: one call per period, not per message
+        from rclpy.task import Future
+
+        never = Future()
+
+        def step():
+            ex.spin_until_future_complete(never, timeout_sec=period)
+    else:
+        def step():
+            ex.spin_once(timeout_sec=period)
     try:
         while rclpy.ok(context=node.context) and keep_going():
             try:
-                ex.spin_once(timeout_sec=period)
+                step()
             except (KeyboardInterrupt, ExternalShutdownException):
                 break
             except Exception:
