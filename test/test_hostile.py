@@ -11,6 +11,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as hst
 
 from apo_ros.ros.launch import NodeProcess
 from conftest import ROOT
@@ -114,3 +116,374 @@ def test_live_unpaired_flood_on_u_keeps_estimating_and_names_u(tmp_path):
         assert int(named[-1][3]["unpaired.u"]) > 0.9 * res["sent"] * inside.size / (span * 1000) / 2
         assert len(during) / span <= 10.0, "diagnostics not rate-limited"
         assert obs.stop() == 0
+
+
+# ---------------------------------------------------------------------------------------------
+# bounded readers: every command on a hostile 1-100 KB input, in a process with a memory limit
+
+
+AS_LIMIT_MIB = 1024  # address space of the child: an expanding reader dies instead of taking the machine
+RSS_BOUND_MIB, TIME_BOUND_S = 200.0, 5.0  # issue 12's acceptance, measured per case
+
+
+def bounded(args, as_mib=AS_LIMIT_MIB, timeout=60.0) -> tuple[int, str, float, float]:
+    """Run ``python -m apo_ros ARGS`` under RLIMIT_AS: (exit code, stderr, wall s, its own peak
+    RSS MiB from wait4)."""
+    import resource
+    import tempfile
+    import threading
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (as_mib << 20, as_mib << 20))
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MPLBACKEND="Agg")
+    with tempfile.TemporaryFile() as err:
+        t0 = time.monotonic()
+        p = subprocess.Popen([PY, "-m", "apo_ros", *map(str, args)], stdout=subprocess.DEVNULL, stderr=err,
+                             preexec_fn=limit, env=env, cwd=ROOT)
+        killer = threading.Timer(timeout, p.kill)
+        killer.start()
+        try:
+            _, status, ru = os.wait4(p.pid, 0)
+        finally:
+            killer.cancel()
+        p.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.monotonic() - t0
+        err.seek(0)
+        text = err.read().decode(errors="replace")
+    assert wall < timeout, f"{args}: killed after {timeout} s"
+    return p.returncode, text, wall, ru.ru_maxrss / 1024
+
+
+def laughs(levels: int = 9, width: int = 9, key: str = "format") -> str:
+    """A billion-laughs document: ``width``^``levels`` strings from about 1 KB of text."""
+    lines = [f"a0: &a0 [{', '.join(['lol'] * width)}]"]
+    for i in range(1, levels):
+        lines.append(f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * width)}]")
+    return "\n".join(lines) + f"\n{key}: *a{levels - 1}\n"
+
+
+def merges(levels: int = 40) -> str:
+    """Merge keys doubling at every level (``<<: [*m, *m]``)."""
+    lines = ["m0: &m0 {a: 1, b: 2}"] + [f"m{i + 1}: &m{i + 1} {{<<: [*m{i}, *m{i}], k{i}: 1}}" for i in range(levels)]
+    return "\n".join(lines) + f"\nname: *m{levels}\n"
+
+
+def _model_with(text_after: str) -> str:
+    return (ROOT / "config" / "circuit.yaml").read_text() + "\n" + text_after
+
+
+def _circuit_with(**fields) -> str:
+    import yaml
+
+    doc = yaml.safe_load((ROOT / "config" / "circuit.yaml").read_text())
+    doc.update(fields)
+    return yaml.safe_dump(doc)
+
+
+def _big_matrix(n: int) -> str:
+    row = "[" + ", ".join(["0.0"] * n) + "]"
+    return "E: [" + ", ".join([row] * n) + "]\n"
+
+
+def _bag_with_meta(tmp, meta_text_fn):
+    import shutil
+
+    folder = tmp / "bag"
+    shutil.copytree(ROOT / "bags" / "paper_circuit", folder)
+    meta = folder / "metadata.yaml"
+    meta.write_text(meta_text_fn(meta.read_text()))
+    return folder
+
+
+HOSTILE = {  # id: (what it writes into tmp, the command, what the error line must say)
+    "model-format-laughs": (lambda t: _w(t / "m.yaml", laughs(key="format")), lambda t: ["design", t / "m.yaml"],
+                            "more than 200000 nodes"),
+    "model-name-laughs": (lambda t: _w(t / "m.yaml", _model_with(laughs(key="name"))),
+                          lambda t: ["design", t / "m.yaml"], "refused"),
+    "model-merge-bomb": (lambda t: _w(t / "m.yaml", merges()), lambda t: ["design", t / "m.yaml"], "nodes"),
+    "model-recursive-alias": (lambda t: _w(t / "m.yaml", "E: &e [[1.0, *e]]\n"), lambda t: ["design", t / "m.yaml"],
+                              "recursive alias"),
+    "model-deep": (lambda t: _w(t / "m.yaml", "E: " + "[" * 40 + "]" * 40 + "\n"),
+                   lambda t: ["design", t / "m.yaml"], "nested deeper than 32"),
+    "model-deeper": (lambda t: _w(t / "m.yaml", "E: " + "[" * 50000 + "]" * 50000 + "\n"),
+                     lambda t: ["design", t / "m.yaml"], "nesting depth"),
+    "model-100kb-matrix": (lambda t: _w(t / "m.yaml", _big_matrix(160)), lambda t: ["design", t / "m.yaml"],
+                           "larger than 64x64"),
+    "model-n65": (lambda t: _w(t / "m.yaml", _circuit_with(E=np.eye(65).tolist())),
+                  lambda t: ["design", t / "m.yaml"], "E: 65x65 matrix, larger than 64x64"),
+    "model-n48-h16": (lambda t: _w(t / "m.yaml", _circuit_with(E=np.eye(48).tolist(), parameters=[
+        {"name": f"p{j}", "min": 0.0, "max": 1.0} for j in range(4)])),
+        lambda t: ["design", t / "m.yaml"], "n^4 h = 8.49e+07 exceeds 6.71e+07"),
+    "model-l9": (lambda t: _w(t / "m.yaml", _circuit_with(parameters=[
+        {"name": f"p{j}", "min": 0.0, "max": 1.0} for j in range(9)])),
+        lambda t: ["design", t / "m.yaml"], "9 parameters, at most 8"),
+    "model-5mb": (lambda t: _w(t / "m.yaml", "# " + "x" * (5 << 20) + "\n"), lambda t: ["design", t / "m.yaml"],
+                  "bytes, more than the 4194304"),
+    "gains-laughs": (lambda t: _w(t / "g.yaml", "/**:\n  ros__parameters:\n" + "".join(
+        "    " + line + "\n" for line in laughs(key="observer_type").splitlines())),
+        lambda t: ["offline", ROOT / "bags" / "paper_circuit", "-o", t / "out", "--gains", t / "g.yaml"],
+        "aliases (*a"),
+    "scenario-laughs": (lambda t: _w(t / "s.yaml", laughs(key="name")),
+                        lambda t: ["simulate", "--scenario", t / "s.yaml", "--observers", "apo", "--apo-gains", GAINS,
+                                   "--out", t / "sim"], "refused"),
+    "metadata-laughs": (lambda t: _bag_with_meta(t, lambda m: laughs(key="x") + m),
+                        lambda t: ["report", t / "bag", "--out", t / "rep"], "refused"),
+}
+
+
+def _w(path, text):
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("case", sorted(HOSTILE))
+def test_hostile_input_is_refused_within_bounds(case, tmp_path):
+    make, cmd, expect = HOSTILE[case]
+    made = make(tmp_path)
+    size = made.stat().st_size if made.is_file() else (made / "metadata.yaml").stat().st_size
+    code, err, wall, rss = bounded(cmd(tmp_path))
+    print(f"\n{case}: {size / 1024:.1f} KiB input -> exit {code} in {wall:.2f} s, peak RSS {rss:.0f} MiB: "
+          f"{err.strip()[:160]}")
+    assert code == 2 and "Traceback" not in err and err.startswith("error ("), err[-2000:]
+    assert expect in err, err[-2000:]
+    assert len(err) < 2000, "the error quotes too much of the input"
+    assert wall < TIME_BOUND_S and rss < RSS_BOUND_MIB, (wall, rss)
+
+
+# ---------------------------------------------------------------------------------------------
+# output paths and unplayable types: the project's error line and exit 2, never a traceback
+
+
+def _design_out(tmp_path, target, wrap=None):
+    good = tmp_path / "keep.yaml"
+    args = ["design", ROOT / "config" / "circuit.yaml", "-o", target]
+    if wrap is None:
+        return bounded(args, timeout=120)
+    cmd = wrap.format(py=PY, args=" ".join(map(str, args)))
+    t0 = time.monotonic()
+    p = subprocess.run(["unshare", "-m", "sh", "-c", cmd], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    return p.returncode, p.stderr, time.monotonic() - t0, float("nan"), good
+
+
+@pytest.mark.parametrize("where", ["directory", "under-a-file", "read-only", "full-disk"])
+def test_design_output_that_cannot_be_written(where, tmp_path):
+    import shutil
+
+    if where in ("read-only", "full-disk") and not shutil.which("unshare"):
+        pytest.skip("needs unshare(1) for a private mount")
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    (tmp_path / "afile").write_text("x")
+    target, wrap, expect = {
+        "directory": (tmp_path, None, "is a directory"),
+        "under-a-file": (tmp_path / "afile" / "g.yaml", None, "is a file, not a folder"),
+        "read-only": (mnt / "g.yaml", f"mount -t tmpfs -o ro tmpfs {mnt} && exec {{py}} -m apo_ros {{args}}",
+                      "read-only file system"),
+        "full-disk": (mnt / "g.yaml", f"mount -t tmpfs -o size=8k tmpfs {mnt} && {{py}} -m apo_ros {{args}}; rc=$?; "
+                                      f"ls -A {mnt} >&2; exit $rc", "No space left on device"),
+    }[where]
+    code, err, wall, *_ = _design_out(tmp_path, target, wrap)
+    print(f"\ndesign -o ({where}): exit {code} in {wall:.1f} s: {err.strip().splitlines()[-1][:200]}")
+    assert code == 2 and "Traceback" not in err, err[-3000:]
+    assert f"error (parameter error): --output {target}" in err and expect in err, err[-3000:]
+    if where == "full-disk":  # the design ran; the write failed and left nothing behind
+        assert "design estimate for this size" in err and ".tmp" not in err, err
+    else:  # refused before any work
+        assert "design estimate" not in err and wall < TIME_BOUND_S
+
+
+def test_play_refuses_a_topic_type_it_cannot_resolve(tmp_path):
+    from apo_ros.io.bag import BagWriter
+    from apo_ros.io.cdr import encode_joint_state
+
+    bag = tmp_path / "bag"
+    w = BagWriter(bag)
+    w.add_topic("/x/u", "sensor_msgs/msg/JointState")
+    w.add_topic("/x/odd", "nonexistent_msgs/msg/Foo", schema=("nonexistent_msgs/msg/Foo", "ros2msg", b"int32 x\n"))
+    for k in range(5):
+        w.write("/x/u", encode_joint_state(k * 1000, np.zeros(2), ["e1", "e2"]), 1000 + k)
+        w.write("/x/odd", b"\x00\x01\x00\x00\x07\x00\x00\x00", 1000 + k)
+    w.close()
+    code, err, wall, rss = bounded(["play", bag])
+    print(f"\nplay: exit {code} in {wall:.1f} s: {err.strip()[:200]}")
+    assert code == 2 and "Traceback" not in err, err
+    assert "topic /x/odd: cannot play its type 'nonexistent_msgs/msg/Foo'" in err
+
+
+# ---------------------------------------------------------------------------------------------
+# the pairing rule (one place: EstimatorPipeline), per message and block by block
+
+
+def _pipe(clock=None, **kw):
+    from apo_ros.core.pipeline import EstimatorPipeline, PipelineSettings
+    from apo_ros.io.gains import load_gains
+
+    gf = load_gains(GAINS)
+    return EstimatorPipeline(gf.gains, gf.detection, gf.runtime.discretization, gf.runtime.reset_after,
+                             PipelineSettings(**kw), **({"clock": clock} if clock else {}))
+
+
+@pytest.fixture(scope="module")
+def plant_record():
+    from apo_ros.core.model import load_model
+    from apo_ros.sim.scenario import load_scenario, run_plant
+
+    m = load_model(ROOT / "config" / "circuit.yaml")
+    return run_plant(m, load_scenario(None, m).with_(duration=2.0, rate=1000.0))
+
+
+def _flooded(rec, per_sample, kind, seed=0):
+    """(topic, stamp, values) in arrival order: each plant sample u, y, theta with ``per_sample``
+    unpaired u messages before it; ``kind``: future (stamps far ahead), past (stamps behind the
+    plant), near (stamps between the plant's), random (anywhere in +-10 s)."""
+    rng = np.random.default_rng(seed)
+    out, j = [], 0
+    for k, st in enumerate(rec.t_ns):
+        st = int(st)
+        for _ in range(per_sample):
+            j += 1
+            s = {"future": 10**15 + j * 10_000, "past": 10**8 + j * 10_000, "near": st - 500_000 + (j % 10) * 1000,
+                 "random": st + int(rng.integers(-10**10, 10**10))}[kind]
+            out.append(("u", s, np.ones(2)))
+        out += [("u", st, rec.u[k]), ("y", st, rec.y[k]), ("theta", st, rec.theta[k])]
+    return out
+
+
+@pytest.mark.parametrize("kind", ["future", "past", "near", "random"])
+def test_an_unpaired_flood_on_u_loses_no_complete_sample(plant_record, kind):
+    from apo_ros.core.pipeline import WARN
+
+    clean = _pipe()
+    ref = [o for t, s, v in _flooded(plant_record, 0, kind) for o in clean.add(t, s, v)]
+    p = _pipe()
+    t0 = time.perf_counter()
+    msgs = _flooded(plant_record, 10, kind)
+    outs = [o for t, s, v in msgs for o in p.add(t, s, v)]
+    us = (time.perf_counter() - t0) / len(msgs) * 1e6
+    print(f"\n{kind}: {len(outs)} of {len(ref)} samples, {p.counters.unpaired} unpaired, {us:.1f} us/message")
+    assert [o.stamp_ns for o in outs] == [o.stamp_ns for o in ref]
+    assert np.array_equal(np.array([o.f_hat for o in outs]), np.array([o.f_hat for o in ref]))
+    assert p.counters.unpaired >= 0.9 * 10 * len(ref) - 3 * 64 and max(len(w) for w in p._waiting.values()) <= 64
+    level, msg = p.health()
+    assert "unpaired messages on u" in msg and level >= WARN
+    assert "silent" not in msg and [k for k, v in p.key_values() if k.startswith("unpaired.")] == ["unpaired.u"]
+
+
+def test_block_and_message_paths_pair_by_the_same_rule(plant_record):
+    """The offline block path and the live per-message path, on a record where u runs 100
+    samples ahead of y and theta and a flood hits u: the same outputs and counters."""
+    from apo_ros.core.pipeline import TOPICS, InputBlock
+
+    msgs = []
+    n = len(plant_record.t_ns)
+    for k in range(n + 100):
+        if k < n:
+            msgs.append(("u", int(plant_record.t_ns[k]), plant_record.u[k]))
+            if k % 3 == 0:
+                msgs.append(("u", 10**15 + k, np.ones(2)))
+        j = k - 100
+        if j >= 0:
+            msgs.append(("y", int(plant_record.t_ns[j]), plant_record.y[j]))
+            msgs.append(("theta", int(plant_record.t_ns[j]), plant_record.theta[j]))
+    live = _pipe()
+    per = [o for t, s, v in msgs for o in live.add(t, s, v)]
+    off = _pipe()
+    decoded = [(t, 1000 + i, s, v, ()) for i, (t, s, v) in enumerate(msgs)]
+    parts = []
+    for a in range(0, len(decoded), 700):  # blocks that split samples
+        blk = InputBlock.from_messages(decoded[a:a + 700], off.checker)
+        parts.append(off.run_block(blk, final=a + 700 >= len(decoded)))
+    stamps = np.concatenate([b.stamp_ns for b in parts])
+    f_hat = np.concatenate([b.f_hat for b in parts])
+    assert stamps.tolist() == [o.stamp_ns for o in per]
+    assert np.abs(f_hat - np.array([o.f_hat for o in per])).max() < 1e-12
+    assert off.counters == live.counters, (off.counters, live.counters)
+    assert live.counters.unpaired > 0 and live.counters.missing > 0 and len(per) > 0.5 * n
+    assert TOPICS == ("u", "y", "theta")
+
+
+def test_status_limiter_one_warn_error_per_period_with_a_count():
+    from apo_ros.core.pipeline import ERROR, OK, WARN
+    from apo_ros.core.reporting import StatusLimiter
+
+    now = [0.0]
+    lim = StatusLimiter(0.5, clock=lambda: now[0])
+    sent = []
+    for k in range(1000):  # 2 kHz of changing ERROR statuses for 0.5 s, then the periodic one
+        now[0] = k * 0.0005
+        if lim.allow(ERROR):
+            sent.append((now[0], lim.repeated))
+    assert sent == [(0.0, 0)]
+    assert lim.allow(ERROR, forced=True) and lim.repeated == 999
+    now[0] = 0.6
+    assert lim.allow(WARN) is False and lim.allow(ERROR) is False  # an ERROR went out 0.1 s ago
+    now[0] = 1.2
+    assert lim.allow(WARN) and lim.allow(OK) and not lim.allow(WARN)
+
+
+# ---------------------------------------------------------------------------------------------
+# fuzzing the YAML loader with anchors and aliases: a value, or the project's error, in bounded time
+
+
+
+@hst.composite
+def aliased_documents(draw):
+    """Definitions a0..ak, each a sequence or mapping of scalars and aliases to earlier ones,
+    then a document that uses some of them: from harmless sharing to exponential blow-ups."""
+    k = draw(hst.integers(1, 12))
+    lines = []
+    for i in range(k):
+        width = draw(hst.integers(1, 12))
+        items = [f"*a{draw(hst.integers(0, i - 1))}" if i and draw(hst.booleans()) else
+                 draw(hst.sampled_from(["1", "x", "2.5", "~", "[]", "{}", "'*'"])) for _ in range(width)]
+        if draw(hst.booleans()):
+            lines.append(f"a{i}: &a{i} [{', '.join(items)}]")
+        else:
+            lines.append(f"a{i}: &a{i} {{{', '.join(f'k{j}: {x}' for j, x in enumerate(items))}}}")
+    if draw(hst.booleans()):
+        lines.append(f"m: {{<<: *a{k - 1}}}" if lines[-1].endswith("}") else f"m: [*a{k - 1}]")
+    if draw(hst.booleans()):
+        lines.append(f"r: &r [1, {draw(hst.sampled_from(['*r', '2']))}]")
+    return "\n".join(lines) + "\n"
+
+
+def _expanded(x, budget=[0]) -> int:
+    n = 1
+    if isinstance(x, dict):
+        for k, v in x.items():
+            n += _expanded(k) + _expanded(v)
+    elif isinstance(x, list):
+        for v in x:
+            n += _expanded(v)
+    return n
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(text=aliased_documents())
+def test_fuzz_yaml_with_aliases(text):
+    import yaml
+
+    from apo_ros.errors import GainsError, ModelError
+    from apo_ros.io.files import MODEL_YAML, load_yaml_text
+
+    t0 = time.perf_counter()
+    try:
+        doc = load_yaml_text(text, "fuzz.yaml", ModelError)
+    except ModelError as exc:
+        assert len(str(exc)) < 600
+        doc = None
+    assert time.perf_counter() - t0 < 1.0
+    if doc is not None:  # accepted: within the limit when expanded, and what PyYAML builds
+        assert _expanded(doc) <= 2 * MODEL_YAML.max_nodes
+        assert doc == yaml.safe_load(text)
+    with pytest.raises(GainsError) if "*" in text.replace("'*'", "") else _nothing():
+        load_yaml_text(text, "fuzz.yaml", GainsError)
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
