@@ -487,3 +487,69 @@ class _nothing:
 
     def __exit__(self, *exc):
         return False
+
+
+# ---------------------------------------------------------------------------------------------
+# live: a burst of 300 8 MB messages on u; two observers in one namespace
+
+
+def test_live_burst_of_oversized_messages_memory_returns_and_no_sample_is_lost(tmp_path):
+    ns = "/burst"
+    with ros_test(tmp_path) as rt:
+        ls = _Listener(rt, ns)
+        obs = rt.observer(GAINS, ns)
+        rt.spin_until(lambda: ls.subs["f_hat"].get_publisher_count() >= 1, 30, "the observer")
+        plant = rt.plant(ns, {"rate": 1000.0, "duration": 25.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
+                              "start_delay": 1.0})
+        rt.spin_until(lambda: len(ls.f_hat) > 2000, 40, "estimates")
+        base = float(np.median([(_rss_mib(obs.proc.pid), rt.spin_for(0.1))[0] for _ in range(10)]))
+        fl = _flood(rt, ns, "big", "--count", "300", "--bytes", "8000000", timeout=120)
+        peak, trace = base, []
+        while fl.running():
+            rt.spin_for(0.1)
+            peak = max(peak, _rss_mib(obs.proc.pid))
+        res = _flood_result(fl)
+        t_end = time.monotonic()
+        back = None
+        while time.monotonic() - t_end < 8.0:
+            rt.spin_for(0.1)
+            r = _rss_mib(obs.proc.pid)
+            trace.append((round(time.monotonic() - t_end, 1), round(r)))
+            if back is None and r <= base + 50.0:
+                back = time.monotonic() - t_end
+        rt.spin_until(lambda: not plant.running(), 60, "the plant")
+        rt.spin_for(1.0)
+        assert plant.proc.returncode == 0 and obs.running(), obs.output()[-3000:]
+        y = set(ls.y)
+        lost = len(y - set(ls.f_hat))
+        last = ls.diags[-1][3]
+        print(f"\nburst: {res['sent']} x 8 MB in {(res['end_ns'] - res['start_ns']) * 1e-9:.1f} s; observer RSS "
+              f"{base:.0f} MiB before, peak {peak:.0f}, back within 50 MiB after "
+              f"{'never (8 s)' if back is None else f'{back:.1f} s'}; trace {trace[::10]}; oversized counted "
+              f"{last.get('oversized')}; plant samples {len(y)}, without f_hat {lost}")
+        assert int(last["oversized"]) >= 1 and any("dropped before decoding" in d[2] for d in ls.diags)
+        assert lost == 0, f"{lost} complete samples lost"
+        assert back is not None and back <= 5.0, f"RSS {trace[-1][1]} MiB 8 s after the burst, baseline {base:.0f}"
+        assert obs.stop() == 0
+
+
+@pytest.mark.parametrize("second", ["observer_b", "observer"])
+def test_live_two_observers_in_one_namespace_report_each_other(second, tmp_path):
+    """A second observer under another name, or under the same one: both report ERROR naming it."""
+    ns = "/twice"
+    with ros_test(tmp_path) as rt:
+        ls = _Listener(rt, ns)
+        a = rt.observer(GAINS, ns, name="observer_a")
+        b = rt.observer(GAINS, ns, ["-r", f"__node:={second}"], name="observer_b")
+        rt.spin_until(lambda: ls.subs["f_hat"].get_publisher_count() >= 2, 30, "both observers")
+        want = ([f"{ns}/observer_b on {ns}/f_hat", f"{ns}/observer on {ns}/f_hat"] if second != "observer" else
+                [f"{ns}/observer (another node of this name) on {ns}/f_hat"])
+
+        def both():
+            texts = [d[2] for d in ls.diags]
+            return all(any(w in t for t in texts) for w in want)
+        rt.spin_until(both, 20, "both observers to report the other")
+        texts = [d[2] for d in ls.diags if "another node publishes" in d[2]]
+        print("\n" + "\n".join(sorted(set(texts))))
+        assert all(d[1] == 2 for d in ls.diags if "another node publishes" in d[2])  # ERROR
+        assert a.stop() == 0 and b.stop() == 0

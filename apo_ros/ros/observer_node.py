@@ -435,11 +435,36 @@ def _run(node) -> int:
     return 0
 
 
+def bounded_memory() -> None:
+    """Before ROS starts: input samples in memory allocated per sample and freed when taken
+    (config/fastdds_observer.xml, unless FASTRTPS_DEFAULT_PROFILES_FILE names another profile
+    file), and large allocations always mapped, so that what a burst of large messages took is
+    given back to the system (glibc's mmap threshold fixed at 1 MiB instead of growing to the
+    largest block freed)."""
+    import ctypes
+    import os
+
+    from ..io.paths import config_file
+
+    xml = config_file("fastdds_observer.xml")
+    if xml.exists() and not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") and \
+            not os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(xml)
+        os.environ.setdefault("RMW_FASTRTPS_USE_QOS_FROM_XML", "1")  # keep the XML's memory policy
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 1 << 20)  # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 1 << 20)  # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else argv
     if wants_help(argv):
         print(help_text("observer"))
         return 0
+    bounded_memory()
     return run_node(argv, make_observer, _run)
 
 
