@@ -17,7 +17,7 @@
     # 'events' (EventsExecutor in our own loop: zero drops up to 4 kHz here) or 'single' (SingleThreadedExecutor: up to 2 kHz, higher latency). Default 'events'.
     executor: 'events'
     pairing:
-      # stamps waiting for their other topics (u, y, theta) before the oldest is dropped as missing [stamps]. Default 64. Live.
+      # per input topic, its stamps waiting for the other topics; one more drops the one farthest from their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead) [stamps]. Default 64. Live.
       max_pending: 64
     diagnostics:
       # /diagnostics is published on every change and at least this often; a WARN/ERROR change is held back when one of that level went out less than this long ago (the next status counts them as 'repeated') [s]. Default 0.5. Live.

@@ -28,6 +28,7 @@ class Case:
     what: str
     run: Callable  # run(tmp_path) -> (kind, text) with kind "error" / "event"; raises if it crashed
     expect: str  # a substring of the error text / event text
+    bound: tuple | None = None  # (seconds, MiB): measured by test_reliability (wall time, tracemalloc peak)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -352,10 +353,179 @@ CASES = [
 ]
 
 
+# ---------------------------------------------------------------------------------------------
+# hostile and unlucky input (issue 12): large as well as malformed, each with a measured bound
+
+
+def _laughs(levels=9, width=9, key="format"):
+    lines = [f"a0: &a0 [{', '.join(['lol'] * width)}]"]
+    lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * width)}]" for i in range(1, levels)]
+    return "\n".join(lines) + f"\n{key}: *a{levels - 1}\n"
+
+
+def _merges(levels=40):
+    lines = ["m0: &m0 {a: 1, b: 2}"] + [f"m{i + 1}: &m{i + 1} {{<<: [*m{i}, *m{i}], k{i}: 1}}" for i in range(levels)]
+    return "\n".join(lines) + f"\nname: *m{levels}\n"
+
+
+def _load_case(loader, text, error_name):
+    def run(tmp):
+        import apo_ros.errors as errors
+
+        path = tmp / "hostile.yaml"
+        path.write_text(text() if callable(text) else text)
+        try:
+            loader(path)
+        except getattr(errors, error_name) as exc:
+            assert len(str(exc)) < 1000, "the error quotes too much"
+            return "error", str(exc)
+        raise AssertionError("accepted hostile YAML")
+    return run
+
+
+def _model_loader(path):
+    from apo_ros.core.model import load_model
+    load_model(path)
+
+
+def _gains_loader(path):
+    from apo_ros.io.gains import load_gains
+    load_gains(path)
+
+
+def _scenario_loader(path):
+    from apo_ros.core.model import load_model
+    from apo_ros.sim.scenario import load_scenario
+    load_scenario(path, load_model(CIRCUIT))
+
+
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml's emitter: setting up is not what is measured
+
+
+def _circuit_with(**fields):
+    doc = yaml.load(CIRCUIT.read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    doc.update(fields)
+    return yaml.dump(doc, Dumper=_DUMPER)
+
+
+def _gains_doc(edit):
+    doc = yaml.load(GAINS.read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    edit(doc["/**"]["ros__parameters"])
+    return yaml.dump(doc, Dumper=_DUMPER)
+
+
+def _flood_u(p):
+    for j in range(2000):  # 2000 u messages whose stamps nothing else has, 100 per sample's worth
+        p.add("u", 10**15 + j * 10_000, np.ones(2))
+
+
+def _flood_case(run_inner):
+    def run(tmp):
+        kind, text = run_inner(tmp)
+        level, msg = _last_pipeline[0].health()
+        return kind, text + " | health: " + msg
+    return run
+
+
+_last_pipeline = [None]
+
+
+def _message_case_keep(inject, resume=21):
+    inner = _message_case(lambda p: (_last_pipeline.__setitem__(0, p), inject(p)))
+    return _flood_case(inner)
+
+
+def _oversized(p):
+    p.too_large("u", 8_000_000, 5000)
+
+
+def _output(target_fn):
+    def run(tmp):
+        from apo_ros.errors import ParameterError
+        from apo_ros.io.files import check_writable
+
+        (tmp / "afile").write_text("x")
+        try:
+            check_writable(target_fn(tmp), "--output")
+        except ParameterError as exc:
+            return "error", str(exc)
+        raise AssertionError("accepted an output path that cannot be written")
+    return run
+
+
+def _play_type(tmp):
+    from apo_ros.errors import BagError
+    from apo_ros.io.bag import BagWriter
+    from apo_ros.ros.player import resolve_types
+
+    w = BagWriter(tmp / "bag")
+    w.add_topic("/x/odd", "nonexistent_msgs/msg/Foo", schema=("nonexistent_msgs/msg/Foo", "ros2msg", b"int32 x\n"))
+    w.write("/x/odd", b"\x00\x01\x00\x00\x07\x00\x00\x00", 1000)
+    w.close()
+    from apo_ros.io.bag import BagReader
+    try:
+        resolve_types(BagReader(tmp / "bag"))
+    except BagError as exc:
+        return "error", str(exc)
+    raise AssertionError("a type nobody can publish was accepted")
+
+
+HOSTILE_CASES = [
+    Case("yaml-laughs-model", "hostile", "a 0.5 KB model whose format is a billion-laughs alias bomb (9^9 strings)",
+         _load_case(_model_loader, _laughs(), "ModelError"), "more than 200000 nodes", (1.0, 64.0)),
+    Case("yaml-laughs-name", "hostile", "a model whose name is an alias bomb",
+         _load_case(_model_loader, lambda: CIRCUIT.read_text() + "\n" + _laughs(key="description"),
+                    "ModelError"), "refused", (1.0, 64.0)),
+    Case("yaml-merge-bomb", "hostile", "merge keys doubling 40 times (<<: [*m, *m])",
+         _load_case(_model_loader, _merges(), "ModelError"), "nodes", (1.0, 64.0)),
+    Case("yaml-recursive", "hostile", "a recursive alias (&e [[1.0, *e]])",
+         _load_case(_model_loader, "E: &e [[1.0, *e]]\n", "ModelError"), "recursive alias", (1.0, 64.0)),
+    Case("yaml-deep", "hostile", "nesting 40 levels deep", _load_case(_model_loader, "E: " + "[" * 40 + "]" * 40, "ModelError"),
+         "nested deeper than 32", (1.0, 64.0)),
+    Case("yaml-too-big", "hostile", "a 5 MB model file (checked before it is read)",
+         _load_case(_model_loader, "# " + "x" * (5 << 20), "ModelError"), "more than the 4194304", (1.0, 64.0)),
+    Case("yaml-gains-alias", "hostile", "a gains file with an alias (ROS refuses them)",
+         _load_case(_gains_loader, "/**:\n  ros__parameters: &p\n    a: 1\n    b: *p\n", "GainsError"),
+         "aliases (*p) are not allowed", (1.0, 64.0)),
+    Case("yaml-gains-quote", "hostile", "a 100 KB observer_type: the error quotes a short prefix",
+         _load_case(_gains_loader, lambda: _gains_doc(lambda P: P.__setitem__("observer_type", "k" * 100_000)), "GainsError"),
+         "got 'kkkkk", (2.0, 64.0)),
+    Case("yaml-scenario-laughs", "hostile", "a scenario file that is an alias bomb",
+         _load_case(_scenario_loader, _laughs(key="name"), "ScenarioError"), "more than 100000 nodes", (2.0, 64.0)),
+    Case("bag-meta-laughs", "hostile", "a bag's metadata.yaml with an alias bomb",
+         _bag_case(_meta(_laughs(key="rosbag2_bagfile_information"))), "more than 100000 nodes", (1.0, 64.0)),
+    Case("model-n65", "hostile", "a model with 65 states (at most 64)",
+         _load_case(_model_loader, lambda: _circuit_with(E=np.eye(65).tolist()), "ModelError"),
+         "65x65 matrix, larger than 64x64", (2.0, 64.0)),
+    Case("model-cost", "hostile", "n = 48 with 16 vertices: the design would take hours",
+         _load_case(_model_loader, lambda: _circuit_with(E=np.eye(48).tolist(), parameters=[
+             {"name": f"p{j}", "min": 0.0, "max": 1.0} for j in range(4)]), "ModelError"), "exceeds 6.71e+07", (2.0, 64.0)),
+    Case("model-l9", "hostile", "9 parameters (512 vertices; at most 8)",
+         _load_case(_model_loader, lambda: _circuit_with(parameters=[{"name": f"p{j}", "min": 0.0, "max": 1.0}
+                                                                     for j in range(9)]), "ModelError"),
+         "9 parameters, at most 8", (1.0, 64.0)),
+    Case("msg-unpaired-flood", "hostile", "2000 u messages whose stamps y and theta never have",
+         _message_case_keep(_flood_u), "unpaired messages on u", (2.0, 64.0)),
+    Case("msg-oversized", "hostile", "an 8 MB message on u (refused by size before decoding)",
+         _message_case_keep(_oversized), "dropped before decoding", (1.0, 64.0)),
+    Case("output-directory", "hostile", "design -o onto a directory", _output(lambda t: t), "is a directory", (1.0, 64.0)),
+    Case("output-under-file", "hostile", "design -o under a file", _output(lambda t: t / "afile" / "g.yaml"),
+         "is a file, not a folder", (1.0, 64.0)),
+    Case("play-unknown-type", "hostile", "play of a bag whose topic type cannot be resolved", _play_type,
+         "cannot play its type 'nonexistent_msgs/msg/Foo'", (2.0, 64.0)),
+]
+CASES = CASES + HOSTILE_CASES
+
+
 def markdown() -> str:
     lines = ["| id | area | bad input | outcome |", "| --- | --- | --- | --- |"]
     for c in CASES:
         lines.append(f"| `{c.id}` | {c.area} | {c.what} | reported: \"{c.expect}\" |")
+    bounded = [c for c in CASES if c.bound]
+    if bounded:
+        lines += ["", "Measured bounds of the hostile-input cases (wall time and peak traced memory of the case, "
+                  "checked by test_reliability.py):", "", "| id | time bound | memory bound |", "| --- | --- | --- |"]
+        lines += [f"| `{c.id}` | {c.bound[0]:g} s | {c.bound[1]:g} MiB |" for c in bounded]
     return "\n".join(lines)
 
 

@@ -13,7 +13,21 @@ from conftest import ROOT
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_catalogue_case(case, tmp_path):
-    kind, text = case.run(tmp_path)
+    if case.bound is None:
+        kind, text = case.run(tmp_path)
+    else:  # a hostile-input case: its time and peak memory (tracemalloc: Python and numpy) measured
+        import time
+        import tracemalloc
+
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        try:
+            kind, text = case.run(tmp_path)
+            seconds = time.perf_counter() - t0
+            peak = tracemalloc.get_traced_memory()[1] / 2**20
+        finally:
+            tracemalloc.stop()
+        assert seconds <= case.bound[0] and peak <= case.bound[1], (case.id, f"{seconds:.2f} s, {peak:.1f} MiB")
     assert case.expect in text, (case.id, text[:2000])
 
 

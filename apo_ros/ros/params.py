@@ -54,7 +54,9 @@ OBSERVER_PARAMS = (
     NodeParam("lifecycle", bool, False, "",
               "run as a managed (lifecycle) node: configure, activate, deactivate, cleanup, shutdown"),
     NodeParam("pairing.max_pending", int, 64, "stamps",
-              "stamps waiting for their other topics (u, y, theta) before the oldest is dropped as missing", live=True),
+              "per input topic, its stamps waiting for the other topics; one more drops the one farthest from "
+              "their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead)",
+              live=True),
     NodeParam("diagnostics.period", float, 0.5, "s", "/diagnostics is published on every change and at least this often; "
               "a WARN/ERROR change is held back when one of that level went out less than this long ago (the next "
               "status counts them as 'repeated')", live=True),
