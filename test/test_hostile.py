@@ -553,3 +553,19 @@ def test_live_two_observers_in_one_namespace_report_each_other(second, tmp_path)
         print("\n" + "\n".join(sorted(set(texts))))
         assert all(d[1] == 2 for d in ls.diags if "another node publishes" in d[2])  # ERROR
         assert a.stop() == 0 and b.stop() == 0
+
+
+def test_every_yaml_document_is_read_through_the_bounded_loader():
+    """One loading path: apo_ros.io.files. The two QoS strings bag.py parses (offered_qos_profiles
+    inside metadata.yaml and inside an MCAP channel) are the bag work's (issue 12 item 5): they are
+    listed here so that a new unbounded call anywhere else fails this test."""
+    import re
+
+    call = re.compile(r"yaml\.(safe_load|load|full_load|unsafe_load|load_all|safe_load_all|compose)\(|CSafeLoader|\bSafeLoader\b")
+    known = {"apo_ros/io/bag.py": 2}
+    for path in sorted((ROOT / "apo_ros").rglob("*.py")) + sorted((ROOT / "bench").rglob("*.py")):
+        rel = str(path.relative_to(ROOT))
+        if rel == "apo_ros/io/files.py":
+            continue
+        n = len(call.findall(path.read_text()))
+        assert n <= known.get(rel, 0), f"{rel}: {n} YAML loads outside apo_ros.io.files (use load_yaml/load_yaml_text)"

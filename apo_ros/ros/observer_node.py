@@ -41,7 +41,7 @@ from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state, j
 from ..io.gains import DETECTION_KEYS, detection_with, gains_fit, gains_from_flat, load_gains
 from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
 from .params import OBSERVER_PARAMS, help_text, wants_help
-from .spinning import guarded, run_node, spin_events
+from .spinning import guarded, interrupt, run_node, spin_events
 
 NODE_PARAMS = {p.name for p in OBSERVER_PARAMS} | {"use_sim_time"}  # not part of the gains
 LIVE_NODE_PARAMS = {p.name for p in OBSERVER_PARAMS if p.live}
@@ -159,6 +159,7 @@ class _Observer:
         for p in self._pubs:
             self.destroy_publisher(p)
         self._pubs, self._subs, self._timers = [], [], []
+        interrupt(self)
         self.pipeline = None
         self.gains_file = None
         self.active = False
@@ -326,6 +327,7 @@ class _Observer:
                     for t in self._timers:
                         self.destroy_timer(t)
                     self._start_timer()
+                    interrupt(self)
         return set_option
 
     def _plan_gains(self, path):

@@ -31,10 +31,9 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
     if executor == "events":  # every event until the period is up: one call per period, not per message
         from rclpy.task import Future
 
-        never = Future()
-
         def step():
-            ex.spin_until_future_complete(never, timeout_sec=period)
+            _current[id(node)] = fut = Future()
+            ex.spin_until_future_complete(fut, timeout_sec=period)
     else:
         def step():
             ex.spin_once(timeout_sec=period)
@@ -49,7 +48,20 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
                     raise
                 break
     finally:
+        _current.pop(id(node), None)
         ex.shutdown()
+
+
+_current: dict = {}  # node id -> the future the running spin call waits for
+
+
+def interrupt(node) -> None:
+    """End the running ``spin_events`` call after the current callback: a callback that destroys
+    timers or subscriptions calls it, since the EventsExecutor must not go on dispatching in the
+    same call after that (the loop enters a new call at once)."""
+    fut = _current.get(id(node))
+    if fut is not None and not fut.done():
+        fut.set_result(None)
 
 
 def guarded(context, fn: Callable) -> Callable:
