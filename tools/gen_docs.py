@@ -32,6 +32,8 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
      "n x h grid, Clarabel against SCS and the formulations: `bench/design_scaling.py`"),
     ("design_limits", "Design cost by model size", "the whole `design` workflow (default tuning) on random "
      "models against the upper estimate the size limits print (`apo_ros.core.limits`): `bench/design_limits.py`"),
+    ("flood", "Unpaired flood", "10 kHz of u whose stamps y and theta never have, the plant at 1 kHz: the share of "
+     "its samples estimated, the observer against the pairing-only relay in the same run: `bench/flood.py`"),
     ("any_plant", "The default tuning on other plants", "10 seeded random plants (3 inputs, 2 fault channels), "
      "the acceptance scenario, the old default in the same run: `bench/any_plant.py`"),
     ("tradeoff", "Estimation trade-off", "f1 RMSE against fault-free noise on the circuit, APO and PIPO over their "
