@@ -36,6 +36,7 @@ def main() -> int:
     ap.add_argument("--bytes", type=int, default=8_000_000, help="big: the size of each")
     ap.add_argument("--wait", type=float, default=30.0, help="[s] for a subscriber")
     ap.add_argument("--delay", type=float, default=0.0, help="[s] after the subscriber is there")
+    ap.add_argument("--linger", type=float, default=1.0, help="[s] to stay after the last message (reliable delivery)")
     args, ros_args = ap.parse_known_args()
     rclpy.init(args=["flood", *ros_args])
     node = Node("flood")
@@ -77,7 +78,7 @@ def main() -> int:
     t1 = time.time_ns()
     print(json.dumps({"mode": args.mode, "sent": sent, "start_ns": t0, "end_ns": t1,
                       "rate": sent / max((t1 - t0) * 1e-9, 1e-9)}), flush=True)
-    time.sleep(1.0)
+    time.sleep(args.linger)
     node.destroy_node()
     rclpy.shutdown()
     return 0

@@ -502,8 +502,12 @@ def test_live_burst_of_oversized_messages_memory_returns_and_no_sample_is_lost(t
         plant = rt.plant(ns, {"rate": 1000.0, "duration": 25.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
                               "start_delay": 1.0})
         rt.spin_until(lambda: len(ls.f_hat) > 2000, 40, "estimates")
+        small = _flood(rt, ns, "big", "--count", "300", "--bytes", "200000", "--linger", "2", name="flood_200k")
+        rt.spin_until(lambda: not small.running(), 60, "300 messages of 200 kB")
+        rt.spin_for(0.5)
+        oversized_200k = int(ls.diags[-1][3]["oversized"])  # delivered whole, then dropped by size
         base = float(np.median([(_rss_mib(obs.proc.pid), rt.spin_for(0.1))[0] for _ in range(10)]))
-        fl = _flood(rt, ns, "big", "--count", "300", "--bytes", "8000000", timeout=120)
+        fl = _flood(rt, ns, "big", "--count", "300", "--bytes", "8000000", "--linger", "4", timeout=120)
         peak, trace = base, []
         while fl.running():
             rt.spin_for(0.1)
@@ -523,13 +527,15 @@ def test_live_burst_of_oversized_messages_memory_returns_and_no_sample_is_lost(t
         y = set(ls.y)
         lost = len(y - set(ls.f_hat))
         last = ls.diags[-1][3]
-        print(f"\nburst: {res['sent']} x 8 MB in {(res['end_ns'] - res['start_ns']) * 1e-9:.1f} s; observer RSS "
+        print(f"\nburst: {res['sent']} x 8 MB published in {(res['end_ns'] - res['start_ns']) * 1e-9:.1f} s (the "
+              f"publisher stays 4 s more); observer RSS "
               f"{base:.0f} MiB before, peak {peak:.0f}, back within 50 MiB after "
-              f"{'never (8 s)' if back is None else f'{back:.1f} s'}; trace {trace[::10]}; oversized counted "
-              f"{last.get('oversized')}; plant samples {len(y)}, without f_hat {lost}")
-        assert int(last["oversized"]) >= 1 and any("dropped before decoding" in d[2] for d in ls.diags)
-        assert lost == 0, f"{lost} complete samples lost"
+              f"{'never (8 s)' if back is None else f'{back:.1f} s'}; trace {trace[::10]}; oversized counted: "
+              f"{oversized_200k} of 300 x 200 kB, {int(last['oversized']) - oversized_200k} of the 8 MB ones; plant "
+              f"samples {len(y)}, without f_hat {lost}")
         assert back is not None and back <= 5.0, f"RSS {trace[-1][1]} MiB 8 s after the burst, baseline {base:.0f}"
+        assert oversized_200k >= 250 and any("dropped before decoding" in d[2] for d in ls.diags)
+        assert lost == 0, f"{lost} of {len(y)} complete samples lost"
         assert obs.stop() == 0
 
 
