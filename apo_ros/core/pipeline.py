@@ -573,7 +573,7 @@ class EstimatorPipeline:
         pipeline's current state (nothing pending), would pair them one to one and report
         nothing; else None: every message passed the checker; u, y and θ carry the same
         strictly increasing stamps, after the last sample processed; the arrival order never
-        leaves more than ``max_pending`` stamps waiting; no gap by the gap rule (every period
+        leaves any topic more than ``max_pending`` stamps waiting (``PAIRING_RULE``); no gap by the gap rule (every period
         within ``gap_factor`` of the shortest one, this block's and the recent ones) and none
         beyond ``reset_after``; θ inside its box (within THETA_TOL); the ``vertex`` scheme."""
         if self.core.discretization != "vertex" or self.pending or np.any(block.row < 0):
@@ -592,7 +592,7 @@ class EstimatorPipeline:
                 return None
         counts = np.cumsum(np.eye(len(TOPICS), dtype=np.int64)[block.topic], axis=0)  # messages per topic so far
         if int((counts.max(axis=1) - counts.min(axis=1)).max()) > self.s.max_pending:
-            return None  # one topic ran so far ahead that the pairing buffer would drop samples
+            return None  # a topic would have more than max_pending stamps waiting: PAIRING_RULE drops some
         u, y, th = (block.values[i][block.row[s]] for i, s in enumerate(sel))
         if th.size and np.any(beyond_box(th, g.theta_lo, g.theta_hi)):
             return None
