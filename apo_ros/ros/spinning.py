@@ -16,8 +16,10 @@ from ..errors import ApoError, ParameterError, error_line, exit_code
 def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: float = 0.1,
                 executor: str = "events") -> None:
     """Spin until the context shuts down (SIGINT/SIGTERM) or ``keep_going()`` is False (rclpy 7.1:
-    the EventsExecutor ignores signals inside ``spin()``, so we call ``spin_once`` and check the
-    context ourselves; ``executor="single"`` uses the SingleThreadedExecutor the same way). A
+    the EventsExecutor ignores signals inside ``spin()``, so we spin one period at a time -
+    ``spin_until_future_complete`` on a future a steady-clock timer or the context's shutdown
+    completes: every event of the period in one call - and check the context ourselves;
+    ``executor="single"`` uses the SingleThreadedExecutor's ``spin_once`` the same way). A
     shutdown that lands while a callback runs makes that callback fail (its publisher's context
     is gone) or raises KeyboardInterrupt in it: that ends the loop like any shutdown instead of
     escaping as an error."""
@@ -31,9 +33,17 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
     if executor == "events":  # every event until the period is up: one call per period, not per message
         from rclpy.task import Future
 
+        from rclpy.clock import Clock, ClockType
+
         def step():
             _current[id(node)] = fut = Future()
             ex.spin_until_future_complete(fut, timeout_sec=period)
+
+        # each call ends after one period of the steady clock, whatever clock the executor's own
+        # timeout follows (under use_sim_time a stopped /clock would never end it), and at once
+        # when SIGINT/SIGTERM shut the context down
+        tick = node.create_timer(period, lambda: interrupt(node), clock=Clock(clock_type=ClockType.STEADY_TIME))
+        node.context.on_shutdown(lambda: interrupt(node))
     else:
         def step():
             ex.spin_once(timeout_sec=period)
@@ -49,6 +59,11 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
                 break
     finally:
         _current.pop(id(node), None)
+        if executor == "events":
+            try:
+                node.destroy_timer(tick)
+            except Exception:  # the node or its context is already gone
+                pass
         ex.shutdown()
 
 
