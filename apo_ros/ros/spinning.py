@@ -43,7 +43,10 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
         # timeout follows (under use_sim_time a stopped /clock would never end it), and at once
         # when SIGINT/SIGTERM shut the context down
         tick = node.create_timer(period, lambda: interrupt(node), clock=Clock(clock_type=ClockType.STEADY_TIME))
-        node.context.on_shutdown(lambda: interrupt(node))
+        def on_shutdown():
+            interrupt(node)
+            ex.wake()  # the executor's own wake-up ran before this callback: wake it again to see the future
+        node.context.on_shutdown(on_shutdown)
     else:
         def step():
             ex.spin_once(timeout_sec=period)
