@@ -19,7 +19,9 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
     the EventsExecutor ignores signals inside ``spin()``, so we spin one period at a time -
     ``spin_until_future_complete`` on a future a steady-clock timer or the context's shutdown
     completes: every event of the period in one call - and check the context ourselves;
-    ``executor="single"`` uses the SingleThreadedExecutor's ``spin_once`` the same way). A
+    ``executor="single"`` uses the SingleThreadedExecutor's ``spin_once`` the same way, and so
+    does a node on ``use_sim_time``: there the EventsExecutor's call waits on sim time and missed
+    SIGINT in the suite, while one ``spin_once`` per event never did). A
     shutdown that lands while a callback runs makes that callback fail (its publisher's context
     is gone) or raises KeyboardInterrupt in it: that ends the loop like any shutdown instead of
     escaping as an error."""
@@ -30,19 +32,20 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
         from rclpy.executors import SingleThreadedExecutor
         ex = SingleThreadedExecutor(context=node.context)
     ex.add_node(node)
-    if executor == "events":  # every event until the period is up: one call per period, not per message
-        from rclpy.task import Future
-
+    sim_time = node.has_parameter("use_sim_time") and node.get_parameter("use_sim_time").value is True
+    batched = executor == "events" and not sim_time  # under sim time: one event per call, as before
+    if batched:  # every event until the period is up: one call per period, not per message
         from rclpy.clock import Clock, ClockType
+        from rclpy.task import Future
 
         def step():
             _current[id(node)] = fut = Future()
             ex.spin_until_future_complete(fut, timeout_sec=period)
 
-        # each call ends after one period of the steady clock, whatever clock the executor's own
-        # timeout follows (under use_sim_time a stopped /clock would never end it), and at once
-        # when SIGINT/SIGTERM shut the context down
+        # each call ends after one period of the steady clock, and at once when SIGINT/SIGTERM
+        # shut the context down
         tick = node.create_timer(period, lambda: interrupt(node), clock=Clock(clock_type=ClockType.STEADY_TIME))
+
         def on_shutdown():
             interrupt(node)
             ex.wake()  # the executor's own wake-up ran before this callback: wake it again to see the future
@@ -62,7 +65,7 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
                 break
     finally:
         _current.pop(id(node), None)
-        if executor == "events":
+        if batched:
             try:
                 node.destroy_timer(tick)
             except Exception:  # the node or its context is already gone
