@@ -40,7 +40,7 @@ from .. import __version__
 from ..core.topics import expected_type
 from ..errors import BagError
 from .chunks import ChunkReader, ChunkWriter, MessageBlock, message_records
-from .files import atomic_write_text, load_yaml
+from .files import atomic_write_text, load_yaml, load_yaml_text
 
 BAG_VERSION = 9
 CHUNK_SIZE = 1 << 20  # finished files' chunks (uncompressed): a damaged copy loses at most one chunk
@@ -605,8 +605,8 @@ class BagReader:
             qos = tm.get("offered_qos_profiles", [])
             if isinstance(qos, str):  # version <= 8: a YAML string
                 try:
-                    qos = yaml.safe_load(qos) or []
-                except yaml.YAMLError:
+                    qos = load_yaml_text(qos, f"{tw}.topic_metadata.offered_qos_profiles", BagError) or []
+                except BagError:
                     qos = []
             count = t.get("message_count", 0) or 0
             if isinstance(count, bool) or not isinstance(count, int) or count < 0:
@@ -767,8 +767,9 @@ def recover(folder: str | Path, progress=None) -> str:
                 if ch.topic not in topics:
                     qos_text = ch.metadata.get("offered_qos_profiles", "")
                     try:
-                        qos = (yaml.safe_load(qos_text) or []) if qos_text else []
-                    except yaml.YAMLError:
+                        qos = (load_yaml_text(qos_text, f"{path.name}: channel {ch.topic}", BagError) or []) \
+                            if qos_text else []
+                    except BagError:  # unreadable QoS (or an alias bomb): recovered without it
                         qos = []
                     topics[ch.topic] = TopicInfo(ch.topic, ch.schema_name, qos if isinstance(qos, list) else [],
                                                  ch.metadata.get("topic_type_hash", ""))

@@ -16,8 +16,12 @@ from ..errors import ApoError, ParameterError, error_line, exit_code
 def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: float = 0.1,
                 executor: str = "events") -> None:
     """Spin until the context shuts down (SIGINT/SIGTERM) or ``keep_going()`` is False (rclpy 7.1:
-    the EventsExecutor ignores signals inside ``spin()``, so we call ``spin_once`` and check the
-    context ourselves; ``executor="single"`` uses the SingleThreadedExecutor the same way). A
+    the EventsExecutor ignores signals inside ``spin()``, so we spin one period at a time -
+    ``spin_until_future_complete`` on a future a steady-clock timer or the context's shutdown
+    completes: every event of the period in one call - and check the context ourselves;
+    ``executor="single"`` uses the SingleThreadedExecutor's ``spin_once`` the same way, and so
+    does a node on ``use_sim_time``: there the EventsExecutor's call waits on sim time and missed
+    SIGINT in the suite, while one ``spin_once`` per event never did). A
     shutdown that lands while a callback runs makes that callback fail (its publisher's context
     is gone) or raises KeyboardInterrupt in it: that ends the loop like any shutdown instead of
     escaping as an error."""
@@ -28,10 +32,31 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
         from rclpy.executors import SingleThreadedExecutor
         ex = SingleThreadedExecutor(context=node.context)
     ex.add_node(node)
+    sim_time = node.has_parameter("use_sim_time") and node.get_parameter("use_sim_time").value is True
+    batched = executor == "events" and not sim_time  # under sim time: one event per call, as before
+    if batched:  # every event until the period is up: one call per period, not per message
+        from rclpy.clock import Clock, ClockType
+        from rclpy.task import Future
+
+        def step():
+            _current[id(node)] = fut = Future()
+            ex.spin_until_future_complete(fut, timeout_sec=period)
+
+        # each call ends after one period of the steady clock, and at once when SIGINT/SIGTERM
+        # shut the context down
+        tick = node.create_timer(period, lambda: interrupt(node), clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+        def on_shutdown():
+            interrupt(node)
+            ex.wake()  # the executor's own wake-up ran before this callback: wake it again to see the future
+        node.context.on_shutdown(on_shutdown)
+    else:
+        def step():
+            ex.spin_once(timeout_sec=period)
     try:
         while rclpy.ok(context=node.context) and keep_going():
             try:
-                ex.spin_once(timeout_sec=period)
+                step()
             except (KeyboardInterrupt, ExternalShutdownException):
                 break
             except Exception:
@@ -39,7 +64,25 @@ def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: flo
                     raise
                 break
     finally:
+        _current.pop(id(node), None)
+        if batched:
+            try:
+                node.destroy_timer(tick)
+            except Exception:  # the node or its context is already gone
+                pass
         ex.shutdown()
+
+
+_current: dict = {}  # node id -> the future the running spin call waits for
+
+
+def interrupt(node) -> None:
+    """End the running ``spin_events`` call after the current callback: a callback that destroys
+    timers or subscriptions calls it, since the EventsExecutor must not go on dispatching in the
+    same call after that (the loop enters a new call at once)."""
+    fut = _current.get(id(node))
+    if fut is not None and not fut.done():
+        fut.set_result(None)
 
 
 def guarded(context, fn: Callable) -> Callable:
