@@ -400,8 +400,8 @@ def _parsers():
     out = {}
     for name, (module, function, _) in COMMANDS.items():
         mod = importlib.import_module(module)
-        fn = {"offline_entry": "offline_parser", "report_entry": "report_parser", "recover_entry": "recover_parser"}
-        make = getattr(mod, fn.get(function, "parser"), None)
+        make = getattr(mod, function.replace("_entry", "_parser"), None) if function.endswith("_entry") and \
+            function != "entry" else getattr(mod, "parser", None)
         if make is not None:
             out[name] = make()
     return out
