@@ -58,10 +58,10 @@ def is_apo_topic(name: str, types: list[str], namespace: str = "") -> bool:
     return in_namespace(name, namespace) and base in PLANT_TOPICS + OBSERVER_TOPICS and JOINT_STATE in types
 
 
-def subscription_qos(name: str, offered: list) -> QoSProfile:
+def subscription_qos(name: str, offered: list, depth: int = 1000) -> QoSProfile:
     """The QoS a raw listener (``record``, ``view``) subscribes to a topic with: the reliability
-    and durability its first publisher offers, a deep queue (1000; /diagnostics as published)."""
-    return QoSProfile(depth=DIAGNOSTICS_QOS.depth if name == DIAGNOSTICS else 1000,
+    and durability its first publisher offers, a deep queue (``depth``; /diagnostics as published)."""
+    return QoSProfile(depth=DIAGNOSTICS_QOS.depth if name == DIAGNOSTICS else depth,
                       reliability=offered[0].reliability, durability=offered[0].durability)
 
 

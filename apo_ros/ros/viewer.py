@@ -21,6 +21,8 @@ from .recorder import msg_class
 from .spinning import run_node
 from .take import drain
 
+VIEW_DEPTH = 10_000  # per topic: 10 s at 1 kHz, so a view that yields the CPU (nice) catches up instead of dropping
+
 
 class Viewer(Node):
     """Discovers the apo topics, subscribes raw and hands every message to ``server``."""
@@ -48,7 +50,7 @@ class Viewer(Node):
             if not self.server.add_channel(name, type_name):
                 self.subs[name] = None
                 continue
-            qos = subscription_qos(name, [i.qos_profile for i in infos])
+            qos = subscription_qos(name, [i.qos_profile for i in infos], VIEW_DEPTH)
             self.subs[name] = self.create_subscription(cls, name, lambda m: None, qos, raw=True)  # drained
 
     def run(self, discover_every: float = 0.5) -> None:
