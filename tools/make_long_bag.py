@@ -19,9 +19,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-LATENCY_NS = 50_000  # log time = stamp + 50 µs, as if received a little after it was stamped
-T0_NS = 1_765_000_000_000_000_000  # the first stamp (a plausible wall-clock time)
-
 
 def repeated(sc, period: float, duration: float):
     """The scenario with its fault windows repeated every ``period`` seconds up to ``duration``."""
@@ -44,47 +41,16 @@ def repeated(sc, period: float, duration: float):
 def write_long_bag(folder: str | Path, minutes: float, rate: float = 1000.0, model_path: str | None = None,
                    compression: str = "zstd", period: float = 40.0, namespace: str = "/circuit",
                    block: int = 20_000, progress=None) -> int:
-    """Write the bag; returns the number of samples. See the module docstring."""
-    import numpy as np
-
+    """Write the bag (apo_ros.jobs.scenario_bag, the recording the fleet tools simulate);
+    returns the number of samples. See the module docstring."""
     from apo_ros.core.model import load_model
-    from apo_ros.io.bag import INFINITE_TIME, BagWriter
-    from apo_ros.io.cdr import JOINT_STATE, JointStateEncoder
     from apo_ros.io.paths import config_file
-    from apo_ros.sim.scenario import ScenarioStream, default_scenario
+    from apo_ros.jobs.scenario_bag import write_scenario_bag
+    from apo_ros.sim.scenario import default_scenario
 
     model = load_model(model_path or config_file("circuit.yaml"))
     sc = repeated(default_scenario(model).with_(rate=rate), period, minutes * 60.0)
-    qos = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
-            "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
-            "liveliness_lease_duration": INFINITE_TIME, "avoid_ros_namespace_conventions": False}]
-    lab = model.labels
-    labels = {"u": lab.inputs, "y": lab.outputs, "theta": tuple(q.name for q in model.parameters),
-              "x": lab.states, "f": lab.faults}
-    enc = {t: JointStateEncoder(list(v), len(v)) for t, v in labels.items()}
-    topics = [f"{namespace}/{t}" for t in labels]
-    stream = ScenarioStream(model, sc, t0_ns=T0_NS)
-    n = sc.n_samples
-    with BagWriter(folder, compression=compression, metadata_every=0, crash_safe=False) as w:
-        for t in topics:
-            w.add_topic(t, JOINT_STATE, qos)
-        done = 0
-        while done < n:
-            b = _next_block(stream, min(block, n - done))
-            series = {"u": b.u, "y": b.y, "theta": b.theta, "x": b.x, "f": b.f}
-            rows = [enc[t].encode_many(b.t_ns, series[t]) for t in labels]  # u, y, theta first, as the plant publishes
-            w.write_samples(topics, rows, np.asarray(b.t_ns) + LATENCY_NS)
-            done += len(b.t_ns)
-            if progress is not None:
-                progress(done, n)
-    return n
-
-
-def _next_block(stream, count: int):
-    try:  # the vectorised plant run, where this version has it
-        return stream.next_block(count, vectorised=True)
-    except TypeError:
-        return stream.next_block(count)
+    return write_scenario_bag(folder, model, sc, namespace, compression=compression, block=block, progress=progress)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -446,7 +446,7 @@ def choose_thresholds(acts: list[ActuatorSummary], target: float) -> list[dict]:
 
 # -- figures and files ----------------------------------------------------------------------------
 def _figures(out: Path, acts: list[ActuatorSummary], runs: list[dict], labels: list[str], chosen) -> list[Path]:
-    from ..sim.plots import _mpl
+    from ..sim.plots import _mpl, save_figure
 
     plt = _mpl()
     files = []
@@ -466,8 +466,7 @@ def _figures(out: Path, acts: list[ActuatorSummary], runs: list[dict], labels: l
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     files.append(out / "roc.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    save_figure(plt, fig, files[-1])  # atomically
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for j, lab in enumerate(labels):
         d = [r["delay_at_gains"] * 1e3 for r in runs if r["channel"] == j and np.isfinite(r["delay_at_gains"])]
@@ -479,8 +478,7 @@ def _figures(out: Path, acts: list[ActuatorSummary], runs: list[dict], labels: l
         ax.legend(fontsize=8)
     fig.tight_layout()
     files.append(out / "delay_hist.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    save_figure(plt, fig, files[-1])  # atomically
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for j, lab in enumerate(labels):
         pts = [(r["omega"], r["rmse"] / abs(r["amplitude"])) for r in runs
@@ -495,8 +493,7 @@ def _figures(out: Path, acts: list[ActuatorSummary], runs: list[dict], labels: l
         ax.legend(fontsize=8)
     fig.tight_layout()
     files.append(out / "rmse_vs_frequency.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    save_figure(plt, fig, files[-1])  # atomically
     return files
 
 

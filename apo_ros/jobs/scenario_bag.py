@@ -16,7 +16,7 @@ T0_NS = 1_765_000_000_000_000_000  # a plausible wall-clock time for the first s
 
 
 def write_scenario_bag(folder: str | Path, model: PlantModel, sc: Scenario, namespace: str = "/robot",
-                       t0_ns: int = T0_NS, compression: str = "zstd", block: int = 20_000) -> int:
+                       t0_ns: int = T0_NS, compression: str = "zstd", block: int = 20_000, progress=None) -> int:
     """Simulate ``sc`` on ``model`` and record it into a new bag folder.
 
     Parameters
@@ -33,6 +33,8 @@ def write_scenario_bag(folder: str | Path, model: PlantModel, sc: Scenario, name
     compression : {"none", "zstd", "lz4"}
     block : int
         Samples simulated and written at a time (memory).
+    progress : callable(done, total), optional
+        Called after each block with the samples written so far.
 
     Returns
     -------
@@ -62,4 +64,6 @@ def write_scenario_bag(folder: str | Path, model: PlantModel, sc: Scenario, name
             rows = [enc[t].encode_many(b.t_ns, series[t]) for t in labels]  # u, y, theta first, as the plant publishes
             w.write_samples(topics, rows, np.asarray(b.t_ns) + LATENCY_NS)
             done += len(b.t_ns)
+            if progress is not None:
+                progress(done, n)
     return n

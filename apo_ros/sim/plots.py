@@ -20,7 +20,7 @@ def _mpl():
     return plt
 
 
-def _save(plt, fig, path: Path) -> None:
+def save_figure(plt, fig, path: Path) -> None:
     """The figure as PNG, atomically (a temporary name, then renamed; removed on failure)."""
     tmp = path.with_suffix(".tmp.png")
     try:
@@ -77,7 +77,7 @@ def paper_figures(out_dir: str | Path, t: np.ndarray, runs: dict[str, dict], f_t
         fig.suptitle(f"{ftitle}{' - ' + title if title else ''}")
         fig.tight_layout()
         path = out / fname
-        _save(plt, fig, path)
+        save_figure(plt, fig, path)
         files.append(path)
     return files
 
@@ -101,5 +101,5 @@ def tradeoff_figure(path: str | Path, faults, points, noise_std: float, title: s
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    _save(plt, fig, path)
+    save_figure(plt, fig, path)
     return path
