@@ -501,20 +501,8 @@ class ChunkReader:
             except ChunkDamage as exc:
                 self.damage.append(f"{where}: {exc}; skipped")
                 return None
-        cid, log, pub, seq, size = cols
-        ch = np.array([self._channel_key.get((c.file, int(i)), -1) for i in range(int(cid.max()) + 1)]
-                      if len(cid) else [], dtype=np.int64)
-        gid = ch[cid] if len(cid) else cid
-        unknown = gid < 0
-        if np.any(unknown):
-            self.damage.append(f"{where}: {int(unknown.sum())} messages of unknown channels; skipped")
-            self.lost += int(unknown.sum())
-        keep = ~unknown
-        if self.want is not None:
-            keep &= self._keep(np.where(unknown, len(self.channels), gid))
-        blk = MessageBlock(gid[keep], log[keep], pub[keep], seq[keep], offs[keep] + MESSAGE_HEADER, size[keep], arr,
-                           np.full(int(keep.sum()), serial, np.int64))
-        if on_chunk is not None and offsets_by_channel is not None and not np.any(unknown):
+        blk, n_unknown = self._columns_block(c.file, arr, offs, cols, serial, where)
+        if on_chunk is not None and offsets_by_channel is not None and not n_unknown:
             on_chunk(RawChunk(serial, c.file, raw, idx_raw, {k: v - lo for k, v in c.index_offsets.items()},
                               {k: len(v) for k, v in offsets_by_channel.items()}, c.start, c.end,
                               c.compression, c.compressed_size, c.uncompressed_size))
@@ -613,17 +601,27 @@ class ChunkReader:
         return self._block_from(k, np.frombuffer(bytes(buf), np.uint8), np.array(offs, dtype=np.int64))
 
     def _block_from(self, k: int, arr: np.ndarray, offs: np.ndarray) -> MessageBlock:
-        cid, log, pub, seq, size = _message_columns(arr, offs)
-        gid = np.array([self._channel_key.get((k, int(i)), -1) for i in cid], dtype=np.int64)
+        cols = _message_columns(arr, offs)
+        return _compact(self._columns_block(k, arr, offs, cols, -1, self.files[k].path.name)[0])
+
+    def _columns_block(self, k: int, arr: np.ndarray, offs: np.ndarray, cols, serial: int, where: str):
+        """The block of the message records at ``offs`` of file ``k`` (``cols``: their header
+        columns): channels mapped to this reader's, messages of unknown channels counted as lost
+        (returned too), only the wanted topics kept."""
+        cid, log, pub, seq, size = cols
+        ch = np.array([self._channel_key.get((k, int(i)), -1) for i in range(int(cid.max()) + 1)]
+                      if len(cid) else [], dtype=np.int64)
+        gid = ch[cid] if len(cid) else cid
         unknown = gid < 0
-        if np.any(unknown):
-            self.damage.append(f"{self.files[k].path.name}: {int(unknown.sum())} messages of unknown channels; skipped")
-            self.lost += int(unknown.sum())
+        n_unknown = int(unknown.sum())
+        if n_unknown:
+            self.damage.append(f"{where}: {n_unknown} messages of unknown channels; skipped")
+            self.lost += n_unknown
         keep = ~unknown
         if self.want is not None:
             keep &= self._keep(np.where(unknown, len(self.channels), gid))
-        return _compact(MessageBlock(gid[keep], log[keep], pub[keep], seq[keep], offs[keep] + MESSAGE_HEADER,
-                                     size[keep], arr, np.full(int(keep.sum()), -1, np.int64)))
+        return MessageBlock(gid[keep], log[keep], pub[keep], seq[keep], offs[keep] + MESSAGE_HEADER, size[keep], arr,
+                            np.full(int(keep.sum()), serial, np.int64)), n_unknown
 
     def _resync(self, k: int, fh, start: int, size: int) -> int | None:
         """The next offset after ``start`` where a chunk record that parses (CRC and all), or a
