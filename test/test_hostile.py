@@ -118,7 +118,7 @@ def test_live_unpaired_flood_on_u_keeps_estimating_and_names_u(tmp_path):
         assert named and not blamed
         assert int(named[-1][3]["unpaired.u"]) > 0.9 * res["sent"] * inside.size / (span * 1000) / 2
         assert len(during) / span <= 10.0, "diagnostics not rate-limited"
-        assert obs.stop() == 0
+        assert obs.stop() == 0, obs.output()[-4000:]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -553,7 +553,7 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         # not met here, bench/flood.py); every sample after the burst is estimated
         after = {s for s in y if s > res["end_ns"] + 5_000_000_000}  # the publisher lingers 4 s
         assert after and after <= set(ls.f_hat), f"{len(after - set(ls.f_hat))} samples lost after the burst"
-        assert obs.stop() == 0
+        assert obs.stop() == 0, obs.output()[-4000:]
 
 
 @pytest.mark.parametrize("second", ["observer_b", "observer"])
@@ -575,7 +575,8 @@ def test_live_two_observers_in_one_namespace_report_each_other(second, tmp_path)
         texts = [d[2] for d in ls.diags if "another node publishes" in d[2]]
         print("\n" + "\n".join(sorted(set(texts))))
         assert all(d[1] == 2 for d in ls.diags if "another node publishes" in d[2])  # ERROR
-        assert a.stop() == 0 and b.stop() == 0
+        assert a.stop() == 0, a.output()[-4000:]
+        assert b.stop() == 0, b.output()[-4000:]
 
 
 def test_every_yaml_document_is_read_through_the_bounded_loader():

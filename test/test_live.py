@@ -41,8 +41,9 @@ def paper_live(tmp_path_factory):
         rt.spin_for(1.0)
         assert plant.wait(10) == 0, plant.output()
         assert obs.running(), obs.output()
+        # stopped before the module's other tests run (its process limit counts from its start)
+        assert obs.stop() == 0, obs.output()[-4000:]
         yield col, n
-        assert obs.stop() == 0
 
 
 def test_live_f_hat_equals_offline_core_and_meets_tolerances(paper_live):
@@ -174,7 +175,7 @@ def test_bad_inputs_are_reported_and_the_estimate_recovers(circuit, tmp_path):
         idx = np.searchsorted(rec.t_ns, got.t_ns[-200:])
         assert np.abs(got.data["f_hat"][-200:] - ref[idx]).max() < 1e-3
         assert np.abs(got.data["f_hat"][-1] - [0.0, 1.25]).max() < 0.01
-        assert obs.stop() == 0
+        assert obs.stop() == 0, obs.output()[-4000:]
 
 
 @pytest.mark.parametrize("edit, name", [
@@ -248,6 +249,56 @@ def test_clean_shutdown(tmp_path, executor, sig):
             assert p.wait(10) == 0, p.output()
             assert time.monotonic() - t0 < 5.0
             assert not p.killed
+
+
+HANGING_NODE = """
+import sys, time
+from rclpy.node import Node
+from apo_ros.ros.spinning import run_node, spin_events
+
+class Hanging(Node):
+    def destroy_node(self):  # stands for a call into rclpy or the middleware that never returns
+        print("destroying", flush=True)
+        time.sleep(60)
+
+def make():
+    node = Hanging("hanging")
+    print("ready", flush=True)
+    return node
+
+sys.exit(run_node(sys.argv, make, spin_events))
+"""
+
+
+def test_a_shutdown_that_hangs_is_cut_after_the_grace_with_every_stack(tmp_path):
+    """The node's shutdown is bounded (spinning.SHUTDOWN_GRACE): stuck after SIGINT, it prints
+    every thread's stack and exits 1 well before a supervisor's SIGKILL."""
+    import subprocess
+    import sys
+    import time
+
+    from apo_ros.ros.launch import ros_env
+    from apo_ros.ros.spinning import SHUTDOWN_GRACE
+    from rosharness import require_network_rule
+
+    require_network_rule()
+    script = tmp_path / "hanging.py"
+    script.write_text(HANGING_NODE)
+    proc = subprocess.Popen([sys.executable, str(script)], env=ros_env(199, str(tmp_path / "log")),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        t0 = time.monotonic()
+        proc.send_signal(2)
+        out, _ = proc.communicate(timeout=SHUTDOWN_GRACE + 10)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, out
+    assert SHUTDOWN_GRACE - 0.5 < took < SHUTDOWN_GRACE + 3, took
+    assert "destroying" in out and "Timeout" in out and "in destroy_node" in out, out
 
 
 def test_observer_killed_and_restarted_recovers_within_2_s(tmp_path):
@@ -338,7 +389,7 @@ def test_subset_of_actuators_end_to_end_over_topics(tmp_path):
                       60, "the f_hat samples")
         assert plant.wait(10) == 0, plant.output()
         assert "designed for model 'circuit3'" in obs.output()
-        assert obs.stop() == 0
+        assert obs.stop() == 0, obs.output()[-4000:]
     assert col.labels["u"] == ["e1", "e2", "e3"] and col.labels["f"] == ["e1", "e3"]
     assert col.labels["f_hat"] == ["e1", "e3"]
     got = col.collected(("u", "y", "theta", "f_hat"))

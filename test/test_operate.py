@@ -250,7 +250,7 @@ def test_live_parameters_and_a_gains_swap_at_1_khz_drop_nothing(tmp_path):
         last = col.diagnostics[-1].values
         assert int(last["missing"]) == 0 and int(last["rejected"]) == 0
         assert col.counts["f_hat"] == 8000 == len(col.samples["f_hat"])  # not one sample dropped
-        assert obs.stop() == 0
+        assert obs.stop() == 0, obs.output()[-4000:]
         assert not TRACEBACK.search(obs.output())
 
 

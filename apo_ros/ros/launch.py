@@ -57,6 +57,8 @@ class NodeProcess:
         out = open(log, "w") if log else subprocess.DEVNULL
         self.proc = subprocess.Popen(self.cmd, env=env, stdout=out, stderr=subprocess.STDOUT if log else subprocess.DEVNULL)
         self.killed = False
+        self.why_killed = ""  # the harness's reason, when it sent SIGKILL
+        self.timeout = timeout
         self._deadline = time.monotonic() + timeout
         self._watchdog = threading.Thread(target=self._watch, daemon=True)
         self._watchdog.start()
@@ -64,13 +66,14 @@ class NodeProcess:
     def _watch(self) -> None:
         while self.proc.poll() is None:
             if time.monotonic() > self._deadline:
-                self.kill()
+                self.kill(f"ran past its {self.timeout:g} s limit")
                 return
             time.sleep(0.05)
 
-    def kill(self) -> None:
+    def kill(self, why: str = "killed") -> None:
         if self.proc.poll() is None:
             self.killed = True
+            self.why_killed = why
             self.proc.kill()
             self.proc.wait()
             shm_clean()
@@ -82,21 +85,23 @@ class NodeProcess:
             try:
                 self.proc.wait(timeout)
             except subprocess.TimeoutExpired:
-                self.kill()
+                self.kill(f"did not exit within {timeout:g} s of SIGINT")
         return self.proc.returncode
 
     def wait(self, timeout: float | None = None) -> int:
         try:
             return self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
-            self.kill()
+            self.kill(f"did not exit within {timeout:g} s")
             return self.proc.returncode
 
     def running(self) -> bool:
         return self.proc.poll() is None
 
     def output(self) -> str:
-        return self.log_path.read_text() if self.log_path and self.log_path.exists() else ""
+        """What the process printed, and the harness's SIGKILL, if it sent one, with why."""
+        text = self.log_path.read_text() if self.log_path and self.log_path.exists() else ""
+        return text + (f"\n[SIGKILL by the harness: {self.why_killed}]" if self.why_killed else "")
 
 
 def shm_clean() -> None:

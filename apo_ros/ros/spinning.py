@@ -2,6 +2,7 @@
 exit code) and the spin loop that keeps SIGINT/SIGTERM working under the EventsExecutor."""
 from __future__ import annotations
 
+import faulthandler
 import signal
 import sys
 from typing import Callable
@@ -106,6 +107,21 @@ def guarded(context, fn: Callable) -> Callable:
 _ros_started = False
 _sigints = 0
 
+SHUTDOWN_GRACE = 5.0  # [s] as ros2 launch's sigterm_timeout: from the stop signal to the node's own finish
+
+
+def _watch_shutdown() -> None:
+    """A stop signal arrived (or the spin loop ended): if the process is still in ROS's
+    machinery ``SHUTDOWN_GRACE`` seconds later, print every thread's stack to stderr and exit
+    with 1. faulthandler's watchdog is a C thread that needs no GIL, so it fires even when a
+    call into rclpy or the middleware never returns; the node's own finish (a recorder
+    closing its bag) runs with the watchdog off."""
+    faulthandler.dump_traceback_later(SHUTDOWN_GRACE, exit=True, file=sys.__stderr__)
+
+
+def _unwatch_shutdown() -> None:
+    faulthandler.cancel_dump_traceback_later()
+
 
 def _on_sigint(signum, frame) -> None:
     """Python's half of SIGINT. rclpy's handler shuts the context down and then calls the handler
@@ -115,6 +131,8 @@ def _on_sigint(signum, frame) -> None:
     signal and every loop checks it; before that, and for a second Ctrl-C, it interrupts as usual."""
     global _sigints
     _sigints += 1
+    if _ros_started:
+        _watch_shutdown()
     if not _ros_started or _sigints > 1:
         raise KeyboardInterrupt
 
@@ -138,6 +156,7 @@ def run_node(ros_args: list[str], make: Callable[[], object], run: Callable[[obj
     node = None
     code = 0
     try:
+        rclpy.get_default_context().on_shutdown(_watch_shutdown)
         node = make()
         code = run(node) or 0
     except ApoError as exc:
@@ -155,11 +174,14 @@ def run_node(ros_args: list[str], make: Callable[[], object], run: Callable[[obj
         # otherwise SIGINT/SIGTERM shut the context down in the middle of a call: a shutdown
     finally:
         try:
+            _unwatch_shutdown()
             if finish is not None and node is not None:
                 finish(node)
         finally:
+            _watch_shutdown()  # destroying the node and shutting rclpy down: bounded as well
             if node is not None:
                 node.destroy_node()
             if rclpy.ok():
                 rclpy.shutdown()
+            _unwatch_shutdown()
     return code
