@@ -27,7 +27,7 @@ DEFAULT_PORT = 8765
 # Per client, the messages the server may queue before it drops the oldest. The SDK's default
 # (1024) dropped most of a burst (measured: 2427 of 8000 delivered); 16384 delivered 8000 of 8000,
 # and bounds the memory at about 16384 x 200 bytes per client.
-MESSAGE_BACKLOG = 16384
+MESSAGE_BACKLOG = 65536  # per client: ~7 s of the nine apo topics at 1 kHz (~13 MB of JointState)
 SUBPROTOCOL = "foxglove.sdk.v1"  # the WebSocket subprotocol the SDK's server speaks
 
 
