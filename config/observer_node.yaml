@@ -17,8 +17,8 @@
     # 'events' (EventsExecutor in our own loop: zero drops up to 4 kHz here) or 'single' (SingleThreadedExecutor: up to 2 kHz, higher latency). Default 'events'.
     executor: 'events'
     pairing:
-      # per input topic, its stamps waiting for the other topics; one more drops the one farthest from their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead) [stamps]. Default 64. Live.
-      max_pending: 64
+      # per input topic, its stamps waiting for the other topics; one more drops the one farthest from their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead); 4096 is 4 s at 1 kHz [stamps]. Default 4096. Live.
+      max_pending: 4096
     diagnostics:
       # /diagnostics is published on every change and at least this often; a WARN/ERROR change is held back when one of that level went out less than this long ago (the next status counts them as 'repeated') [s]. Default 0.5. Live.
       period: 0.5

@@ -357,7 +357,10 @@ def _flooded(rec, per_sample, kind, seed=0):
         st = int(st)
         for _ in range(per_sample):
             j += 1
-            s = {"future": 10**15 + j * 10_000, "past": 10**8 + j * 10_000, "near": st - 500_000 + (j % 10) * 1000,
+            # past: 0.5 s behind the plant and off its 1 ms grid (a stamp ON a future grid point is that
+            # sample's u as far as any pairing can tell: the first one wins - docs/nodes.md)
+            s = {"future": 10**15 + j * 10_000, "past": st - 500_000_001 - (j % 10) * 1000,
+                 "near": st - 500_000 + (j % 10) * 1000,
                  "random": st + int(rng.integers(-10**10, 10**10))}[kind]
             out.append(("u", s, np.ones(2)))
         out += [("u", st, rec.u[k]), ("y", st, rec.y[k]), ("theta", st, rec.theta[k])]
@@ -378,7 +381,8 @@ def test_an_unpaired_flood_on_u_loses_no_complete_sample(plant_record, kind):
     print(f"\n{kind}: {len(outs)} of {len(ref)} samples, {p.counters.unpaired} unpaired, {us:.1f} us/message")
     assert [o.stamp_ns for o in outs] == [o.stamp_ns for o in ref]
     assert np.array_equal(np.array([o.f_hat for o in outs]), np.array([o.f_hat for o in ref]))
-    assert p.counters.unpaired >= 0.9 * 10 * len(ref) - 3 * 64 and max(len(w) for w in p._waiting.values()) <= 64
+    mp = p.s.max_pending
+    assert p.counters.unpaired >= 0.9 * 10 * len(ref) - 3 * mp and max(len(w) for w in p._waiting.values()) <= mp
     level, msg = p.health()
     assert "unpaired messages on u" in msg and level >= WARN
     assert "silent" not in msg and [k for k, v in p.key_values() if k.startswith("unpaired.")] == ["unpaired.u"]
@@ -400,9 +404,9 @@ def test_block_and_message_paths_pair_by_the_same_rule(plant_record):
         if j >= 0:
             msgs.append(("y", int(plant_record.t_ns[j]), plant_record.y[j]))
             msgs.append(("theta", int(plant_record.t_ns[j]), plant_record.theta[j]))
-    live = _pipe()
+    live = _pipe(max_pending=64)  # a window the 100-sample lead and the flood exceed
     per = [o for t, s, v in msgs for o in live.add(t, s, v)]
-    off = _pipe()
+    off = _pipe(max_pending=64)
     decoded = [(t, 1000 + i, s, v, ()) for i, (t, s, v) in enumerate(msgs)]
     parts = []
     for a in range(0, len(decoded), 700):  # blocks that split samples
@@ -415,6 +419,41 @@ def test_block_and_message_paths_pair_by_the_same_rule(plant_record):
     assert off.counters == live.counters, (off.counters, live.counters)
     assert live.counters.unpaired > 0 and live.counters.missing > 0 and len(per) > 0.5 * n
     assert TOPICS == ("u", "y", "theta")
+
+
+def test_a_topic_held_back_seconds_behind_the_others_loses_nothing_within_the_window(plant_record):
+    """u arriving 1.5 s (1500 samples) behind y and theta, as behind a burst of large messages in
+    the middleware: the default window (pairing.max_pending 4096) estimates every sample, equal
+    to the in-order run; a 64-stamp window loses most of them. Waiting stamps are sorted lists,
+    so the full default window stays cheap under a flood."""
+    n, lag = len(plant_record.t_ns), 1500
+    msgs = []
+    for k in range(n + lag):
+        if k < n:
+            msgs += [("y", int(plant_record.t_ns[k]), plant_record.y[k]),
+                     ("theta", int(plant_record.t_ns[k]), plant_record.theta[k])]
+        if k >= lag:
+            msgs.append(("u", int(plant_record.t_ns[k - lag]), plant_record.u[k - lag]))
+    clean = _pipe()
+    ref = [o for t, s, v in _flooded(plant_record, 0, "future") for o in clean.add(t, s, v)]
+    held = _pipe()
+    outs = [o for t, s, v in msgs for o in held.add(t, s, v)]
+    assert [o.stamp_ns for o in outs] == [o.stamp_ns for o in ref] and held.counters.missing == 0
+    assert np.array_equal(np.array([o.f_hat for o in outs]), np.array([o.f_hat for o in ref]))
+    small = _pipe(max_pending=64)
+    assert len([o for t, s, v in msgs for o in small.add(t, s, v)]) < 0.1 * n
+    # a full window under an unpaired flood costs about what a nearly empty one does
+    flood = _flooded(plant_record, 10, "future")
+    cost = {}
+    for mp in (64, 4096):
+        p = _pipe(max_pending=mp)
+        t0 = time.perf_counter()
+        for t, s, v in flood:
+            p.add(t, s, v)
+        cost[mp] = time.perf_counter() - t0
+    print(f"\nu {lag} samples behind: {len(outs)} of {n} estimated; flood with window 64 / 4096: "
+          f"{cost[64]:.2f} / {cost[4096]:.2f} s")
+    assert cost[4096] < 2.0 * cost[64], cost
 
 
 def test_status_limiter_one_warn_error_per_period_with_a_count():
@@ -549,10 +588,10 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
               f"samples {len(y)}, without f_hat {lost}")
         assert back is not None and back <= 5.0, f"RSS {trace[-1][1]} MiB 8 s after the burst, baseline {base:.0f}"
         assert oversized_200k >= 250 and any("dropped before decoding" in d[2] for d in ls.diags)
-        # samples are lost only while 8 MB messages saturate the middleware (the issue asks for none:
-        # not met here, bench/flood.py); every sample after the burst is estimated
-        after = {s for s in y if s > res["end_ns"] + 5_000_000_000}  # the publisher lingers 4 s
-        assert after and after <= set(ls.f_hat), f"{len(after - set(ls.f_hat))} samples lost after the burst"
+        # the middleware holds the plant's u back behind the 8 MB messages for over a second: the
+        # pairing window (pairing.max_pending, 4 s at 1 kHz) keeps every y and theta waiting for it
+        # (with 64 stamps, 1580 of 32 000 samples were lost here)
+        assert lost == 0, f"{lost} of {len(y)} complete samples without f_hat"
         assert obs.stop() == 0, obs.output()[-4000:]
 
 

@@ -20,7 +20,8 @@ values, non-finite values or unknown labels is rejected; θ outside its box is c
 from __future__ import annotations
 
 import time
-from collections import OrderedDict, deque
+from bisect import bisect_left, insort
+from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -243,13 +244,28 @@ class Counters:
     oversized: int = 0  # messages refused by size before decoding (``too_large``)
 
 
+def _insert(stamps: list[int], stamp: int) -> None:
+    """Into a sorted stamp list (the common case, a newer stamp, appends)."""
+    if not stamps or stamp > stamps[-1]:
+        stamps.append(stamp)
+    else:
+        insort(stamps, stamp)
+
+
+def _remove(stamps: list[int], stamp: int) -> None:
+    """From a sorted stamp list, if it is there."""
+    i = bisect_left(stamps, stamp)
+    if i < len(stamps) and stamps[i] == stamp:
+        del stamps[i]
+
+
 PAIRING_RULE = ("each topic keeps at most pairing.max_pending stamps waiting for the other topics; one more "
                 "drops its waiting stamp farthest from the newest stamp the other topics sent")
 
 
 @dataclass(frozen=True)
 class PipelineSettings:
-    max_pending: int = 64  # stamps waiting for their other topics
+    max_pending: int = 4096  # stamps waiting for their other topics (4 s at 1 kHz)
     event_hold: float = 1.0  # s (monotonic) an anomaly keeps the status at WARN/ERROR
     stale_after: float = 0.5  # s (monotonic) without a complete sample -> STALE
     gap_factor: float = 1.5  # dt > gap_factor * nominal period counts as a gap
@@ -337,8 +353,11 @@ class EstimatorPipeline:
         self.checker = InputChecker({"u": lab["inputs"], "y": lab["outputs"], "theta": lab["parameters"]},
                                     {"u": gains.p, "y": gains.m, "theta": gains.theta_lo.size})
         self.output_labels = output_labels(gains)
-        self.pending: OrderedDict[int, dict] = OrderedDict()
-        self._waiting: dict[str, dict[int, None]] = {t: {} for t in TOPICS}  # per topic: its stamps in pending
+        self.pending: dict[int, dict] = {}  # stamp -> the parts of that sample received so far
+        # sorted stamp lists (O(log n) to find, a memmove to change): every stamp in pending, and
+        # per topic the stamps in pending that topic sent - so that max_pending can be large
+        self._order: list[int] = []
+        self._waiting: dict[str, list[int]] = {t: [] for t in TOPICS}
         self._latest: dict[str, int] = {}  # per topic: the stamp of its last accepted message
         self._others = {t: tuple(o for o in TOPICS if o != t) for t in TOPICS}
         self._unpaired: dict[str, list] = {}  # per topic: [unpaired drops, time of the last one, of its event]
@@ -399,6 +418,7 @@ class EstimatorPipeline:
         slot = self.pending.get(stamp_ns)
         if slot is None:
             slot = self.pending[stamp_ns] = {}
+            _insert(self._order, stamp_ns)
         elif topic in slot:
             self.counters.duplicates += 1
             self._event(WARN, "duplicate", f"{topic}: second message with stamp {stamp_ns * 1e-9:.6f} s; ignored")
@@ -407,7 +427,7 @@ class EstimatorPipeline:
         self._latest[topic] = stamp_ns
         if len(slot) < len(TOPICS):
             waiting = self._waiting[topic]
-            waiting[stamp_ns] = None
+            _insert(waiting, stamp_ns)
             if len(waiting) > self.s.max_pending:
                 self._evict(topic, waiting)
             return []
@@ -418,27 +438,35 @@ class EstimatorPipeline:
                                            "(source restarted or bag looped): observer reset")
             self.reset(keep_counters=True)
         else:
-            for old in [s for s in self.pending if s < stamp_ns]:
-                self._missing(old, self._drop_slot(old), "newer sample complete")
+            order = self._order
+            k = bisect_left(order, stamp_ns)
+            if k:
+                older = order[:k]
+                del order[:k]
+                for old in older:
+                    self._missing(old, self._drop_slot(old, in_order=False), "newer sample complete")
         return [self._process(Sample(stamp_ns, slot["u"], slot["y"], slot["theta"]))]
 
-    def _drop_slot(self, stamp_ns: int) -> dict:
+    def _drop_slot(self, stamp_ns: int, in_order: bool = True) -> dict:
+        """Remove a sample from pending (and from ``_order`` unless the caller did)."""
         parts = self.pending.pop(stamp_ns)
+        if in_order:
+            _remove(self._order, stamp_ns)
         for t in parts:
-            self._waiting[t].pop(stamp_ns, None)
+            _remove(self._waiting[t], stamp_ns)
         return parts
 
-    def _evict(self, topic: str, waiting: dict) -> None:
+    def _evict(self, topic: str, waiting: list) -> None:
         """``PAIRING_RULE``: ``topic`` has one stamp too many waiting; drop the one farthest from
         the newest stamp of the other topics (the oldest when they have sent nothing yet)."""
         latest = self._latest
         a, b = self._others[topic]
         ref = max(latest[a], latest[b]) if a in latest and b in latest else latest.get(a, latest.get(b))
-        lo = min(waiting)
+        lo = waiting[0]
         if ref is None:
             old = lo
         else:
-            hi = max(waiting)
+            hi = waiting[-1]
             old = hi if hi - ref > ref - lo else lo
         self._missing(old, self._drop_slot(old), f"more than {self.s.max_pending} {topic} stamps waiting")
 
@@ -697,6 +725,7 @@ class EstimatorPipeline:
         if self.evaluator is not None:
             self.evaluator.reset()
         self.pending.clear()
+        self._order.clear()
         for w in self._waiting.values():
             w.clear()
         self._latest.clear()

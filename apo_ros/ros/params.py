@@ -53,10 +53,10 @@ OBSERVER_PARAMS = (
               "running)", live=True),
     NodeParam("lifecycle", bool, False, "",
               "run as a managed (lifecycle) node: configure, activate, deactivate, cleanup, shutdown"),
-    NodeParam("pairing.max_pending", int, 64, "stamps",
+    NodeParam("pairing.max_pending", int, 4096, "stamps",
               "per input topic, its stamps waiting for the other topics; one more drops the one farthest from "
-              "their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead)",
-              live=True),
+              "their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead); "
+              "4096 is 4 s at 1 kHz", live=True),
     NodeParam("diagnostics.period", float, 0.5, "s", "/diagnostics is published on every change and at least this often; "
               "a WARN/ERROR change is held back when one of that level went out less than this long ago (the next "
               "status counts them as 'repeated')", live=True),
