@@ -122,12 +122,12 @@ def ray_cluster(tmp_path_factory):
                 os.killpg(p.pid, signal.SIGTERM)
             except ProcessLookupError:
                 pass
-        for p in procs:
+        for p in procs:  # a disposable cluster: 5 s to stop by itself (it took up to 30), then SIGKILL
             try:
-                p.wait(timeout=30)
+                p.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 pass
-        time.sleep(1.0)
+        time.sleep(0.5)
         for pid in everything:  # whatever of the cluster is still there, by its id
             try:
                 os.kill(pid, signal.SIGKILL)
