@@ -28,16 +28,18 @@ from common import ROOT, NodeProcess, Tap, cpu_seconds, pct, require_private_net
 from apo_ros.ros.messages import VECTOR_QOS
 
 
-def start_view(env: dict, tmp: Path) -> tuple[NodeProcess, subprocess.Popen, Path]:
-    """``apo_ros view`` and the Foxglove client subscribed to everything it serves."""
-    view = NodeProcess("apo_ros", [], env, 600, tmp / "view.log", args=["view", "--port", "0"])
+def start_view(env: dict, tmp: Path, sched: str) -> tuple[NodeProcess, subprocess.Popen, Path]:
+    """``apo_ros view`` and the Foxglove client subscribed to everything it serves, both yielding
+    the CPU the same way (``sched``: the view's ``--sched``)."""
+    view = NodeProcess("apo_ros", [], env, 600, tmp / "view.log", args=["view", "--port", "0", "--sched", sched])
     end = time.monotonic() + 30
     while not (m := re.search(r"on ws://127\.0\.0\.1:(\d+)", view.output())):
         if time.monotonic() > end or not view.running():
             raise SystemExit("view did not come up:\n" + view.output())
         time.sleep(0.05)
     out = tmp / "client.jsonl"
-    client = subprocess.Popen(["nice", "-n", "10", "node", str(ROOT / "tools/view_client/client.mjs"), "--url", f"ws://127.0.0.1:{m.group(1)}"],
+    lower = {"idle": ["chrt", "--idle", "0"], "nice": ["nice", "-n", "10"], "normal": []}[sched]
+    client = subprocess.Popen([*lower, "node", str(ROOT / "tools/view_client/client.mjs"), "--url", f"ws://127.0.0.1:{m.group(1)}"],
                               stdin=subprocess.PIPE, stdout=open(out, "w"), stderr=subprocess.DEVNULL, text=True)
     return view, client, out
 
@@ -56,11 +58,12 @@ def stop_view(view: NodeProcess, client: subprocess.Popen, out: Path) -> dict:
     return counts[-1]["topics"] if counts else {}
 
 
-def run(rate: float, seconds: float, executor: str, discretization: str, domain: int, view: bool = False) -> dict:
+def run(rate: float, seconds: float, executor: str, discretization: str, domain: int, view: str | None = None) -> dict:
+    """One run; ``view``: None, or how the view and its client yield the CPU (``--sched``)."""
     tmp = Path(tempfile.mkdtemp(prefix="apo_bench_lat_"))
     env = ros_env(domain, str(tmp / "roslog"))
     ns = "/lat"
-    viewer = start_view(env, tmp) if view else None
+    viewer = start_view(env, tmp, view) if view else None
     rclpy.init(domain_id=domain)
     node = Node("latency_tap")
     tap = Tap(node, {f"{ns}/y": JointState, f"{ns}/f_hat": JointState, f"{ns}/relay": JointState}, VECTOR_QOS)
@@ -109,36 +112,40 @@ def run(rate: float, seconds: float, executor: str, discretization: str, domain:
 
 
 def main_view(a) -> None:
-    """Without and with the view, alternately, ``repeats`` times each, in this one run."""
+    """Without the view and with it (once per ``--view-sched``), alternately, ``repeats`` times
+    each, in this one run."""
     import os
 
     med = lambda xs: float(np.median(xs))  # noqa: E731
-    runs = {False: [], True: []}
+    configs = [None, *a.view_sched]
+    runs = {c: [] for c in configs}
     load_before = os.getloadavg()[0]  # the machine is shared: how busy it was says how much the numbers mean
     for _ in range(a.repeats):
-        for view in (False, True):
-            runs[view].append(run(a.rate, a.seconds, a.executor[0], a.discretization[0], a.domain, view))
+        for c in configs:
+            runs[c].append(run(a.rate, a.seconds, a.executor[0], a.discretization[0], a.domain, c))
     rows = ["| configuration | samples per run | observer p50 / p99 [ms] | relay p50 / p99 [ms] | p50 ratio (median, runs) "
             "| CPU observer / relay / view | f_hat to the Foxglove client |", "| --- | --- | --- | --- | --- | --- | --- |"]
     ratio = {}
-    for view, rs in runs.items():
-        ratio[view] = med([r["ratio_p50"] for r in rs])
+    for c, rs in runs.items():
+        ratio[c] = med([r["ratio_p50"] for r in rs])
         o = {k: med([r["observer_ms"][k] for r in rs]) for k in ("p50", "p99")}
         l = {k: med([r["relay_ms"][k] for r in rs]) for k in ("p50", "p99")}
-        got = ", ".join(f"{r['client_received_f_hat']} of {r['samples_sent']}" for r in rs) if view else "-"
+        got = ", ".join(f"{r['client_received_f_hat']} of {r['samples_sent']}" for r in rs) if c else "-"
         each = ", ".join(f"{r['ratio_p50']:.3f}" for r in rs)
-        rows.append(f"| {'with view + client' if view else 'without view'} | {rs[0]['observer_ms']['n']} of {rs[0]['samples_sent']} "
-                    f"| {o['p50']:.3f} / {o['p99']:.3f} | {l['p50']:.3f} / {l['p99']:.3f} | {ratio[view]:.3f} "
-                    f"({each}) | {med([r['observer_cpu_share'] for r in rs]):.0%} / "
+        rows.append(f"| {f'with view + client, --sched {c}' if c else 'without view'} | {rs[0]['observer_ms']['n']} of "
+                    f"{rs[0]['samples_sent']} | {o['p50']:.3f} / {o['p99']:.3f} | {l['p50']:.3f} / {l['p99']:.3f} | "
+                    f"{ratio[c]:.3f} ({each}) | {med([r['observer_cpu_share'] for r in rs]):.0%} / "
                     f"{med([r['relay_cpu_share'] for r in rs]):.0%} / {med([r['view_cpu_share'] for r in rs]):.0%} | {got} |")
-    rise = ratio[True] / ratio[False] - 1.0
+    rise = {c: ratio[c] / ratio[None] - 1.0 for c in a.view_sched}
     load = (load_before, os.getloadavg()[0])
-    save("latency_view", {"runs": runs[False] + runs[True], "ratio_without": ratio[False], "ratio_with": ratio[True],
-                          "rise": rise, "load_average_1min": load},
+    save("latency_view", {"runs": [r for rs in runs.values() for r in rs], "ratio_without": ratio[None],
+                          "ratio_with": {c: ratio[c] for c in a.view_sched}, "rise": rise, "load_average_1min": load},
          f"Live latency with apo_ros view beside the observer, {a.rate:g} Hz, {a.seconds:g} s per run, {a.repeats} runs "
          f"per configuration alternating in one invocation ({a.executor[0]}, {a.discretization[0]}); the view serves every "
-         f"topic to the official Foxglove client subscribed to all of them.\n\n" + "\n".join(rows) +
-         f"\n\nRise of the observer/relay p50 ratio with the view: {rise:+.1%} (target <= +5 %). Load average "
+         f"topic to the official Foxglove client subscribed to all of them; the view and the client yield the CPU as "
+         f"`--sched` says (idle: Linux SCHED_IDLE; nice: nice 10).\n\n" + "\n".join(rows) +
+         "\n\nRise of the observer/relay p50 ratio with the view: " +
+         ", ".join(f"--sched {c} {r:+.1%}" for c, r in rise.items()) + " (target <= +5 %). Load average "
          f"(1 min) before / after: {load[0]:.1f} / {load[1]:.1f} on {os.cpu_count()} cores; samples per run below "
          f"the rate x duration minus the skipped first second mean the tap itself was starved of CPU.")
 
@@ -152,6 +159,8 @@ def main():
     ap.add_argument("--repeats", type=int, default=3, help="runs per configuration; the table shows medians")
     ap.add_argument("--domain", type=int, default=61)
     ap.add_argument("--view", action="store_true", help="compare without / with apo_ros view and a Foxglove client")
+    ap.add_argument("--view-sched", nargs="+", default=["idle", "nice"], choices=("idle", "nice", "normal"),
+                    help="with --view: how the view and its client yield the CPU (the view's --sched), each compared")
     a = ap.parse_args()
     require_private_network()
     if a.view:

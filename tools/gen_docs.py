@@ -25,6 +25,9 @@ sys.path.insert(0, str(ROOT / "test"))
 BENCHMARKS = [  # (result name, title, what it measures and against what)
     ("latency", "Live latency", "y published -> f_hat received at 1 kHz, the observer against a bare relay node "
      "(same subscriptions, one message per completed sample, no math) in the same run: `bench/latency.py`"),
+    ("latency_view", "Live latency with the view", "the same, without `apo_ros view` and with it (and the official "
+     "Foxglove client subscribed to every channel), once per `--sched`, alternating in one run: "
+     "`bench/latency.py --view`"),
     ("max_rate", "Maximum rate", "the highest sample rate with zero dropped samples over 30 s, per executor: "
      "`bench/max_rate.py`"),
     ("offline_throughput", "Offline throughput", "the batch core against the per-sample core over the reference "

@@ -15,6 +15,7 @@ from ..view.server import DEFAULT_HOST, DEFAULT_PORT, MESSAGE_BACKLOG, ViewServe
 from .common import run_main
 
 NICE = 10  # the view's CPU priority below the observer's and the plant's (bench/results/latency_view.md)
+SCHED = "nice"  # how the view yields the CPU: idle (Linux SCHED_IDLE), nice (--nice), normal
 
 
 def parser() -> argparse.ArgumentParser:
@@ -32,7 +33,18 @@ def parser() -> argparse.ArgumentParser:
                     help="messages queued per client before the oldest is dropped")
     ap.add_argument("--nice", type=int, default=NICE, help="lower this process's CPU priority by this much "
                     "(a view yields the CPU to the nodes it shows; 0 keeps it)")
+    ap.add_argument("--sched", choices=("idle", "nice", "normal"), default=SCHED,
+                    help="how the view yields the CPU to the nodes it shows: idle = Linux SCHED_IDLE (only "
+                    "CPU time no other process wants), nice = lower priority by --nice, normal = as started")
     return ap
+
+
+def yield_cpu(sched: str, nice: int) -> None:
+    """Lower this process's CPU priority as ``--sched``/``--nice`` say."""
+    if sched == "idle":
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    elif sched == "nice" and nice:
+        os.nice(nice)
 
 
 def view_main(argv: list[str] | None = None) -> int:
@@ -42,8 +54,7 @@ def view_main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv[:len(argv) - len(ros_args)])
     if not 0 <= args.nice <= 19:
         raise ParameterError(f"must be 0..19, got {args.nice}", "--nice")
-    if args.nice:
-        os.nice(args.nice)
+    yield_cpu(args.sched, args.nice)
     if args.bag is not None:
         if ros_args:
             raise ParameterError("--ros-args are for the live view, not a bag", "--ros-args")
