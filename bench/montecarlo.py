@@ -78,7 +78,7 @@ def main():
                   f"| ratio | {plant['ratio']:.1f}x |", "",
                   f"Largest difference of x between the two, relative: {plant['max_rel_difference']:.1e}. "
                   f"Machine: {os.cpu_count()} cores, shared with other work while measured (load average "
-                  f"{load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end.", "",
+                  f"{load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end).", "",
                   f"What the {rows[2]['runs']} runs of 2 workers found (default spec, config/circuit_apo.yaml; thresholds "
                   "for at most 1 false alarm per hour):", "", table2, "", "![ROC](montecarlo.png)"]
         save("montecarlo", res, "\n".join(lines))
