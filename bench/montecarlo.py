@@ -3,7 +3,7 @@ runs/s with 1 and 2 workers (Ray on this machine, 127.0.0.1) side by side in one
 vectorised plant (DescriptorPlant.run) against the per-sample plant on the same 40 s run. Run
 inside the network namespace (Ray):
 
-    tools/netns.sh --private .venv/bin/python bench/montecarlo.py [--runs 1000] [--runs-1 250]
+    tools/netns.sh --private .venv/bin/python bench/montecarlo.py [--runs 1000] [--runs-1 1000]
 """
 import argparse
 import os

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Every benchmark, one after the other (about 75 minutes; the soak alone is 10, generating the long bags once 25). Results go to
+# Every benchmark, one after the other (about 2 h: the soak alone is 10 min, generating the long bags once 25,
+# montecarlo's 1000 + 1000 runs 25). Results go to
 # bench/results/<name>.{json,md}. ROS benchmarks run inside the private network namespace.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,3 +14,9 @@ $py bench/design_scaling.py
 $py bench/tradeoff.py
 tools/netns.sh --private $py bench/soak.py
 tools/netns.sh --private $py bench/long_bags.py  # generates /tmp/apo_long/l10, l60 first (about 25 min once)
+$py bench/offline_equality.py  # the 10-minute bag of long_bags.py
+tools/netns.sh --private $py bench/flood.py
+$py bench/design_limits.py
+$py bench/any_plant.py
+tools/netns.sh --private $py bench/batch.py
+tools/netns.sh --private $py bench/montecarlo.py --runs 1000 --runs-1 1000

@@ -45,6 +45,9 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
     ("soak", "Soak", "10 minutes at 1 kHz: drops and memory: `bench/soak.py`"),
     ("long_bags", "Bags of any length", "`offline`, `report`, `recover` and `play` on 10- and 60-minute 1 kHz "
      "recordings, each a process (wall time, peak RSS), against a raw read of the same bag: `bench/long_bags.py`"),
+    ("offline_equality", "Offline against the message-by-message path", "f_hat of `offline` on the 10-minute "
+     "bag against the same bag decoded by rosbags and fed one message at a time to the live node's pipeline: "
+     "`bench/offline_equality.py`"),
     ("batch", "Fleet batch", "`apo_ros batch` over 20 bags, 1 against 2 workers, Ray and plain processes, and the "
      "engines' start-up cost: `bench/batch.py`"),
     ("montecarlo", "Monte-Carlo", "`apo_ros montecarlo` runs of 40 s at 1 kHz with 1 and 2 workers, and the vectorised "
