@@ -74,8 +74,10 @@ def test_separate_terminals_share_one_graph_and_record_from_the_first_sample(tmp
                               env, logs["observer"]))
         procs.append(_wrapped([*APO_ROS, "record", "-o", bag, "--namespace", "/walk"], env, logs["record"]))
         time.sleep(2.0)  # both up (the plant would wait for them anyway)
+        # start_delay 2 s: the recorder's own f_hat reader must match the observer too (discovered
+        # by its 0.5 s scan; in one CI run it matched 0.53 s into the plant's samples)
         plant = _wrapped([*APO_ROS, "plant", "--ros-args", "-r", "__ns:=/walk", "-p", "wait_for_subscribers:=2",
-                          "-p", "rate:=200.0", "-p", "duration:=3.0"], env, logs["plant"])
+                          "-p", "rate:=200.0", "-p", "duration:=3.0", "-p", "start_delay:=2.0"], env, logs["plant"])
         assert plant.wait(60) == 0, (tmp_path / "plant.log").read_text()
         time.sleep(1.0)
         assert _stop(procs[1]) == 0, (tmp_path / "record.log").read_text()
