@@ -275,6 +275,7 @@ def test_a_shutdown_that_hangs_is_cut_after_the_grace_with_every_stack(tmp_path)
     every thread's stack and exits 1 well before a supervisor's SIGKILL."""
     import subprocess
     import sys
+    import threading
     import time
 
     from apo_ros.ros.launch import ros_env
@@ -286,6 +287,8 @@ def test_a_shutdown_that_hangs_is_cut_after_the_grace_with_every_stack(tmp_path)
     script.write_text(HANGING_NODE)
     proc = subprocess.Popen([sys.executable, str(script)], env=ros_env(199, str(tmp_path / "log")),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    guard = threading.Timer(60.0, proc.kill)  # whatever happens, including before "ready"
+    guard.start()
     try:
         assert proc.stdout.readline().strip() == "ready"
         t0 = time.monotonic()
@@ -293,6 +296,7 @@ def test_a_shutdown_that_hangs_is_cut_after_the_grace_with_every_stack(tmp_path)
         out, _ = proc.communicate(timeout=SHUTDOWN_GRACE + 10)
         took = time.monotonic() - t0
     finally:
+        guard.cancel()
         if proc.poll() is None:
             proc.kill()
             proc.wait()

@@ -444,14 +444,13 @@ class EstimatorPipeline:
                 older = order[:k]
                 del order[:k]
                 for old in older:
-                    self._missing(old, self._drop_slot(old, in_order=False), "newer sample complete")
+                    self._missing(old, self._drop_slot(old), "newer sample complete")
         return [self._process(Sample(stamp_ns, slot["u"], slot["y"], slot["theta"]))]
 
-    def _drop_slot(self, stamp_ns: int, in_order: bool = True) -> dict:
-        """Remove a sample from pending (and from ``_order`` unless the caller did)."""
+    def _drop_slot(self, stamp_ns: int) -> dict:
+        """Remove a sample from pending and from the sorted stamp lists."""
         parts = self.pending.pop(stamp_ns)
-        if in_order:
-            _remove(self._order, stamp_ns)
+        _remove(self._order, stamp_ns)
         for t in parts:
             _remove(self._waiting[t], stamp_ns)
         return parts

@@ -111,7 +111,7 @@ SHUTDOWN_GRACE = 5.0  # [s] as ros2 launch's sigterm_timeout: from the stop sign
 
 
 def _watch_shutdown() -> None:
-    """A stop signal arrived (or the spin loop ended): if the process is still in ROS's
+    """A stop signal arrived (or the node's finish is done): if the process is still in ROS's
     machinery ``SHUTDOWN_GRACE`` seconds later, print every thread's stack to stderr and exit
     with 1. faulthandler's watchdog is a C thread that needs no GIL, so it fires even when a
     call into rclpy or the middleware never returns; the node's own finish (a recorder
