@@ -5,7 +5,8 @@ RSS), side by side in one run:
 
 - the I/O floor: every message of the bag read raw (no decoding) with the fastest reader here
   (apo_ros.io.chunks; rosbags' raw read of the 10-minute bag alongside), and ``offline``'s ratio
-  to it (target <= 2.0);
+  to it (target <= 2.0), like for like: both as processes (wall time, start-up included), and
+  both in-process (the seconds each reports, start-up excluded);
 - ``offline`` on both bags: samples/s end to end (target >= 100 000 on the 60-minute one) and
   peak RSS (target <= 400 MB, the 10-minute one within 10 % of it: memory flat in length);
 - ``report`` on the 60-minute output (targets <= 60 s, <= 400 MB) and its metrics on the
@@ -126,6 +127,12 @@ def samples_of(out: str) -> int:
     return int(m.group(1)) if m else 0
 
 
+def own_seconds(out: str) -> float:
+    """The seconds ``offline`` says it took (open the bag to the new bag in place: no start-up)."""
+    m = re.search(r"^\d+ samples from \d+ messages in ([0-9.]+) s", out, re.M)
+    return float(m.group(1)) if m else float("nan")
+
+
 def first_message_seconds(bag: Path, topic: str) -> tuple[float, float]:
     """(seconds from starting ``apo_ros play BAG`` to the first message received here, seconds
     to open the bag and read its first message in-process)."""
@@ -234,12 +241,17 @@ def main() -> None:
         off = measured([PY, "-m", "apo_ros", "offline", str(bag), "-o", str(out), "--gains", str(GAINS)])
         assert off["rc"] == 0, off["err"]
         n = samples_of(off["out"])
+        own = own_seconds(off["out"])
+        # like for like: both as processes (start-up and imports included), and both in-process
         res[f"offline_{m}"] = dict(samples=n, seconds=off["seconds"], samples_per_s=n / off["seconds"],
                                    rss_mb=off["rss_mb"], raw_read_seconds=float(raw_s), messages=int(n_msgs),
-                                   ratio_to_raw_read=off["seconds"] / float(raw_s))
+                                   raw_read_process_seconds=raw["seconds"], in_process_seconds=own,
+                                   ratio_to_raw_read=off["seconds"] / raw["seconds"],
+                                   ratio_in_process=own / float(raw_s))
         rows.append(f"| `offline`, {m} min ({n:,} samples, {int(n_msgs):,} messages) | {off['seconds']:.1f} s | "
-                    f"{n / off['seconds']:,.0f} samples/s | {off['rss_mb']:.0f} MB | raw read {float(raw_s):.1f} s, "
-                    f"ratio {off['seconds'] / float(raw_s):.2f} |")
+                    f"{n / off['seconds']:,.0f} samples/s | {off['rss_mb']:.0f} MB | raw read {raw['seconds']:.1f} s "
+                    f"as a process, ratio {off['seconds'] / raw['seconds']:.2f}; in-process {own:.2f} s against "
+                    f"{float(raw_s):.2f} s, ratio {own / float(raw_s):.2f} |")
         rep = measured([PY, "-m", "apo_ros", "report", str(out), "--out", str(d / f"report{m}")])
         assert rep["rc"] == 0, rep["err"]
         res[f"report_{m}"] = dict(seconds=rep["seconds"], rss_mb=rep["rss_mb"])
@@ -281,7 +293,7 @@ def main() -> None:
         "",
         f"Targets: `offline` >= 100 000 samples/s on the longest bag ({res[last]['samples_per_s']:,.0f}), "
         f"<= 400 MB ({res[last]['rss_mb']:.0f} MB), ratio to the raw read <= 2.0 "
-        f"({res[last]['ratio_to_raw_read']:.2f}); `report` <= 60 s and <= 400 MB on the longest output; "
+        f"({res[last]['ratio_to_raw_read']:.2f} as processes, {res[last]['ratio_in_process']:.2f} in-process); `report` <= 60 s and <= 400 MB on the longest output; "
         f"report's streaming metrics against every sample in memory (10 min): largest relative difference "
         f"{worst:.1e} (target 1e-12). Load average {res['load_before']:.1f} before, {res['load_after']:.1f} after "
         f"(2 cores).",

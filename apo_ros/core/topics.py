@@ -10,10 +10,6 @@ PLANT_TOPICS = ("u", "y", "theta", "x", "f")
 VECTOR_TYPE = "sensor_msgs/msg/JointState"  # every vector topic of the contract
 DIAGNOSTICS = "/diagnostics"
 DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
-# KEEP_LAST depth of every vector topic (publishers and subscribers; the QoS bags record): 4 s at
-# 1 kHz, so that a topic the middleware holds back (behind a burst of large messages, or a process
-# starved of CPU) loses nothing while its readers catch up - as deep as the pairing window
-VECTOR_DEPTH = 4096
 
 
 def in_namespace(topic: str, namespace: str) -> bool:

@@ -21,13 +21,12 @@ from pathlib import Path
 import numpy as np
 
 from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, TOPICS, EstimatorPipeline, InputBlock
-from ..core.topics import VECTOR_DEPTH
 from ..errors import BagError
 from ..io.bag import INFINITE_TIME, BagReader, BagWriter
 from ..io.cdr import JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state, decode_joint_states
 from ..io.gains import load_gains
 
-OUTPUT_QOS = [{"history": "keep_last", "depth": VECTOR_DEPTH, "reliability": "reliable", "durability": "volatile",
+OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
                "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
                "liveliness_lease_duration": INFINITE_TIME, "avoid_ros_namespace_conventions": False}]
 

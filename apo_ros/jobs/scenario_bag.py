@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 
 from ..core.model import PlantModel
-from ..core.topics import VECTOR_DEPTH
 from ..sim.scenario import Scenario, ScenarioStream
 
 LATENCY_NS = 50_000  # log time = stamp + 50 µs, as if received a little after it was stamped
@@ -45,7 +44,7 @@ def write_scenario_bag(folder: str | Path, model: PlantModel, sc: Scenario, name
     from ..io.bag import INFINITE_TIME, BagWriter
     from ..io.cdr import JOINT_STATE, JointStateEncoder
 
-    qos = [{"history": "keep_last", "depth": VECTOR_DEPTH, "reliability": "reliable", "durability": "volatile",
+    qos = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
             "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
             "liveliness_lease_duration": INFINITE_TIME, "avoid_ros_namespace_conventions": False}]
     lab = model.labels

@@ -25,7 +25,7 @@ u, y, theta, x and f of one sample share one header stamp; the observer stamps x
 and f_hat with the stamp of the sample they come from. The nodes' per-sample path reads and
 writes the CDR bytes directly (apo_ros/cdr.py, byte-identical to rclpy's messages - a test
 compares them with what a live publisher sends): a third of the cost of message objects.
-QoS: RELIABLE, KEEP_LAST(VECTOR_DEPTH = 4096), VOLATILE for the vector topics (no sample is dropped at the
+QoS: RELIABLE, KEEP_LAST(1000), VOLATILE for the vector topics (no sample is dropped at the
 rates this package runs; equal results live and offline rely on it); /diagnostics RELIABLE,
 KEEP_LAST(10).
 """
@@ -37,9 +37,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from ..io.cdr import JOINT_STATE, JointStateEncoder
-from ..core.topics import FAULT_STATE, OUTPUT_TOPICS, VECTOR_DEPTH, in_namespace
+from ..core.topics import FAULT_STATE, OUTPUT_TOPICS, in_namespace
 
-VECTOR_QOS = QoSProfile(depth=VECTOR_DEPTH, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+VECTOR_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
@@ -58,7 +58,7 @@ def is_apo_topic(name: str, types: list[str], namespace: str = "") -> bool:
     return in_namespace(name, namespace) and base in PLANT_TOPICS + OBSERVER_TOPICS and JOINT_STATE in types
 
 
-def subscription_qos(name: str, offered: list, depth: int = VECTOR_DEPTH) -> QoSProfile:
+def subscription_qos(name: str, offered: list, depth: int = 1000) -> QoSProfile:
     """The QoS a raw listener (``record``, ``view``) subscribes to a topic with: the reliability
     and durability its first publisher offers, a deep queue (``depth``; /diagnostics as published)."""
     return QoSProfile(depth=DIAGNOSTICS_QOS.depth if name == DIAGNOSTICS else depth,
