@@ -552,7 +552,7 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         ls = _Listener(rt, ns)
         obs = rt.observer(GAINS, ns)
         rt.spin_until(lambda: ls.subs["f_hat"].get_publisher_count() >= 1, 30, "the observer")
-        plant = rt.plant(ns, {"rate": 1000.0, "duration": 32.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
+        plant = rt.plant(ns, {"rate": 1000.0, "duration": 40.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
                               "start_delay": 1.0})
         rt.spin_until(lambda: len(ls.f_hat) > 2000, 40, "estimates")
         small = _flood(rt, ns, "big", "--count", "300", "--bytes", "200000", "--linger", "2", name="flood_200k")
@@ -595,9 +595,10 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         assert oversized_200k >= 250 and any("dropped before decoding" in d[2] for d in ls.diags)
         # the middleware holds the plant's u back behind the 8 MB messages for over a second: the
         # pairing window (pairing.max_pending, 4 s at 1 kHz) keeps y and theta waiting for it. With
-        # 64 stamps 1580 of 32 000 samples were lost here; with 4096, 0 on a quiet machine, 9 and 67
-        # in CI runs, 201 beside two busy loops (the issue asks for none: not held everywhere, so
-        # printed above); every sample after the burst is estimated
+        # 64 stamps 1580 of 32 000 samples were lost here; with 4096, 0-99 (the issue asks for none:
+        # not held, so printed above; what is lost the plant's 1000-deep writer history overwrote, see
+        # docs/nodes.md); every sample after the burst is estimated (the plant runs 40 s so that the
+        # burst, 6-23 s here, ends well before it)
         after = {s for s in y if s > res["end_ns"] + 5_000_000_000}  # the publisher lingers 4 s
         assert after and after <= set(ls.f_hat), f"{len(after - set(ls.f_hat))} samples lost after the burst"
         assert obs.stop() == 0, obs.output()[-4000:]
