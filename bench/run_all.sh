@@ -16,6 +16,7 @@ tools/netns.sh --private $py bench/soak.py
 tools/netns.sh --private $py bench/long_bags.py  # generates /tmp/apo_long/l10, l60 first (about 25 min once)
 $py bench/offline_equality.py  # the 10-minute bag of long_bags.py
 tools/netns.sh --private $py bench/flood.py
+$py bench/pairing_window.py
 $py bench/design_limits.py
 $py bench/any_plant.py
 tools/netns.sh --private $py bench/batch.py

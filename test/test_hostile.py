@@ -424,8 +424,8 @@ def test_block_and_message_paths_pair_by_the_same_rule(plant_record):
 def test_a_topic_held_back_seconds_behind_the_others_loses_nothing_within_the_window(plant_record):
     """u arriving 1.5 s (1500 samples) behind y and theta, as behind a burst of large messages in
     the middleware: the default window (pairing.max_pending 4096) estimates every sample, equal
-    to the in-order run; a 64-stamp window loses most of them. Waiting stamps are sorted lists,
-    so the full default window stays cheap under a flood."""
+    to the in-order run; a 64-stamp window loses most of them. (What a full window costs under a
+    flood is a benchmark: bench/pairing_window.py.)"""
     n, lag = len(plant_record.t_ns), 1500
     msgs = []
     for k in range(n + lag):
@@ -442,18 +442,6 @@ def test_a_topic_held_back_seconds_behind_the_others_loses_nothing_within_the_wi
     assert np.array_equal(np.array([o.f_hat for o in outs]), np.array([o.f_hat for o in ref]))
     small = _pipe(max_pending=64)
     assert len([o for t, s, v in msgs for o in small.add(t, s, v)]) < 0.1 * n
-    # a full window under an unpaired flood costs about what a nearly empty one does
-    flood = _flooded(plant_record, 10, "future")
-    cost = {}
-    for mp in (64, 4096):
-        p = _pipe(max_pending=mp)
-        t0 = time.perf_counter()
-        for t, s, v in flood:
-            p.add(t, s, v)
-        cost[mp] = time.perf_counter() - t0
-    print(f"\nu {lag} samples behind: {len(outs)} of {n} estimated; flood with window 64 / 4096: "
-          f"{cost[64]:.2f} / {cost[4096]:.2f} s")
-    assert cost[4096] < 2.0 * cost[64], cost
 
 
 def test_status_limiter_one_warn_error_per_period_with_a_count():

@@ -38,6 +38,9 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
      "models against the upper estimate the size limits print (`apo_ros.core.limits`): `bench/design_limits.py`"),
     ("flood", "Unpaired flood", "10 kHz of u whose stamps y and theta never have, the plant at 1 kHz: the share of "
      "its samples estimated, the observer against the pairing-only relay in the same run: `bench/flood.py`"),
+    ("pairing_window", "The pairing window's cost", "the observer's pipeline in one process under a 10 kHz "
+     "unpaired flood on u, per `pairing.max_pending` (64, 1024, 4096), alternating in one run: "
+     "`bench/pairing_window.py`"),
     ("any_plant", "The default tuning on other plants", "10 seeded random plants (3 inputs, 2 fault channels), "
      "the acceptance scenario, the old default in the same run: `bench/any_plant.py`"),
     ("tradeoff", "Estimation trade-off", "f1 RMSE against fault-free noise on the circuit, APO and PIPO over their "
