@@ -267,6 +267,36 @@ def test_live_view_delivers_f_hat_equal_to_a_plain_subscriber_and_the_diagnostic
 # bags
 
 
+@pytest.mark.parametrize("inherited", ["ignored", "blocked"])
+def test_sigint_stops_the_bag_view_even_if_it_was_started_with_sigint_ignored_or_blocked(tmp_path, inherited):
+    """A non-interactive shell starts ``apo_ros view BAG &`` with SIGINT ignored (and a parent
+    thread can hand on a mask that blocks it): the view must still stop cleanly on SIGINT (it ran
+    on until SIGKILL in two CI runs launched that way)."""
+    def prepare():
+        if inherited == "ignored":
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        else:
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+    log = tmp_path / "view.log"
+    with open(log, "w") as out:
+        p = subprocess.Popen([sys.executable, "-m", "apo_ros", "view", str(BAG), "--port", "0"],
+                             env=ros_env(None, str(tmp_path / "roslog")), stdout=out, stderr=subprocess.STDOUT,
+                             preexec_fn=prepare)
+    try:
+        end = time.monotonic() + 30
+        while not PORT_LINE.search(log.read_text()):
+            assert p.poll() is None and time.monotonic() < end, log.read_text()
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        code = p.wait(10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert code == 0 and "Traceback" not in log.read_text(), log.read_text()
+
+
 def test_bag_view_plays_every_message_once_in_log_order_and_seeks_and_pauses(tmp_path, reference):
     require_network_rule()
     view, port = start_view([str(BAG)], ros_env(None, str(tmp_path / "roslog")), tmp_path / "view.log")

@@ -1,15 +1,30 @@
 """Shared by the entry points: exit codes and error reporting."""
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Callable
 
 from ..errors import ApoError, error_line, exit_code
 
 
+def stoppable_by_sigint() -> None:
+    """Make SIGINT raise KeyboardInterrupt here even when this process inherited it ignored or
+    blocked: a non-interactive shell starts every ``cmd &`` with SIGINT ignored, and Python then
+    leaves it ignored, so ``apo_ros view BAG &`` from a script (or CI) could not be stopped with
+    SIGINT at all - measured: the bag view ran on until SIGKILL. The ROS nodes install their own
+    handler (ros/spinning.py); this is the same promise for every other command."""
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def run_main(fn: Callable[[list[str] | None], int], argv: list[str] | None = None, interrupted: int = 130) -> int:
     """Run an entry point; a project error prints one clear line and sets the exit code; Ctrl-C
-    exits with ``interrupted`` (130 by convention; 0 for the long-running demo)."""
+    (SIGINT, even if inherited ignored: ``stoppable_by_sigint``) exits with ``interrupted`` (130
+    by convention; 0 for the long-running demo)."""
+    stoppable_by_sigint()
     try:
         return fn(argv)
     except ApoError as exc:

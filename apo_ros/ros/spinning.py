@@ -12,6 +12,7 @@ from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException
 
 from ..errors import ApoError, ParameterError, error_line, exit_code
+from ..cli.common import stoppable_by_sigint
 
 
 def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: float = 0.1,
@@ -145,6 +146,7 @@ def run_node(ros_args: list[str], make: Callable[[], object], run: Callable[[obj
     error prints the project's error line and exits with its documented code; SIGINT, SIGTERM
     and a shutdown that interrupts a callback end it cleanly (exit 0)."""
     global _ros_started
+    stoppable_by_sigint()  # SIGINT unblocked, even if this process inherited it blocked
     signal.signal(signal.SIGINT, _on_sigint)  # before rclpy.init, so that rclpy chains to it
     try:
         rclpy.init(args=ros_args)
