@@ -567,7 +567,12 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         assert plant.proc.returncode == 0 and obs.running(), obs.output()[-3000:]
         y = set(ls.y)
         lost = len(y - set(ls.f_hat))
-        last = ls.diags[-1][3]  # the periodic status (0.5 s) from after the plant's last sample
+        # the observer can still be behind after the plant's last sample (the burst): up to 5 s for its
+        # counts to account for every sample the plant sent (they may never add up: then the full 5 s)
+        end = time.monotonic() + 5.0
+        while int(ls.diags[-1][3]["samples"]) + int(ls.diags[-1][3]["missing"]) < len(y) and time.monotonic() < end:
+            rt.spin_for(0.2)
+        last = ls.diags[-1][3]
         print(f"\nburst: {res['sent']} x 8 MB published in {(res['end_ns'] - res['start_ns']) * 1e-9:.1f} s (the "
               f"publisher stays 4 s more); observer RSS "
               f"{base:.0f} MiB before, peak {peak:.0f}, back within 50 MiB after "
