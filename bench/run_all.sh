@@ -17,6 +17,7 @@ tools/netns.sh --private $py bench/long_bags.py  # generates /tmp/apo_long/l10, 
 $py bench/offline_equality.py  # the 10-minute bag of long_bags.py
 tools/netns.sh --private $py bench/flood.py
 $py bench/pairing_window.py
+tools/netns.sh --private $py bench/burst_depth.py
 $py bench/design_limits.py
 $py bench/any_plant.py
 tools/netns.sh --private $py bench/batch.py

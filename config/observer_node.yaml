@@ -27,6 +27,9 @@
     messages:
       # an input message larger than this is dropped before it is decoded (counted as 'oversized'); 0: from the gains' dims (4 x a full JointState of that size + 4096) [bytes]. Default 0.
       max_bytes: 0
+    qos:
+      # KEEP_LAST depth of the subscriptions to u, y, theta and of the output publishers: the messages the middleware keeps per topic while the observer is behind (depth / rate seconds: 1000 is 1 s at 1 kHz, 10 s at 100 Hz); give the publishers of u, y, theta the same (plant: qos.depth). Deeper is not simply safer: it also keeps more of a burst of large messages for the observer to take in (bench/burst_depth.py; docs/nodes.md, failure behaviour) [messages]. Default 1000.
+      depth: 1000
     graph:
       # how often the observer looks for other nodes publishing on its output topics (ERROR naming them) [s]. Default 1.0.
       check_period: 1.0

@@ -585,10 +585,10 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         assert oversized_200k >= 250 and any("dropped before decoding" in d[2] for d in ls.diags)
         # the middleware holds the plant's u back behind the 8 MB messages for over a second: the
         # pairing window (pairing.max_pending, 4 s at 1 kHz) keeps y and theta waiting for it. With
-        # 64 stamps 1580 of 32 000 samples were lost here; with 4096, 0-99 (the issue asks for none:
-        # not held, so printed above; what is lost the plant's 1000-deep writer history overwrote, see
-        # docs/nodes.md); every sample after the burst is estimated (the plant runs 40 s so that the
-        # burst, 6-23 s here, ends well before it)
+        # 64 stamps 1580 of 32 000 samples were lost here; with 4096, 0-644 (the issue asks for none:
+        # not held, so printed above; what is lost never reached the observer whole, whatever the
+        # queue depth: docs/nodes.md, bench/burst_depth.py); every sample after the burst is
+        # estimated (the plant runs 40 s so that the burst, 6-23 s here, ends well before it)
         after = {s for s in y if s > res["end_ns"] + 5_000_000_000}  # the publisher lingers 4 s
         assert after and after <= set(ls.f_hat), f"{len(after - set(ls.f_hat))} samples lost after the burst"
         assert obs.stop() == 0, obs.output()[-4000:]

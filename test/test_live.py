@@ -198,6 +198,34 @@ def test_bad_gains_file_exits_nonzero_naming_the_parameter(tmp_path, edit, name)
     assert f"parameter '{name}'" in out, out
 
 
+@pytest.mark.parametrize("node, value", [("observer", "0"), ("observer", "100001"), ("observer", "1000.0"),
+                                         ("plant", "0"), ("plant", "-5")])
+def test_bad_qos_depth_exits_2_naming_the_parameter(tmp_path, node, value):
+    with ros_test(tmp_path) as rt:
+        if node == "observer":
+            p = rt.observer(GAINS, args=["-p", f"qos.depth:={value}"], timeout=60)
+        else:
+            p = rt.plant(params={"qos.depth": value}, timeout=60)
+        code = p.wait(60)
+        out = p.output()
+    assert code == 2, out
+    assert "parameter 'qos.depth'" in out and "Traceback" not in out, out
+
+
+def test_a_deeper_qos_depth_on_both_sides_estimates_every_sample(tmp_path):
+    """qos.depth 4096 on the observer and on the plant: the nodes match and every sample comes out."""
+    with ros_test(tmp_path) as rt:
+        col = rt.add(Collector("/deep", topics=("y", "f_hat"), context=rt.context))
+        rt.observer(GAINS, "/deep", args=["-p", "qos.depth:=4096"])
+        rt.spin_until(lambda: col.matched(["f_hat"]), 30, "the observer")
+        plant = rt.plant("/deep", {"rate": 500.0, "duration": 3.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
+                                     "qos.depth": 4096})
+        rt.spin_until(lambda: not plant.running(), 60, "the plant")
+        rt.spin_until(lambda: col.counts["f_hat"] >= 1500, 10, "every estimate")
+        assert plant.proc.returncode == 0, plant.output()
+    assert set(col.samples["f_hat"]) == set(col.samples["y"]) and len(col.samples["y"]) == 1500
+
+
 def test_two_plants_two_observers_no_crosstalk(circuit, tmp_path):
     # different seeds, noise and lengths: crosstalk would show in the values and in the counts
     scenarios = {"/p1": dict(seed=1, duration=10.0), "/p2": dict(seed=7, noise_std=0.01, duration=8.0)}

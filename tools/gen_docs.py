@@ -41,6 +41,10 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
     ("pairing_window", "The pairing window's cost", "the observer's pipeline in one process under a 10 kHz "
      "unpaired flood on u, per `pairing.max_pending` (64, 1024, 4096), alternating in one run: "
      "`bench/pairing_window.py`"),
+    ("burst_depth", "Middleware queue depth", "`qos.depth` on the observer and the plant (1000, 4096, 16384) and "
+     "a 100 ms writer heartbeat, "
+     "alternating: samples lost to a burst of 300 8 MB messages on u at 1 kHz, and how soon an observer "
+     "SIGKILLed and started again estimates: `bench/burst_depth.py`"),
     ("any_plant", "The default tuning on other plants", "10 seeded random plants (3 inputs, 2 fault channels), "
      "the acceptance scenario, the old default in the same run: `bench/any_plant.py`"),
     ("tradeoff", "Estimation trade-off", "f1 RMSE against fault-free noise on the circuit, APO and PIPO over their "

@@ -36,11 +36,27 @@ from builtin_interfaces.msg import Time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from ..errors import ParameterError, quote
 from ..io.cdr import JOINT_STATE, JointStateEncoder
 from ..core.topics import FAULT_STATE, OUTPUT_TOPICS, in_namespace
 
-VECTOR_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+MAX_QOS_DEPTH = 100_000  # qos.depth: more is memory the middleware may hold per topic, not safety
+
+
+def vector_qos(depth: int = 1000) -> QoSProfile:
+    """The QoS of every vector topic (JointState): reliable, volatile, KEEP_LAST(``depth``)."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def checked_depth(value) -> int:
+    """The nodes' ``qos.depth`` parameter: an int in [1, MAX_QOS_DEPTH], else ParameterError."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_QOS_DEPTH:
+        raise ParameterError(f"must be an integer from 1 to {MAX_QOS_DEPTH}, got {quote(value)}", "parameter 'qos.depth'")
+    return value
+
+
+VECTOR_QOS = vector_qos(1000)
 DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 PLANT_TOPICS = ("u", "y", "theta", "x", "f")

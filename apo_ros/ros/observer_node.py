@@ -39,7 +39,8 @@ from ..core.reporting import StatusLimiter
 from ..errors import ApoError, GainsError, ParameterError, error_line, quote
 from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state, joint_state_max_bytes
 from ..io.gains import DETECTION_KEYS, detection_with, gains_fit, gains_from_flat, load_gains
-from .messages import DIAGNOSTICS_QOS, VECTOR_QOS, VectorPublisher, ns_to_stamp
+from .fastdds import use_profile
+from .messages import DIAGNOSTICS_QOS, VectorPublisher, checked_depth, ns_to_stamp, vector_qos
 from .params import OBSERVER_PARAMS, help_text, wants_help
 from .spinning import guarded, interrupt, run_node, spin_events
 
@@ -111,6 +112,7 @@ class _Observer:
             raise ParameterError(f"must be >= 0, got {quote(o['messages.max_bytes'])}", "parameter 'messages.max_bytes'")
         if not o["graph.check_period"] > 0:
             raise ParameterError(f"must be > 0, got {quote(o['graph.check_period'])}", "parameter 'graph.check_period'")
+        qos = vector_qos(checked_depth(o["qos.depth"]))
         gf = self._load_gains()
         g = gf.gains
         settings = PipelineSettings(max_pending=o["pairing.max_pending"], event_hold=o["diagnostics.hold"],
@@ -120,13 +122,13 @@ class _Observer:
         self.max_bytes = {t: o["messages.max_bytes"] or joint_state_max_bytes(self.pipeline.checker.labels[t])
                           for t in TOPICS}
         out = self.pipeline.output_labels
-        self.pub_x = VectorPublisher(self, "x_hat", out["x_hat"])
-        self.pub_r = VectorPublisher(self, "residual", out["residual"])
-        self.pub_f = VectorPublisher(self, "f_hat", out["f_hat"])
-        self.pub_state = self.create_publisher(JointState, FAULT_STATE, VECTOR_QOS)
+        self.pub_x = VectorPublisher(self, "x_hat", out["x_hat"], qos)
+        self.pub_r = VectorPublisher(self, "residual", out["residual"], qos)
+        self.pub_f = VectorPublisher(self, "f_hat", out["f_hat"], qos)
+        self.pub_state = self.create_publisher(JointState, FAULT_STATE, qos)
         self._pubs = [self.pub_x.pub, self.pub_r.pub, self.pub_f.pub, self.pub_state]
         self._set_state_encoder()
-        self._subs = [self.create_subscription(JointState, topic, self._callback(topic), VECTOR_QOS, raw=True)
+        self._subs = [self.create_subscription(JointState, topic, self._callback(topic), qos, raw=True)
                       for topic in ("u", "y", "theta")]
         self._start_timer()
         self.hardware_id = gf.model.name or str(gf.provenance.get("model_name", "plant"))
@@ -440,19 +442,12 @@ def _run(node) -> int:
 def bounded_memory() -> None:
     """Before ROS starts: input samples in memory allocated per sample and freed when taken
     (config/fastdds_observer.xml, unless FASTRTPS_DEFAULT_PROFILES_FILE names another profile
-    file), and large allocations always mapped, so that what a burst of large messages took is
-    given back to the system (glibc's mmap threshold fixed at 1 MiB instead of growing to the
-    largest block freed)."""
+    file: ros/fastdds.py), and large
+    allocations always mapped, so that what a burst of large messages took is given back to the
+    system (glibc's mmap threshold fixed at 1 MiB instead of growing to the largest block freed)."""
     import ctypes
-    import os
 
-    from ..io.paths import config_file
-
-    xml = config_file("fastdds_observer.xml")
-    if xml.exists() and not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") and \
-            not os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
-        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(xml)
-        os.environ.setdefault("RMW_FASTRTPS_USE_QOS_FROM_XML", "1")  # keep the XML's memory policy
+    use_profile("fastdds_observer.xml", qos_from_xml=True)  # keep the XML's memory policy
     try:
         libc = ctypes.CDLL("libc.so.6")
         libc.mallopt(-3, 1 << 20)  # M_MMAP_THRESHOLD

@@ -66,6 +66,12 @@ OBSERVER_PARAMS = (
     NodeParam("messages.max_bytes", int, 0, "bytes",
               "an input message larger than this is dropped before it is decoded (counted as 'oversized'); 0: "
               "from the gains' dims (4 x a full JointState of that size + 4096)"),
+    NodeParam("qos.depth", int, 1000, "messages",
+              "KEEP_LAST depth of the subscriptions to u, y, theta and of the output publishers: the messages the "
+              "middleware keeps per topic while the observer is behind (depth / rate seconds: 1000 is 1 s at "
+              "1 kHz, 10 s at 100 Hz); give the publishers of u, y, theta the same (plant: qos.depth). Deeper is "
+              "not simply safer: it also keeps more of a burst of large messages for the observer to take in "
+              "(bench/burst_depth.py; docs/nodes.md, failure behaviour)"),
     NodeParam("graph.check_period", float, 1.0, "s",
               "how often the observer looks for other nodes publishing on its output topics (ERROR naming them)"),
     NodeParam("executor", str, "events", "",
@@ -105,6 +111,9 @@ PLANT_PARAMS = (
     NodeParam("start_delay", float, 0.5, "s",
               "after the subscribers are matched, before the first sample (readers match a little later)"),
     NodeParam("exit_when_done", bool, True, "", "exit after the last sample"),
+    NodeParam("qos.depth", int, 1000, "messages",
+              "KEEP_LAST depth of the publishers (u, y, theta, x, f): samples kept for a subscriber that has not "
+              "acknowledged them yet; 1000 is 1 s at 1 kHz (observer: qos.depth)"),
 )
 
 NODES = {"observer": (OBSERVER_PARAMS, OBSERVER_GAINS_RUNTIME), "plant": (PLANT_PARAMS, ())}

@@ -22,7 +22,7 @@ from ..errors import ParameterError
 from ..core.model import load_model
 from ..io.paths import config_file
 from ..sim.scenario import ScenarioStream, load_scenario
-from .messages import PLANT_TOPICS, VectorPublisher, ns_to_stamp
+from .messages import PLANT_TOPICS, VectorPublisher, checked_depth, ns_to_stamp, vector_qos
 from .params import PLANT_PARAMS, help_text, wants_help
 from .spinning import guarded, run_node, spin_events
 
@@ -59,7 +59,8 @@ class PlantNode(Node):
         lab = self.model.labels
         self.labels = {"u": lab.inputs, "y": lab.outputs, "theta": tuple(q.name for q in self.model.parameters),
                        "x": lab.states, "f": lab.faults}
-        self.pub = {t: VectorPublisher(self, t, self.labels[t]) for t in PLANT_TOPICS}
+        qos = vector_qos(checked_depth(p["qos.depth"]))
+        self.pub = {t: VectorPublisher(self, t, self.labels[t], qos) for t in PLANT_TOPICS}
         if self.publish_clock:
             qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
             self.clock_pub = self.create_publisher(ClockMsg, "/clock", qos)
