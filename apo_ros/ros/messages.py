@@ -57,6 +57,24 @@ def checked_depth(value) -> int:
 
 
 VECTOR_QOS = vector_qos(1000)
+FINAL_ACK_TIMEOUT = 5.0  # [s] > Fast DDS's writer heartbeat period (3 s): a lost last message is asked for again
+
+
+def deliver_last(publishers, timeout: float = FINAL_ACK_TIMEOUT) -> bool:
+    """Before a publishing node leaves: wait, ``timeout`` seconds in all, until every reliable
+    reader has acknowledged everything ``publishers`` sent. A last message the transport dropped
+    is repaired only once the writer's next heartbeat (every 3 s with Fast DDS's defaults) makes
+    the reader ask for it, so a shorter wait can lose it. Whether all were acknowledged."""
+    import time
+
+    from rclpy.duration import Duration
+
+    end = time.monotonic() + timeout
+    ok = True
+    for pub in publishers:
+        left = max(0.0, end - time.monotonic())
+        ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
+    return ok
 DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 PLANT_TOPICS = ("u", "y", "theta", "x", "f")

@@ -22,7 +22,7 @@ from ..errors import ParameterError
 from ..core.model import load_model
 from ..io.paths import config_file
 from ..sim.scenario import ScenarioStream, load_scenario
-from .messages import PLANT_TOPICS, VectorPublisher, checked_depth, ns_to_stamp, vector_qos
+from .messages import PLANT_TOPICS, VectorPublisher, checked_depth, deliver_last, ns_to_stamp, vector_qos
 from .params import PLANT_PARAMS, help_text, wants_help
 from .spinning import guarded, run_node, spin_events
 
@@ -130,10 +130,7 @@ class PlantNode(Node):
 def _run(node: PlantNode) -> int:
     spin_events(node, lambda: not (node.done and node.exit_when_done) and not node.failed)
     if node.done:  # let the last samples reach every reliable reader before leaving
-        from rclpy.duration import Duration
-
-        for pub in node.pub.values():
-            pub.pub.wait_for_all_acked(Duration(seconds=2.0))
+        deliver_last([pub.pub for pub in node.pub.values()])
     return node.failed
 
 

@@ -22,7 +22,7 @@ from rosgraph_msgs.msg import Clock
 
 from ..io.bag import BagReader
 from ..errors import ApoError, BagError, ParameterError, error_line, quote
-from .messages import ns_to_stamp, qos_from_dicts
+from .messages import deliver_last, ns_to_stamp, qos_from_dicts
 from .recorder import msg_class
 from .spinning import run_node
 
@@ -131,10 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         node.get_logger().info(f"playing {args.bag} at rate {args.rate:g}{' in a loop' if args.loop else ''}")
         while node.play_once(args.rate, args.start_offset) and args.loop:
             pass
-        from rclpy.duration import Duration
-
-        for p in node.pubs.values():  # let reliable readers get the last messages
-            p.wait_for_all_acked(Duration(seconds=2.0))
+        deliver_last(node.pubs.values())  # let reliable readers get the last messages
         if reader.damage:
             print(f"warning: {reader.damage} (played what is intact)", file=sys.stderr)
         return 0
