@@ -2,11 +2,10 @@
 <!-- Fast DDS settings of the observer node (apo_ros/ros/observer_node.py loads this file when
      FASTRTPS_DEFAULT_PROFILES_FILE is not set): input messages are held in memory allocated per
      sample and freed when the sample is taken (DYNAMIC), so a burst of large messages leaves no
-     grown buffers behind; data sharing off, as rmw_fastrtps sets it. Writers (x_hat, residual,
-     f_hat, fault_state): the memory policy and data sharing rmw_fastrtps gives them (with
-     RMW_FASTRTPS_USE_QOS_FROM_XML=1 it leaves both to this file). Depth, reliability and
-     durability still come from the node's QoS profiles (RMW_FASTRTPS_USE_QOS_FROM_XML=1 only
-     keeps rmw from overriding the memory policy). -->
+     grown buffers behind; data sharing off, as rmw_fastrtps sets it. Only readers: the writers get
+     Fast DDS's own defaults (with RMW_FASTRTPS_USE_QOS_FROM_XML=1 rmw leaves them alone too).
+     Depth, reliability and durability still come from the node's QoS profiles
+     (RMW_FASTRTPS_USE_QOS_FROM_XML=1 only keeps rmw from overriding the memory policy). -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_reader profile_name="apo_ros_observer_reader" is_default_profile="true">
     <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
@@ -16,12 +15,4 @@
       </data_sharing>
     </qos>
   </data_reader>
-  <data_writer profile_name="apo_ros_observer_writer" is_default_profile="true">
-    <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
-    <qos>
-      <data_sharing>
-        <kind>OFF</kind>
-      </data_sharing>
-    </qos>
-  </data_writer>
 </profiles>
