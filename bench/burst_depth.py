@@ -1,7 +1,7 @@
 """Benchmark - the middleware settings of the vector topics (issue 12): ``qos.depth`` (the same on
 the observer and the plant) and, optionally, the writers' heartbeat period (Fast DDS's default is
 3 s; ``DEPTH:0.1`` gives the plant's and the observer's writers 100 ms: a profile file with a
-<times> block for the plant, config/fastdds_observer.xml with one for the observer), the variants
+<times> block for the plant, config/fastdds_observer.xml plus one for the observer), the variants
 alternating in one run:
 
 * **burst**: the plant at 1 kHz for 30 s; 300 messages of 8 MB on u (bench/flood_node.py) once
@@ -64,9 +64,9 @@ class World:
             plant.write_text('<?xml version="1.0" encoding="UTF-8"?>\n<profiles xmlns="http://www.eprosima.com/'
                              'XMLSchemas/fastRTPS_Profiles"><data_writer profile_name="w" is_default_profile="true">'
                              f"{times}</data_writer></profiles>\n")
-            observer = tmp / "fastdds_observer.xml"
+            observer = tmp / "fastdds_observer.xml"  # the shipped file with a writer profile added
             observer.write_text((ROOT / "config" / "fastdds_observer.xml").read_text().replace(
-                "</data_writer>", times + "</data_writer>"))
+                "</profiles>", f'<data_writer profile_name="w" is_default_profile="true">{times}</data_writer></profiles>'))
             self.node_env = {"plant": dict(self.env, FASTRTPS_DEFAULT_PROFILES_FILE=str(plant)),
                              "observer": dict(self.env, FASTRTPS_DEFAULT_PROFILES_FILE=str(observer),
                                               RMW_FASTRTPS_USE_QOS_FROM_XML="1")}  # as with its own file
