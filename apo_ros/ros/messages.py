@@ -31,8 +31,11 @@ KEEP_LAST(10).
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
@@ -65,10 +68,6 @@ def deliver_last(publishers, timeout: float = FINAL_ACK_TIMEOUT) -> bool:
     reader has acknowledged everything ``publishers`` sent. A last message the transport dropped
     is repaired only once the writer's next heartbeat (every 3 s with Fast DDS's defaults) makes
     the reader ask for it, so a shorter wait can lose it. Whether all were acknowledged."""
-    import time
-
-    from rclpy.duration import Duration
-
     end = time.monotonic() + timeout
     ok = True
     for pub in publishers:
