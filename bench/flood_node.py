@@ -20,7 +20,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from apo_ros.io.cdr import JointStateEncoder
-from apo_ros.ros.messages import VECTOR_QOS
+from apo_ros.ros.messages import vector_qos
 
 AHEAD_NS = 1_000_000 * 1_000_000_000
 
@@ -37,10 +37,14 @@ def main() -> int:
     ap.add_argument("--wait", type=float, default=30.0, help="[s] for a subscriber")
     ap.add_argument("--delay", type=float, default=0.0, help="[s] after the subscriber is there")
     ap.add_argument("--linger", type=float, default=1.0, help="[s] to stay after the last message (reliable delivery)")
+    ap.add_argument("--depth", type=int, default=1000,
+                    help="KEEP_LAST depth of its writer (not the nodes' 16384: a reliable writer far ahead of a "
+                         "reader pays per message for every sample it keeps unacknowledged, and a flooder should "
+                         "flood)")
     args, ros_args = ap.parse_known_args()
     rclpy.init(args=["flood", *ros_args])
     node = Node("flood")
-    pub = node.create_publisher(JointState, args.topic, VECTOR_QOS)
+    pub = node.create_publisher(JointState, args.topic, vector_qos(args.depth))
     end = time.monotonic() + args.wait
     while pub.get_subscription_count() < 1:
         if time.monotonic() > end:

@@ -3,11 +3,12 @@
 record with 10 unpaired u messages before each plant sample (a 10 kHz flood whose stamps y and
 theta never have), for several ``pairing.max_pending`` windows, alternating in one run.
 
-The window fills with the flood's stamps, so this is the full window's cost against a nearly
-empty one's: waiting stamps are sorted lists (bisect), so it should not grow with the window.
-Target: the default window (4096) costs less than 1.2x the 64-stamp one per plant sample.
+The window fills with the flood's stamps (the 16384 one after 1.6 s of the 8 s record), so this
+is the full window's cost against a nearly empty one's: waiting stamps are sorted lists (bisect),
+so it should not grow with the window. Target: the default window (16384) costs less than 1.2x
+the 64-stamp one per plant sample.
 
-    .venv/bin/python bench/pairing_window.py [--seconds 4] [--rounds 3]
+    .venv/bin/python bench/pairing_window.py [--seconds 8] [--rounds 3]
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from common import ROOT, save
 
-WINDOWS = (64, 1024, 4096)
+WINDOWS = (64, 1024, 4096, 16384)
 
 
 def flooded(rec, per_sample: int) -> list[tuple[str, int, np.ndarray]]:
@@ -37,7 +38,7 @@ def flooded(rec, per_sample: int) -> list[tuple[str, int, np.ndarray]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=4.0, help="of the 1 kHz record")
+    ap.add_argument("--seconds", type=float, default=8.0, help="of the 1 kHz record")
     ap.add_argument("--rounds", type=int, default=3, help="alternations of the windows")
     a = ap.parse_args()
     from apo_ros.core.model import load_model
@@ -64,11 +65,13 @@ def main() -> None:
             per_sample[w].append((time.perf_counter() - t0) / n)
             estimated[w] = got
     med = {w: float(np.median(v)) for w, v in per_sample.items()}
-    ratio = med[4096] / med[64]
+    default = PipelineSettings().max_pending
+    ratio = med[default] / med[64]
     res = dict(samples=n, flood_per_sample=10, rounds=a.rounds, windows=list(WINDOWS),
                seconds_per_sample={str(w): v for w, v in per_sample.items()},
                median_us_per_sample={str(w): med[w] * 1e6 for w in WINDOWS},
-               estimated={str(w): estimated[w] for w in WINDOWS}, ratio_4096_to_64=ratio,
+               estimated={str(w): estimated[w] for w in WINDOWS}, default_window=default,
+               ratio_default_to_64=ratio,
                load_before=load0, load_after=os.getloadavg()[0])
     rows = [f"| {w} | {med[w] * 1e6:.0f} us | {estimated[w]:,} of {n:,} |" for w in WINDOWS]
     table = "\n".join([
@@ -79,7 +82,7 @@ def main() -> None:
         "| --- | --- | --- |",
         *rows,
         "",
-        f"Target: the default window (4096) under 1.2x the 64-stamp one per plant sample: {ratio:.2f}x. "
+        f"Target: the default window ({default}) under 1.2x the 64-stamp one per plant sample: {ratio:.2f}x. "
         f"Load average {load0:.1f} before, {res['load_after']:.1f} after (2 cores).",
     ])
     save("pairing_window", res, table)

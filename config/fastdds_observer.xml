@@ -2,8 +2,11 @@
 <!-- Fast DDS settings of the observer node (apo_ros/ros/observer_node.py loads this file when
      FASTRTPS_DEFAULT_PROFILES_FILE is not set): input messages are held in memory allocated per
      sample and freed when the sample is taken (DYNAMIC), so a burst of large messages leaves no
-     grown buffers behind; data sharing off, as rmw_fastrtps sets it. Only readers: the writers get
-     Fast DDS's own defaults (with RMW_FASTRTPS_USE_QOS_FROM_XML=1 rmw leaves them alone too).
+     grown buffers behind; data sharing off, as rmw_fastrtps sets it. The writers (x_hat, residual,
+     f_hat, fault_state, /diagnostics) keep Fast DDS's own defaults (with
+     RMW_FASTRTPS_USE_QOS_FROM_XML=1 rmw leaves them alone too) but for a heartbeat every 100 ms
+     instead of 3 s, so that an estimate the transport dropped while the observer caught up
+     after a burst is asked for again at once (as the plant's writers: fastdds_plant.xml).
      Depth, reliability and durability still come from the node's QoS profiles
      (RMW_FASTRTPS_USE_QOS_FROM_XML=1 only keeps rmw from overriding the memory policy). -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -15,4 +18,12 @@
       </data_sharing>
     </qos>
   </data_reader>
+  <data_writer profile_name="apo_ros_observer_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>100000000</nanosec>
+      </heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>

@@ -17,8 +17,8 @@
     # 'events' (EventsExecutor in our own loop: zero drops up to 4 kHz here) or 'single' (SingleThreadedExecutor: up to 2 kHz, higher latency). Default 'events'.
     executor: 'events'
     pairing:
-      # per input topic, its stamps waiting for the other topics; one more drops the one farthest from their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead); 4096 is 4 s at 1 kHz [stamps]. Default 4096. Live.
-      max_pending: 4096
+      # per input topic, its stamps waiting for the other topics; one more drops the one farthest from their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead); 16384 is 16 s at 1 kHz, as long as qos.depth keeps messages [stamps]. Default 16384. Live.
+      max_pending: 16384
     diagnostics:
       # /diagnostics is published on every change and at least this often; a WARN/ERROR change is held back when one of that level went out less than this long ago (the next status counts them as 'repeated') [s]. Default 0.5. Live.
       period: 0.5
@@ -28,8 +28,8 @@
       # an input message larger than this is dropped before it is decoded (counted as 'oversized'); 0: from the gains' dims (4 x a full JointState of that size + 4096) [bytes]. Default 0.
       max_bytes: 0
     qos:
-      # KEEP_LAST depth of the subscriptions to u, y, theta and of the output publishers: the messages the middleware keeps per topic while the observer is behind (depth / rate seconds: 1000 is 1 s at 1 kHz, 10 s at 100 Hz); give the publishers of u, y, theta the same (plant: qos.depth). Deeper is not simply safer: it also keeps more of a burst of large messages for the observer to take in (bench/burst_depth.py; docs/nodes.md, failure behaviour) [messages]. Default 1000.
-      depth: 1000
+      # KEEP_LAST depth of the subscriptions to u, y, theta and of the output publishers: the messages the middleware keeps per topic while the observer is behind, and a writer keeps to repair what the transport dropped (depth / rate seconds: 16384 is 16 s at 1 kHz); give the publishers of u, y, theta the same (plant: qos.depth) and a short heartbeat (config/fastdds_plant.xml). Memory: the middleware allocates as messages wait, a few hundred bytes each (docs/nodes.md, failure behaviour; bench/burst_depth.py) [messages]. Default 16384.
+      depth: 16384
     graph:
       # how often the observer looks for other nodes publishing on its output topics (ERROR naming them) [s]. Default 1.0.
       check_period: 1.0

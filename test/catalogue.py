@@ -415,7 +415,7 @@ def _gains_doc(edit):
 
 
 def _flood_u(p):
-    for j in range(6000):  # u messages whose stamps nothing else has, more than pairing.max_pending (4096)
+    for j in range(p.s.max_pending + 2000):  # u messages whose stamps nothing else has, more than the window
         p.add("u", 10**15 + j * 10_000, np.ones(2))
 
 
@@ -504,7 +504,7 @@ HOSTILE_CASES = [
          _load_case(_model_loader, lambda: _circuit_with(parameters=[{"name": f"p{j}", "min": 0.0, "max": 1.0}
                                                                      for j in range(9)]), "ModelError"),
          "9 parameters, at most 8", (1.0, 64.0)),
-    Case("msg-unpaired-flood", "hostile", "6000 u messages whose stamps y and theta never have (more than pairing.max_pending)",
+    Case("msg-unpaired-flood", "hostile", "2000 u messages more than pairing.max_pending whose stamps y and theta never have",
          _message_case_keep(_flood_u), "unpaired messages on u", (2.0, 64.0)),
     Case("msg-oversized", "hostile", "an 8 MB message on u (refused by size before decoding)",
          _message_case_keep(_oversized), "dropped before decoding", (1.0, 64.0)),

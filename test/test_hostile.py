@@ -423,7 +423,7 @@ def test_block_and_message_paths_pair_by_the_same_rule(plant_record):
 
 def test_a_topic_held_back_seconds_behind_the_others_loses_nothing_within_the_window(plant_record):
     """u arriving 1.5 s (1500 samples) behind y and theta, as behind a burst of large messages in
-    the middleware: the default window (pairing.max_pending 4096) estimates every sample, equal
+    the middleware: the default window (pairing.max_pending 16384) estimates every sample, equal
     to the in-order run; a 64-stamp window loses most of them. (What a full window costs under a
     flood is a benchmark: bench/pairing_window.py.)"""
     n, lag = len(plant_record.t_ns), 1500
@@ -566,12 +566,14 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         rt.spin_for(1.0)
         assert plant.proc.returncode == 0 and obs.running(), obs.output()[-3000:]
         y = set(ls.y)
-        lost = len(y - set(ls.f_hat))
         # the observer can still be behind after the plant's last sample (the burst): up to 5 s for its
-        # counts to account for every sample the plant sent (they may never add up: then the full 5 s)
+        # counts to account for every sample the plant sent and for their estimates to arrive here (they
+        # may never add up: then the full 5 s)
         end = time.monotonic() + 5.0
-        while int(ls.diags[-1][3]["samples"]) + int(ls.diags[-1][3]["missing"]) < len(y) and time.monotonic() < end:
+        while (int(ls.diags[-1][3]["samples"]) + int(ls.diags[-1][3]["missing"]) < len(y) or y - set(ls.f_hat)) \
+                and time.monotonic() < end:
             rt.spin_for(0.2)
+        lost = len(y - set(ls.f_hat))
         last = ls.diags[-1][3]
         print(f"\nburst: {res['sent']} x 8 MB published in {(res['end_ns'] - res['start_ns']) * 1e-9:.1f} s (the "
               f"publisher stays 4 s more); observer RSS "
@@ -583,14 +585,12 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
               f"samples, f_hat of {len(y) - lost}")
         assert back is not None and back <= 5.0, f"RSS {trace[-1][1]} MiB 8 s after the burst, baseline {base:.0f}"
         assert oversized_200k >= 250 and any("dropped before decoding" in d[2] for d in ls.diags)
-        # the middleware holds the plant's u back behind the 8 MB messages for over a second: the
-        # pairing window (pairing.max_pending, 4 s at 1 kHz) keeps y and theta waiting for it. With
-        # 64 stamps 1580 of 32 000 samples were lost here; with 4096, 0-644 (the issue asks for none:
-        # not held, so printed above; what is lost never reached the observer whole, whatever the
-        # queue depth: docs/nodes.md, bench/burst_depth.py); every sample after the burst is
-        # estimated (the plant runs 40 s so that the burst, 6-23 s here, ends well before it)
-        after = {s for s in y if s > res["end_ns"] + 5_000_000_000}  # the publisher lingers 4 s
-        assert after and after <= set(ls.f_hat), f"{len(after - set(ls.f_hat))} samples lost after the burst"
+        # no complete sample is lost: the middleware holds the plant's u back behind the 8 MB messages
+        # for seconds, and drops some of its samples when a shared-memory queue is full; the writers
+        # keep 16 s of samples (qos.depth) and ask to repair them every 100 ms (config/fastdds_*.xml),
+        # the pairing window waits 16 s, this test's subscriber keeps 16 s too. With the nodes' earlier
+        # defaults (1000, 3 s, 4096 stamps) 1080, 1531 and 0 of 30 000 were lost (bench/burst_depth.py)
+        assert lost == 0, f"{lost} of {len(y)} samples without an f_hat"
         assert obs.stop() == 0, obs.output()[-4000:]
 
 

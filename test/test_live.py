@@ -212,14 +212,15 @@ def test_bad_qos_depth_exits_2_naming_the_parameter(tmp_path, node, value):
     assert "parameter 'qos.depth'" in out and "Traceback" not in out, out
 
 
-def test_a_deeper_qos_depth_on_both_sides_estimates_every_sample(tmp_path):
-    """qos.depth 4096 on the observer and on the plant: the nodes match and every sample comes out."""
+def test_another_qos_depth_on_both_sides_estimates_every_sample(tmp_path):
+    """qos.depth 1000 (not the default, 16384) on the observer and on the plant: the nodes match
+    and every sample comes out."""
     with ros_test(tmp_path) as rt:
         col = rt.add(Collector("/deep", topics=("y", "f_hat"), context=rt.context))
-        rt.observer(GAINS, "/deep", args=["-p", "qos.depth:=4096"])
+        rt.observer(GAINS, "/deep", args=["-p", "qos.depth:=1000"])
         rt.spin_until(lambda: col.matched(["f_hat"]), 30, "the observer")
         plant = rt.plant("/deep", {"rate": 500.0, "duration": 3.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
-                                     "qos.depth": 4096})
+                                     "qos.depth": 1000})
         rt.spin_until(lambda: not plant.running(), 60, "the plant")
         rt.spin_until(lambda: col.counts["f_hat"] >= 1500, 10, "every estimate")
         assert plant.proc.returncode == 0, plant.output()
@@ -340,8 +341,10 @@ def test_observer_killed_and_restarted_recovers_within_2_s(tmp_path):
     from apo_ros.ros.launch import shm_clean
 
     sc = tmp_path / "fault.yaml"
+    # 18 s: the new observer's first estimate comes 1-4 s of plant time after the kill (a step of
+    # about 3 s at times, Fast DDS's discovery period: bench/burst_depth.py), and 2 s more must follow
     sc.write_text(yaml.safe_dump({
-        "duration": 14.0, "rate": 200.0, "seed": 3,
+        "duration": 18.0, "rate": 200.0, "seed": 3,
         "inputs": {"e1": [{"sine": {"amplitude": 12.0, "omega": 2.5}}], "e2": [{"constant": 5.0}]},
         "faults": {"e2": [{"start": 3.0, "end": 100.0, "gain": 0.25}]},
         "theta": {"theta1": [{"sine": {"amplitude": 0.5, "omega": 0.7}}], "theta2": [{"constant": 0.3}]},

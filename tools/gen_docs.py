@@ -39,10 +39,10 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
     ("flood", "Unpaired flood", "10 kHz of u whose stamps y and theta never have, the plant at 1 kHz: the share of "
      "its samples estimated, the observer against the pairing-only relay in the same run: `bench/flood.py`"),
     ("pairing_window", "The pairing window's cost", "the observer's pipeline in one process under a 10 kHz "
-     "unpaired flood on u, per `pairing.max_pending` (64, 1024, 4096), alternating in one run: "
+     "unpaired flood on u, per `pairing.max_pending` (64, 1024, 4096, 16384), alternating in one run: "
      "`bench/pairing_window.py`"),
-    ("burst_depth", "Middleware queue depth", "`qos.depth` on the observer and the plant (1000, 4096, 16384) and "
-     "a 100 ms writer heartbeat, "
+    ("burst_depth", "Middleware queue depth", "`qos.depth` on the observer, the plant and a listener (1000, "
+     "16384), the writers' heartbeat (100 ms as shipped, Fast DDS's 3 s) and the pairing window, "
      "alternating: samples lost to a burst of 300 8 MB messages on u at 1 kHz, and how soon an observer "
      "SIGKILLed and started again estimates: `bench/burst_depth.py`"),
     ("any_plant", "The default tuning on other plants", "10 seeded random plants (3 inputs, 2 fault channels), "

@@ -265,7 +265,7 @@ PAIRING_RULE = ("each topic keeps at most pairing.max_pending stamps waiting for
 
 @dataclass(frozen=True)
 class PipelineSettings:
-    max_pending: int = 4096  # stamps waiting for their other topics (4 s at 1 kHz)
+    max_pending: int = 16384  # stamps waiting for their other topics (16 s at 1 kHz)
     event_hold: float = 1.0  # s (monotonic) an anomaly keeps the status at WARN/ERROR
     stale_after: float = 0.5  # s (monotonic) without a complete sample -> STALE
     gap_factor: float = 1.5  # dt > gap_factor * nominal period counts as a gap

@@ -25,12 +25,16 @@ u, y, theta, x and f of one sample share one header stamp; the observer stamps x
 and f_hat with the stamp of the sample they come from. The nodes' per-sample path reads and
 writes the CDR bytes directly (apo_ros/cdr.py, byte-identical to rclpy's messages - a test
 compares them with what a live publisher sends): a third of the cost of message objects.
-QoS: RELIABLE, KEEP_LAST(1000), VOLATILE for the vector topics (no sample is dropped at the
-rates this package runs; equal results live and offline rely on it); /diagnostics RELIABLE,
-KEEP_LAST(10).
+QoS: RELIABLE, KEEP_LAST(16384), VOLATILE for the vector topics (no sample is dropped at the
+rates this package runs, nor behind a burst of large messages; equal results live and offline
+rely on it); /diagnostics RELIABLE, KEEP_LAST(10). The plant's and the observer's writers send a
+heartbeat every 100 ms (config/fastdds_plant.xml, config/fastdds_observer.xml: ``use_profiles``),
+so that a sample the transport dropped is asked for again within 0.1 s instead of 3 s.
+
 """
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -44,9 +48,10 @@ from ..io.cdr import JOINT_STATE, JointStateEncoder
 from ..core.topics import FAULT_STATE, OUTPUT_TOPICS, in_namespace
 
 MAX_QOS_DEPTH = 100_000  # qos.depth: more is memory the middleware may hold per topic, not safety
+DEFAULT_QOS_DEPTH = 16384  # 16 s at 1 kHz: what a writer keeps to repair what a burst made the transport drop
 
 
-def vector_qos(depth: int = 1000) -> QoSProfile:
+def vector_qos(depth: int = DEFAULT_QOS_DEPTH) -> QoSProfile:
     """The QoS of every vector topic (JointState): reliable, volatile, KEEP_LAST(``depth``)."""
     return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -59,8 +64,26 @@ def checked_depth(value) -> int:
     return value
 
 
-VECTOR_QOS = vector_qos(1000)
-FINAL_ACK_TIMEOUT = 5.0  # [s] > Fast DDS's writer heartbeat period (3 s): a lost last message is asked for again
+VECTOR_QOS = vector_qos()
+FINAL_ACK_TIMEOUT = 5.0  # [s] > Fast DDS's default writer heartbeat period (3 s): a lost last message is asked for again
+
+
+def use_profiles(file_name: str, qos_from_xml: bool = False) -> bool:
+    """Before ROS starts: Fast DDS's default profiles from config/``file_name``, unless
+    FASTRTPS_DEFAULT_PROFILES_FILE (or FASTDDS_DEFAULT_PROFILES_FILE) names a file of the
+    user's own, which then wins. ``qos_from_xml`` also sets RMW_FASTRTPS_USE_QOS_FROM_XML=1
+    (unless set), so that rmw keeps the file's memory policies; depth, reliability and
+    durability still come from the node's QoS profiles. Whether the file was taken."""
+    from ..io.paths import config_file
+
+    xml = config_file(file_name)
+    if not xml.exists() or os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or \
+            os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        return False
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(xml)
+    if qos_from_xml:
+        os.environ.setdefault("RMW_FASTRTPS_USE_QOS_FROM_XML", "1")
+    return True
 
 
 def deliver_last(publishers, timeout: float = FINAL_ACK_TIMEOUT) -> bool:
@@ -91,7 +114,7 @@ def is_apo_topic(name: str, types: list[str], namespace: str = "") -> bool:
     return in_namespace(name, namespace) and base in PLANT_TOPICS + OBSERVER_TOPICS and JOINT_STATE in types
 
 
-def subscription_qos(name: str, offered: list, depth: int = 1000) -> QoSProfile:
+def subscription_qos(name: str, offered: list, depth: int = DEFAULT_QOS_DEPTH) -> QoSProfile:
     """The QoS a raw listener (``record``, ``view``) subscribes to a topic with: the reliability
     and durability its first publisher offers, a deep queue (``depth``; /diagnostics as published)."""
     return QoSProfile(depth=DIAGNOSTICS_QOS.depth if name == DIAGNOSTICS else depth,

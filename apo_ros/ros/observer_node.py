@@ -39,7 +39,7 @@ from ..core.reporting import StatusLimiter
 from ..errors import ApoError, GainsError, ParameterError, error_line, quote
 from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state, joint_state_max_bytes
 from ..io.gains import DETECTION_KEYS, detection_with, gains_fit, gains_from_flat, load_gains
-from .messages import DIAGNOSTICS_QOS, VectorPublisher, checked_depth, ns_to_stamp, vector_qos
+from .messages import DIAGNOSTICS_QOS, VectorPublisher, checked_depth, ns_to_stamp, use_profiles, vector_qos
 from .params import OBSERVER_PARAMS, help_text, wants_help
 from .spinning import guarded, interrupt, run_node, spin_events
 
@@ -439,21 +439,15 @@ def _run(node) -> int:
 
 
 def bounded_memory() -> None:
-    """Before ROS starts: input samples in memory allocated per sample and freed when taken
-    (config/fastdds_observer.xml, unless FASTRTPS_DEFAULT_PROFILES_FILE names another profile
-    file), and large allocations always mapped, so that what a burst of large messages took is
-    given back to the system (glibc's mmap threshold fixed at 1 MiB instead of growing to the
-    largest block freed)."""
+    """Before ROS starts: input samples in memory allocated per sample and freed when taken,
+    writers with a 100 ms heartbeat (config/fastdds_observer.xml, unless
+    FASTRTPS_DEFAULT_PROFILES_FILE names another profile file: ``messages.use_profiles``), and
+    large allocations always mapped, so that what a burst of large messages took is given back
+    to the system (glibc's mmap threshold fixed at 1 MiB instead of growing to the largest block
+    freed)."""
     import ctypes
-    import os
 
-    from ..io.paths import config_file
-
-    xml = config_file("fastdds_observer.xml")
-    if xml.exists() and not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") and \
-            not os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
-        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(xml)
-        os.environ.setdefault("RMW_FASTRTPS_USE_QOS_FROM_XML", "1")  # keep the XML's memory policy
+    use_profiles("fastdds_observer.xml", qos_from_xml=True)  # keep the XML's memory policy
     try:
         libc = ctypes.CDLL("libc.so.6")
         libc.mallopt(-3, 1 << 20)  # M_MMAP_THRESHOLD

@@ -53,10 +53,10 @@ OBSERVER_PARAMS = (
               "running)", live=True),
     NodeParam("lifecycle", bool, False, "",
               "run as a managed (lifecycle) node: configure, activate, deactivate, cleanup, shutdown"),
-    NodeParam("pairing.max_pending", int, 4096, "stamps",
+    NodeParam("pairing.max_pending", int, 16384, "stamps",
               "per input topic, its stamps waiting for the other topics; one more drops the one farthest from "
               "their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead); "
-              "4096 is 4 s at 1 kHz", live=True),
+              "16384 is 16 s at 1 kHz, as long as qos.depth keeps messages", live=True),
     NodeParam("diagnostics.period", float, 0.5, "s", "/diagnostics is published on every change and at least this often; "
               "a WARN/ERROR change is held back when one of that level went out less than this long ago (the next "
               "status counts them as 'repeated')", live=True),
@@ -66,12 +66,13 @@ OBSERVER_PARAMS = (
     NodeParam("messages.max_bytes", int, 0, "bytes",
               "an input message larger than this is dropped before it is decoded (counted as 'oversized'); 0: "
               "from the gains' dims (4 x a full JointState of that size + 4096)"),
-    NodeParam("qos.depth", int, 1000, "messages",
+    NodeParam("qos.depth", int, 16384, "messages",
               "KEEP_LAST depth of the subscriptions to u, y, theta and of the output publishers: the messages the "
-              "middleware keeps per topic while the observer is behind (depth / rate seconds: 1000 is 1 s at "
-              "1 kHz, 10 s at 100 Hz); give the publishers of u, y, theta the same (plant: qos.depth). Deeper is "
-              "not simply safer: it also keeps more of a burst of large messages for the observer to take in "
-              "(bench/burst_depth.py; docs/nodes.md, failure behaviour)"),
+              "middleware keeps per topic while the observer is behind, and a writer keeps to repair what the "
+              "transport dropped (depth / rate seconds: 16384 is 16 s at 1 kHz); give the publishers of u, y, "
+              "theta the same (plant: qos.depth) and a short heartbeat (config/fastdds_plant.xml). Memory: the "
+              "middleware allocates as messages wait, a few hundred bytes each (docs/nodes.md, failure "
+              "behaviour; bench/burst_depth.py)"),
     NodeParam("graph.check_period", float, 1.0, "s",
               "how often the observer looks for other nodes publishing on its output topics (ERROR naming them)"),
     NodeParam("executor", str, "events", "",
@@ -111,9 +112,10 @@ PLANT_PARAMS = (
     NodeParam("start_delay", float, 0.5, "s",
               "after the subscribers are matched, before the first sample (readers match a little later)"),
     NodeParam("exit_when_done", bool, True, "", "exit after the last sample"),
-    NodeParam("qos.depth", int, 1000, "messages",
+    NodeParam("qos.depth", int, 16384, "messages",
               "KEEP_LAST depth of the publishers (u, y, theta, x, f): samples kept for a subscriber that has not "
-              "acknowledged them yet; 1000 is 1 s at 1 kHz (observer: qos.depth)"),
+              "acknowledged them yet, to repair what the transport dropped; 16384 is 16 s at 1 kHz (observer: "
+              "qos.depth)"),
 )
 
 NODES = {"observer": (OBSERVER_PARAMS, OBSERVER_GAINS_RUNTIME), "plant": (PLANT_PARAMS, ())}

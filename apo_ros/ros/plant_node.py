@@ -22,7 +22,7 @@ from ..errors import ParameterError
 from ..core.model import load_model
 from ..io.paths import config_file
 from ..sim.scenario import ScenarioStream, load_scenario
-from .messages import PLANT_TOPICS, VectorPublisher, checked_depth, deliver_last, ns_to_stamp, vector_qos
+from .messages import PLANT_TOPICS, VectorPublisher, checked_depth, deliver_last, ns_to_stamp, use_profiles, vector_qos
 from .params import PLANT_PARAMS, help_text, wants_help
 from .spinning import guarded, run_node, spin_events
 
@@ -139,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     if wants_help(argv):
         print(help_text("plant"))
         return 0
+    use_profiles("fastdds_plant.xml")  # writers with a 100 ms heartbeat
     return run_node(argv, PlantNode, _run)
 
 
