@@ -630,3 +630,33 @@ def test_every_yaml_document_is_read_through_the_bounded_loader():
             continue
         n = len(call.findall(path.read_text()))
         assert n <= known.get(rel, 0), f"{rel}: {n} YAML loads outside apo_ros.io.files (use load_yaml/load_yaml_text)"
+
+
+def test_the_nodes_fastdds_profiles_load_unless_the_user_names_a_file(monkeypatch):
+    """The plant's and the observer's profile files (100 ms writer heartbeat; the observer's
+    DYNAMIC reader memory) are what Fast DDS loads, unless FASTRTPS_DEFAULT_PROFILES_FILE or
+    FASTDDS_DEFAULT_PROFILES_FILE names the user's own file, which is then left alone."""
+    import xml.etree.ElementTree as ET
+
+    from apo_ros.io.paths import config_file
+    from apo_ros.ros.messages import use_profiles
+
+    ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    for name, qos_from_xml in (("fastdds_plant.xml", False), ("fastdds_observer.xml", True)):
+        for var in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE", "RMW_FASTRTPS_USE_QOS_FROM_XML"):
+            monkeypatch.delenv(var, raising=False)
+        assert use_profiles(name, qos_from_xml)
+        path = os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]
+        assert path == str(config_file(name))
+        assert os.environ.get("RMW_FASTRTPS_USE_QOS_FROM_XML") == ("1" if qos_from_xml else None)
+        writer = ET.parse(path).getroot().find("p:data_writer", ns)
+        assert writer is not None and writer.get("is_default_profile") == "true", name
+        period = writer.find("p:times/p:heartbeatPeriod", ns)
+        assert int(period.find("p:sec", ns).text) + int(period.find("p:nanosec", ns).text) * 1e-9 == 0.1, name
+        for var in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+            monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
+            monkeypatch.delenv("RMW_FASTRTPS_USE_QOS_FROM_XML", raising=False)
+            monkeypatch.setenv(var, "/my/own.xml")
+            assert not use_profiles(name, qos_from_xml)
+            assert os.environ[var] == "/my/own.xml" and "RMW_FASTRTPS_USE_QOS_FROM_XML" not in os.environ
+            monkeypatch.delenv(var)
