@@ -30,7 +30,6 @@ rates this package runs, nor behind a burst of large messages; equal results liv
 rely on it); /diagnostics RELIABLE, KEEP_LAST(10). The plant's and the observer's writers send a
 heartbeat every 100 ms (config/fastdds_plant.xml, config/fastdds_observer.xml: ``use_profiles``),
 so that a sample the transport dropped is asked for again within 0.1 s instead of 3 s.
-
 """
 from __future__ import annotations
 
