@@ -642,9 +642,12 @@ def test_the_nodes_fastdds_profiles_load_unless_the_user_names_a_file(monkeypatc
     from apo_ros.ros.messages import use_profiles
 
     ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    # a copy of the environment, put back whole afterwards: what use_profiles sets must not reach the
+    # nodes the later tests start (their own profiles would not load)
+    monkeypatch.setattr(os, "environ", os.environ.copy())
     for name, qos_from_xml in (("fastdds_plant.xml", False), ("fastdds_observer.xml", True)):
         for var in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE", "RMW_FASTRTPS_USE_QOS_FROM_XML"):
-            monkeypatch.delenv(var, raising=False)
+            os.environ.pop(var, None)
         assert use_profiles(name, qos_from_xml)
         path = os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]
         assert path == str(config_file(name))
@@ -654,9 +657,9 @@ def test_the_nodes_fastdds_profiles_load_unless_the_user_names_a_file(monkeypatc
         period = writer.find("p:times/p:heartbeatPeriod", ns)
         assert int(period.find("p:sec", ns).text) + int(period.find("p:nanosec", ns).text) * 1e-9 == 0.1, name
         for var in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
-            monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
-            monkeypatch.delenv("RMW_FASTRTPS_USE_QOS_FROM_XML", raising=False)
-            monkeypatch.setenv(var, "/my/own.xml")
+            os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+            os.environ.pop("RMW_FASTRTPS_USE_QOS_FROM_XML", None)
+            os.environ[var] = "/my/own.xml"
             assert not use_profiles(name, qos_from_xml)
             assert os.environ[var] == "/my/own.xml" and "RMW_FASTRTPS_USE_QOS_FROM_XML" not in os.environ
-            monkeypatch.delenv(var)
+            del os.environ[var]
