@@ -50,6 +50,8 @@ def test_layout(workspace):
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "apo_ros").is_file()
     assert (prefix / "share" / "apo_ros" / "config" / "circuit_apo.yaml").is_file()
     assert (prefix / "share" / "apo_ros" / "config" / "observer_node.yaml").is_file()
+    for xml in ("fastdds_observer.xml", "fastdds_plant.xml"):  # the nodes' Fast DDS profiles (config_file)
+        assert (prefix / "share" / "apo_ros" / "config" / xml).is_file(), xml
 
 
 def test_launch_files_are_installed_and_name_only_what_the_install_has(workspace):
