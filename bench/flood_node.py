@@ -52,6 +52,7 @@ def main() -> int:
             return 1
         time.sleep(0.02)
     time.sleep(args.delay)
+    print("flooding", flush=True)  # for whoever must start something once the flood runs
     sent = 0
     t0 = time.time_ns()
     if args.mode == "unpaired":

@@ -87,7 +87,10 @@ def test_live_unpaired_flood_on_u_keeps_estimating_and_names_u(tmp_path):
         obs = rt.observer(GAINS, ns)
         rt.spin_until(lambda: ls.subs["f_hat"].get_publisher_count() >= 1, 30, "the observer")
         cpu0 = _cpu_s(obs.proc.pid)
-        fl = _flood(rt, ns, "unpaired", "--rate", "10000", "--duration", "9", "--delay", "0.5")
+        fl = _flood(rt, ns, "unpaired", "--rate", "10000", "--duration", "11", "--delay", "0.5")
+        # the plant only once the flood runs (a slow flooder start left 3783 of its 6000 samples inside
+        # the flood in one clean-clone run); its start-up and start_delay fit in the 11 s
+        rt.spin_until(lambda: "flooding" in fl.output() or not fl.running(), 60, "the flooder")
         plant = rt.plant(ns, {"rate": 1000.0, "duration": 6.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
                               "start_delay": 1.0})
         rt.spin_until(lambda: not plant.running() and not fl.running(), 90, "the plant and the flooder")
