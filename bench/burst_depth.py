@@ -28,6 +28,7 @@ from common import ROOT, NodeProcess, require_private_network, ros_env, rss_kib,
 
 GAINS = ROOT / "config" / "circuit_apo.yaml"
 DEFAULT_HEARTBEAT = 0.1  # [s] the plant's and the observer's writers (their shipped profile files)
+SHIPPED_PERIOD = "<sec>0</sec>\n        <nanosec>100000000</nanosec>"  # that period as the files write it
 
 
 class World:
@@ -63,9 +64,9 @@ class World:
             files = {}
             for node in ("plant", "observer"):
                 text = (ROOT / "config" / f"fastdds_{node}.xml").read_text()
-                assert "<sec>0</sec>\n        <nanosec>100000000</nanosec>" in text, node
+                assert SHIPPED_PERIOD in text, node
                 files[node] = tmp / f"fastdds_{node}.xml"
-                files[node].write_text(text.replace("<sec>0</sec>\n        <nanosec>100000000</nanosec>", period))
+                files[node].write_text(text.replace(SHIPPED_PERIOD, period))
             self.node_env = {"plant": dict(self.env, FASTRTPS_DEFAULT_PROFILES_FILE=str(files["plant"])),
                              "observer": dict(self.env, FASTRTPS_DEFAULT_PROFILES_FILE=str(files["observer"]),
                                               RMW_FASTRTPS_USE_QOS_FROM_XML="1")}  # as with its own file
@@ -205,8 +206,10 @@ def main():
     def gap(r, key="gap_s"):
         return "never" if r[key] is None else f"{r[key]:.2f} s"
 
+    from apo_ros.core.pipeline import PipelineSettings
+
     def window(row):
-        return f"{row['pending']}" if row["pending"] is not None else "16384 (default)"
+        return f"{row['pending']}" if row["pending"] is not None else f"{PipelineSettings().max_pending} (default)"
 
     md += [f"| {b['round']} | {b['depth']} | {b['heartbeat']:g} s | {window(b)} | {b['samples']} | {b['lost']} | "
            f"{b['estimated']} / {b['missing']} / {b['unpaired']} / {b['oversized']} | {b['burst_s']:.1f} | {b['rss_base']:.0f} / "
