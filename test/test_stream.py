@@ -258,3 +258,80 @@ def test_output_paths_that_cannot_be_written_end_with_the_error_line_and_leave_n
             assert not list(empty.iterdir()), (args, list(empty.iterdir()))
         leftovers = [f for f in full.rglob("*") if ".tmp" in f.name or f.name.startswith(".")]
         assert not leftovers, (args, leftovers)
+
+
+def test_reading_ahead_gives_the_same_blocks_and_chunk_calls_in_the_same_order(long_bag):
+    """offline and report read ahead in a thread (io/readahead.py): the caller must see exactly
+    what it sees without: the same blocks, and every chunk's on_chunk before the block with it."""
+    def events(read_ahead):
+        seen = []
+        for block, topic_of in BagReader(long_bag).blocks(max_messages=7_919, read_ahead=read_ahead,
+                                                          on_chunk=lambda raw: seen.append(("chunk", raw.serial))):
+            seen.append(("block", len(block), block.log_time.tobytes(), block.channel.tobytes(),
+                         b"".join(block.data(i) for i in range(0, len(block), 97)), tuple(topic_of)))
+        return seen
+    plain, ahead = events(0), events(2)
+    assert sum(e[0] == "chunk" for e in plain) > 10 and sum(e[0] == "block" for e in plain) > 10
+    assert ahead == plain
+
+
+def test_reading_ahead_is_bounded_raises_where_reading_failed_and_stops_with_its_caller():
+    import threading
+    import time
+
+    from apo_ros.io.readahead import read_ahead
+
+    made, closed = [], []
+
+    def produce(callback, fail_at=None):
+        try:
+            for i in range(1000):
+                if i == fail_at:
+                    raise ValueError(f"item {i} is damaged")
+                callback(("chunk", i))
+                made.append(i)
+                yield i
+        finally:
+            closed.append(True)
+
+    def threads():
+        return [t for t in threading.enumerate() if t.name == "apo_ros-read-ahead"]
+
+    chunks = []
+    it = read_ahead(lambda cb: produce(cb), depth=2, on_chunk=chunks.append)
+    assert [next(it) for _ in range(3)] == [0, 1, 2] and chunks == [("chunk", 0), ("chunk", 1), ("chunk", 2)]
+    time.sleep(0.5)  # the reader runs ahead, but only so far
+    assert 3 <= len(made) <= 3 + 2 + 1, made
+    it.close()  # the caller stops early: so does the reader, its generator closed
+    assert closed == [True] and not threads()
+
+    made.clear()
+    got = []
+    with pytest.raises(ValueError, match="item 5 is damaged"):
+        for i in read_ahead(lambda cb: produce(cb, fail_at=5), depth=2, on_chunk=lambda c: None):
+            got.append(i)
+    assert got == [0, 1, 2, 3, 4] and not threads()
+
+
+def test_writing_back_early_changes_no_byte(tmp_path):
+    """ChunkWriter's writeback (sync_file_range as it writes, so close's fsync waits less)."""
+    from apo_ros.io import chunks
+
+    assert not sys.platform.startswith("linux") or chunks._sync_file_range is not None
+    rng = np.random.default_rng(3)
+    K = 20_000
+    data = rng.integers(0, 256, (K, 37), dtype=np.uint8)
+    log = np.cumsum(rng.integers(1, 1000, K)).astype(np.int64)
+    files = []
+    for every in (0, 4096):
+        path = tmp_path / f"w{every}.mcap"
+        w = chunks.ChunkWriter(path, "none", 64 << 10, writeback=every)
+        sid = w.add_schema("std_msgs/msg/Empty", "ros2msg", b"")
+        cid = w.add_channel("/t", "cdr", sid, {})
+        recs, offs = chunks.message_records(np.full(K, cid), np.arange(K, dtype=np.uint32), log, log, data=data)
+        w.write_records(recs, offs, np.full(K, cid), log)
+        w.close()
+        files.append(path.read_bytes())
+    assert files[0] == files[1]
+    msgs = [m for _, _, m in make_reader(io.BytesIO(files[1])).iter_messages()]
+    assert len(msgs) == K and msgs[123].data == data[123].tobytes()

@@ -41,9 +41,11 @@ from ..core.topics import expected_type
 from ..errors import BagError
 from .chunks import ChunkReader, ChunkWriter, MessageBlock, message_records
 from .files import atomic_write_text, load_yaml, load_yaml_text
+from .readahead import read_ahead as _read_ahead
 
 BAG_VERSION = 9
 CHUNK_SIZE = 1 << 20  # finished files' chunks (uncompressed): a damaged copy loses at most one chunk
+WRITEBACK_BYTES = 8 << 20  # a finished file's writer starts the OS writing it out this often (fsync then waits less)
 INFINITE_TIME = {"sec": 9223372036, "nsec": 854775807}
 DELIMITER = "=" * 80 + "\n"
 _MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
@@ -279,7 +281,8 @@ class BagWriter:
             else:
                 self.fh = None
                 self.writer = None
-                self.chunks = ChunkWriter(self.path, compression, CHUNK_SIZE, library=f"apo_ros {__version__}")
+                self.chunks = ChunkWriter(self.path, compression, CHUNK_SIZE, library=f"apo_ros {__version__}",
+                                          writeback=WRITEBACK_BYTES)
             self._pending: list = []  # crash_safe=False: per-message writes, turned into records in bulk
             self._write_metadata()
         except OSError as exc:
@@ -514,7 +517,7 @@ def _rewrite(src: Path, dst: Path, compression: str, tick=None) -> tuple[int, st
     (streaming: bounded memory). Returns the number of messages and the damage found in
     ``src`` ('' if none). ``dst`` may be ``src``: the new file replaces it atomically."""
     reader = ChunkReader([src])
-    w = ChunkWriter(dst, compression, CHUNK_SIZE, library=f"apo_ros {__version__}")
+    w = ChunkWriter(dst, compression, CHUNK_SIZE, library=f"apo_ros {__version__}", writeback=WRITEBACK_BYTES)
     n = 0
     try:
         ids: dict[int, int] = {}  # reader channel -> channel id here
@@ -660,17 +663,26 @@ class BagReader:
         return reader
 
     def blocks(self, topics=None, max_messages: int = 200_000, start_ns: int | None = None,
-               on_chunk=None, chunk_reader: ChunkReader | None = None) -> Iterator[tuple[MessageBlock, list[str]]]:
+               on_chunk=None, chunk_reader: ChunkReader | None = None,
+               read_ahead: int = 0) -> Iterator[tuple[MessageBlock, list[str]]]:
         """(block, topic of each channel) a block at a time, in log-time order; with
         ``start_ns`` only messages logged at or after it [ns] (earlier chunks are not read).
-        ``on_chunk(chunk)`` sees every chunk as it is read (``copy_chunk``)."""
+        ``on_chunk(chunk)`` sees every chunk as it is read (``copy_chunk``), before the block
+        with its messages. ``read_ahead``: blocks read ahead in a background thread while the
+        caller works on this one (io/readahead.py; same blocks and calls, in the same order)."""
         reader = chunk_reader if chunk_reader is not None else self.chunk_reader(topics)
+        if read_ahead > 0:
+            source = _read_ahead(lambda cb: reader.blocks(max_messages, start_ns=start_ns, on_chunk=cb),
+                                 read_ahead, on_chunk)
+        else:
+            source = reader.blocks(max_messages, start_ns=start_ns, on_chunk=on_chunk)
         try:
-            for block in reader.blocks(max_messages, start_ns=start_ns, on_chunk=on_chunk):
+            for block in source:
                 yield block, [c.topic for c in reader.channels]
         except OSError as exc:
             raise BagError(f"cannot read ({exc.strerror or exc})", str(self.folder)) from None
         finally:
+            source.close()  # a reader thread stops here, before its findings are read
             self._damage = list(dict.fromkeys(self._damage + reader.damage))
             self.lost = max(self.lost, reader.lost)
             self.unsorted = self.unsorted or reader.unsorted

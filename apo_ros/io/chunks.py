@@ -27,6 +27,7 @@ from __future__ import annotations
 import io
 import os
 import struct
+import sys
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -780,16 +781,21 @@ class ChunkWriter:
         [bytes] uncompressed chunk size.
     library : str
         The Header record's library field.
+    writeback : int
+        [bytes] ask the OS to start writing the file out every this many bytes (Linux:
+        ``sync_file_range``, which does not wait), so that the ``fsync`` in ``close`` finds
+        little left to do; 0: never.
     """
-
     def __init__(self, path: str | Path, compression: str = "none", chunk_size: int = 1 << 20,
-                 library: str = "apo_ros"):
+                 library: str = "apo_ros", writeback: int = 0):
         from mcap.records import Header, Statistics
 
         self.path = Path(path)
         self.tmp = self.path.with_name(self.path.name + ".tmp")
         self.compression = {"none": "", "zstd": "zstd", "lz4": "lz4"}[compression]
         self.chunk_size = chunk_size
+        self._writeback = int(writeback) if _sync_file_range is not None else 0
+        self._written_back = 0
         self.fh = open(self.tmp, "wb")
         self.schemas: dict[int, object] = {}
         self.channels: dict[int, object] = {}
@@ -812,6 +818,10 @@ class ChunkWriter:
     def _write(self, b) -> None:
         self.fh.write(b)
         self._pos += len(b)
+        if self._writeback and self._pos - self._written_back >= self._writeback:
+            self.fh.flush()
+            _sync_file_range(self.fh.fileno(), self._written_back, self._pos - self._written_back)
+            self._written_back = self._pos
 
     def add_schema(self, name: str, encoding: str, data: bytes, sid: int | None = None) -> int:
         from mcap.records import Schema
@@ -878,9 +888,9 @@ class ChunkWriter:
             self._chunk(recs[lo:hi], offs[a:b] - lo, ch[a:b], log[a:b])
 
     def _chunk(self, recs: np.ndarray, offs: np.ndarray, ch: np.ndarray, log: np.ndarray) -> None:
-        from mcap.records import Chunk, ChunkIndex
+        from mcap.records import ChunkIndex
 
-        raw = recs.tobytes()
+        raw = memoryview(np.ascontiguousarray(recs))  # no copy: compressed, checksummed and written from here
         if self.compression == "zstd":
             data = self._cctx.compress(raw)
         elif self.compression == "lz4":
@@ -890,11 +900,15 @@ class ChunkWriter:
         else:
             data = raw
         start, end = int(log.min()), int(log.max())
-        chunk = Chunk(compression=self.compression, data=data, message_start_time=start, message_end_time=end,
-                      uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw))
+        comp = self.compression.encode()
+        # the Chunk record (opcode, length, start, end, uncompressed size and CRC, compression,
+        # records), its header packed here and its records written as they are
+        head = struct.pack(f"<BQQQQII{len(comp)}sQ", OP_CHUNK, 8 * 3 + 4 + 4 + len(comp) + 8 + len(data), start,
+                           end, len(raw), zlib.crc32(raw), len(comp), comp, len(data))
         chunk_offset = self._pos
-        rec = _record(chunk)
-        self._write(rec)
+        self._write(head)
+        self._write(data)
+        rec_len = len(head) + len(data)
         index_start = self._pos
         index_offsets = {}
         order = np.argsort(ch, kind="stable")
@@ -913,7 +927,7 @@ class ChunkWriter:
         blob = b"".join(pieces)
         self._write(blob)
         self.chunk_indexes.append(ChunkIndex(message_start_time=start, message_end_time=end,
-                                             chunk_start_offset=chunk_offset, chunk_length=len(rec),
+                                             chunk_start_offset=chunk_offset, chunk_length=rec_len,
                                              message_index_offsets=index_offsets, message_index_length=len(blob),
                                              compression=self.compression, compressed_size=len(data),
                                              uncompressed_size=len(raw)))
@@ -988,6 +1002,27 @@ class ChunkWriter:
             pass
         finally:
             self.tmp.unlink(missing_ok=True)
+
+
+def _libc_sync_file_range():
+    """Linux's sync_file_range(fd, offset, nbytes, SYNC_FILE_RANGE_WRITE) - start writing a range
+    of a file out, without waiting - or None where there is none."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+
+        fn = ctypes.CDLL(None, use_errno=True).sync_file_range
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint]
+
+    def start_writeback(fd: int, offset: int, nbytes: int) -> None:
+        fn(fd, offset, nbytes, 2)  # a failure here costs only the head start: fsync still runs
+    return start_writeback
+
+
+_sync_file_range = _libc_sync_file_range()
 
 
 def _record(rec) -> bytes:

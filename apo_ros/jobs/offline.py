@@ -182,7 +182,7 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
 
         topic_ids = None
         for block, topic_of in reader.blocks(max_messages=block_messages, chunk_reader=cr,
-                                             on_chunk=None if outputs_only else on_chunk):
+                                             on_chunk=None if outputs_only else on_chunk, read_ahead=2):
             if topic_ids is None:
                 topic_ids = [np.array([c for c, t in enumerate(topic_of) if t == name]) for name in inputs]
                 copy_mask = np.array([not outputs_only and t not in replaced for t in topic_of] + [False])

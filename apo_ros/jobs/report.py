@@ -223,7 +223,7 @@ def _diagnostics(block, rows, namespaces: dict[str, _Namespace]) -> None:
 
 def _passes(reader: BagReader, topics: list[str], handle, progress, done: int, total: int) -> int:
     """One pass over ``topics``: ``handle(block, topic_of_channel, rows_of_topic)`` per block."""
-    for block, topic_of in reader.blocks(topics, max_messages=BLOCK):
+    for block, topic_of in reader.blocks(topics, max_messages=BLOCK, read_ahead=2):
         names = np.array(topic_of + [""], dtype=object)
         ch = names[np.where(block.channel >= 0, block.channel, len(topic_of))]
         rows: dict[str, np.ndarray] = {}
