@@ -122,3 +122,27 @@ def test_pipo_core_runs(pipo_design, circuit):
     assert np.abs(R[rec.t > 1]).max() < 1e-11 and np.abs(F[rec.t > 1]).max() < 1e-10
     _, R, F = ObserverCore(pipo_design.gains, "vertex").run(rec.t_ns, rec.u, rec.y, rec.theta)
     assert np.abs(F[rec.t > 1]).max() < 0.01 * 1.25
+
+
+@pytest.mark.parametrize("N", [0, 1, 2, 3, 8, 9, 15, 16, 17, 63, 64, 65, 1000, 4099])
+def test_affine_scan_is_the_recursion(N):
+    """_affine_scan (segments composed, entry states, then the recursion from them) against the
+    plain loop, for lengths that are and are not multiples of the segment, with zero maps (the
+    restarts run_batch writes) among them."""
+    from apo_ros.core.observer import _affine_scan
+
+    rng = np.random.default_rng(N)
+    nx = 5
+    A = rng.normal(size=(N, nx, nx)) * 0.4 / np.sqrt(nx)
+    b = rng.normal(size=(N, nx))
+    A[N // 3 :: 97] = 0.0
+    x0 = rng.normal(size=nx)
+    want = np.empty((N + 1, nx))
+    want[0] = cur = x0
+    for k in range(N):
+        cur = A[k] @ cur + b[k]
+        want[k + 1] = cur
+    for segment in (None, 1, 7, max(1, N)):
+        got = _affine_scan(A, b, x0, segment)
+        assert got.shape == want.shape
+        assert np.abs(got - want).max() <= 1e-12 * max(1.0, np.abs(want).max()), segment

@@ -338,7 +338,7 @@ class ObserverCore:
         """``run`` for a whole record at once (t_ns (N,), u (N, p), y (N, m), theta (N, l)) for
         the ``vertex`` scheme (the ``exact`` one falls back to ``run``): the per-sample maps
         ξ_{k+1} = A_k ξ_k + b_k (A_k, b_k blended for every sample in one product) are built
-        vectorised, the recursion is a blocked prefix scan (_affine_scan) and the outputs are
+        vectorised, the recursion is a segmented scan (_affine_scan) and the outputs are
         vectorised again. Same result as ``run`` (to rounding), tens of times faster. Like
         ``run`` it continues from where the core is (a fresh or reset core starts at the first
         sample), so a long record can be fed block by block."""
@@ -424,34 +424,43 @@ def _blend_apply(rho: np.ndarray, M: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (rho[:, :, None] * v[:, None, :]).reshape(K, h * c) @ M.transpose(0, 2, 1).reshape(h * c, -1)
 
 
-def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, block: int = 4) -> np.ndarray:
+def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, segment: int | None = None) -> np.ndarray:
     """ξ_0 = x0, ξ_{k+1} = A_k ξ_k + b_k for all k (A (N, nx, nx), b (N, nx) -> ξ (N + 1, nx)),
-    without a Python loop per sample: the maps are composed inside blocks of ``block`` by a
-    prefix scan vectorised over every block at once (log2(block) batched products,
-    (A2, b2)∘(A1, b1) = (A2 A1, A2 b1 + b2)); the blocks' whole maps are scanned the same way,
-    recursively, for the state entering each block, which the partial maps then carry through."""
-    N1, nx = b.shape
-    xi = np.empty((N1 + 1, nx))
+    with a Python loop of about 3 √N steps instead of N: the record is cut into P segments of
+    ``segment`` samples (default ⌊√N⌋), and
+
+    1. every segment's whole map (Φ_s, ψ_s) is composed step by step, all segments at once
+       ((A2, b2)∘(A1, b1) = (A2 A1, A2 b1 + b2));
+    2. the state entering each segment follows, one segment after the other (P small products);
+    3. the recursion itself then runs from those states, all segments at once.
+
+    Step 3 is the plain recursion, so ξ equals the sample-by-sample one to rounding (only the
+    segments' entry states come through composed maps)."""
+    N, nx = b.shape
+    xi = np.empty((N + 1, nx))
     xi[0] = x0
-    nb = N1 // block
-    if nb < 2:  # short: one map after the other
-        cur = np.asarray(x0, float)
-        for k in range(N1):
-            cur = A[k] @ cur + b[k]
-            xi[k + 1] = cur
-        return xi
-    full = nb * block
-    Ab = A[:full].reshape(nb, block, nx, nx).copy()
-    bb = b[:full].reshape(nb, block, nx).copy()
-    off = 1
-    while off < block:
-        bb[:, off:] += (Ab[:, off:] @ bb[:, :-off, :, None])[..., 0]
-        Ab[:, off:] = Ab[:, off:] @ Ab[:, :-off]
-        off *= 2
-    entry = _affine_scan(Ab[:, -1], bb[:, -1], x0, block)  # (nb + 1, nx): the state entering each block
-    xi[1:full + 1] = ((Ab @ entry[:-1, None, :, None])[..., 0] + bb).reshape(full, nx)
-    cur = entry[-1]
-    for k in range(full, N1):
+    L = max(1, int(segment or np.sqrt(N)))
+    P = N // L
+    full = P * L
+    cur = np.asarray(x0, float)
+    if P:
+        As = A[:full].reshape(P, L, nx, nx)
+        bs = b[:full].reshape(P, L, nx)
+        Phi, psi = As[:, 0].copy(), bs[:, 0].copy()
+        for j in range(1, L):  # 1. the segments' maps
+            psi = (As[:, j] @ psi[:, :, None])[..., 0] + bs[:, j]
+            Phi = As[:, j] @ Phi
+        entry = np.empty((P + 1, nx))
+        entry[0] = x0
+        for s in range(P):  # 2. the states entering them
+            entry[s + 1] = Phi[s] @ entry[s] + psi[s]
+        out = xi[1:full + 1].reshape(P, L, nx)
+        now = entry[:-1]
+        for j in range(L):  # 3. every state
+            now = (As[:, j] @ now[:, :, None])[..., 0] + bs[:, j]
+            out[:, j] = now
+        cur = xi[full]
+    for k in range(full, N):  # the last, partial segment
         cur = A[k] @ cur + b[k]
         xi[k + 1] = cur
     return xi
