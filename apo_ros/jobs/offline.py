@@ -25,6 +25,7 @@ from ..errors import BagError
 from ..io.bag import INFINITE_TIME, BagReader, BagWriter
 from ..io.cdr import JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state, decode_joint_states
 from ..io.gains import load_gains
+from ..io.readahead import read_ahead
 
 OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
                "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
@@ -180,15 +181,22 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
                 writer.copy_chunk(raw, {copy_ids[c]: n for c, n in raw.counts.items()})
                 copied.add(raw.serial)
 
-        topic_ids = None
-        for block, topic_of in reader.blocks(max_messages=block_messages, chunk_reader=cr,
-                                             on_chunk=None if outputs_only else on_chunk, read_ahead=2):
-            if topic_ids is None:
-                topic_ids = [np.array([c for c, t in enumerate(topic_of) if t == name]) for name in inputs]
+        def decoded(chunk_seen):
+            """The blocks with their u, y, θ decoded: run ahead of the estimator in a thread of
+            their own (read_ahead), the chunks' on_chunk calls kept in their places."""
+            topic_ids = None
+            for block, topic_of in reader.blocks(max_messages=block_messages, chunk_reader=cr, on_chunk=chunk_seen):
+                if topic_ids is None:
+                    topic_ids = [np.array([c for c, t in enumerate(topic_of) if t == name]) for name in inputs]
+                rows_of = {i: np.flatnonzero(np.isin(block.channel, ids)) for i, ids in enumerate(topic_ids)}
+                yield block, topic_of, input_block(block, rows_of, pipe.checker)
+
+        copy_mask = None
+        for block, topic_of, inp in read_ahead(decoded, 2, None if outputs_only else on_chunk):
+            if copy_mask is None:
                 copy_mask = np.array([not outputs_only and t not in replaced for t in topic_of] + [False])
             a = time.perf_counter()
-            rows_of = {i: np.flatnonzero(np.isin(block.channel, ids)) for i, ids in enumerate(topic_ids)}
-            ob = pipe.run_block(input_block(block, rows_of, pipe.checker), final=False)
+            ob = pipe.run_block(inp, final=False)
             estimate += time.perf_counter() - a
             samples_batch &= ob.batch or not len(ob)
             _write_outputs(writer, out_topics, encoders, ob)
