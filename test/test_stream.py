@@ -314,7 +314,8 @@ def test_reading_ahead_is_bounded_raises_where_reading_failed_and_stops_with_its
 
 
 def test_writing_back_early_changes_no_byte(tmp_path):
-    """ChunkWriter's writeback (sync_file_range as it writes, so close's fsync waits less)."""
+    """ChunkWriter's writeback (sync_file_range as it writes, so close's fsync waits less) and
+    its writing thread."""
     from apo_ros.io import chunks
 
     assert not sys.platform.startswith("linux") or chunks._sync_file_range is not None
@@ -335,3 +336,11 @@ def test_writing_back_early_changes_no_byte(tmp_path):
     assert files[0] == files[1]
     msgs = [m for _, _, m in make_reader(io.BytesIO(files[1])).iter_messages()]
     assert len(msgs) == K and msgs[123].data == data[123].tobytes()
+    # the writing thread: gone after close, and after abort (which leaves no file)
+    w = chunks.ChunkWriter(tmp_path / "aborted.mcap", "none", 64 << 10)
+    w.write_records(recs, offs, np.full(K, cid), log)
+    w.abort()
+    assert not list(tmp_path.glob("aborted*"))
+    import threading
+
+    assert not [t for t in threading.enumerate() if t.name == "apo_ros-chunk-writer"]

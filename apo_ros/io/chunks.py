@@ -26,8 +26,10 @@ from __future__ import annotations
 
 import io
 import os
+import queue
 import struct
 import sys
+import threading
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -785,7 +787,16 @@ class ChunkWriter:
         [bytes] ask the OS to start writing the file out every this many bytes (Linux:
         ``sync_file_range``, which does not wait), so that the ``fsync`` in ``close`` finds
         little left to do; 0: never.
+
+    The file itself is written by a thread of its own (``write`` calls, the chunks' CRCs and
+    the write-back, all of which release the GIL), so that the caller's work overlaps with the
+    copying into the OS and the checksums; at most ``BACKLOG`` pieces (about a chunk each)
+    wait for it. An error of that thread (a full disk) is raised by the next call here that
+    writes, or by ``close``.
     """
+
+    BACKLOG = 64
+
     def __init__(self, path: str | Path, compression: str = "none", chunk_size: int = 1 << 20,
                  library: str = "apo_ros", writeback: int = 0):
         from mcap.records import Header, Statistics
@@ -797,6 +808,10 @@ class ChunkWriter:
         self._writeback = int(writeback) if _sync_file_range is not None else 0
         self._written_back = 0
         self.fh = open(self.tmp, "wb")
+        self._q: queue.Queue = queue.Queue(maxsize=self.BACKLOG)
+        self._failed: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name="apo_ros-chunk-writer", daemon=True)
+        self._thread.start()
         self.schemas: dict[int, object] = {}
         self.channels: dict[int, object] = {}
         self.chunk_indexes: list = []
@@ -815,13 +830,46 @@ class ChunkWriter:
 
             self._cctx = zstandard.ZstdCompressor(level=1)
 
-    def _write(self, b) -> None:
-        self.fh.write(b)
-        self._pos += len(b)
-        if self._writeback and self._pos - self._written_back >= self._writeback:
-            self.fh.flush()
-            _sync_file_range(self.fh.fileno(), self._written_back, self._pos - self._written_back)
-            self._written_back = self._pos
+    def _write(self, b, chunk_head: tuple | None = None) -> None:
+        """Hand ``b`` to the writing thread (after the header of a chunk whose records ``b``
+        is, when ``chunk_head`` is (start, end, records), the CRC computed there)."""
+        if self._failed is not None:
+            raise self._failed
+        self._q.put((b, chunk_head))
+        self._pos += len(b) + (_chunk_head_size(self.compression) if chunk_head is not None else 0)
+
+    def _work(self) -> None:
+        """The writing thread: every piece in order; after a failure the rest are dropped."""
+        pos = 0
+        while True:
+            job = self._q.get()
+            if job is None:
+                return
+            if self._failed is not None:
+                continue
+            b, chunk_head = job
+            try:
+                if chunk_head is not None:
+                    start, end, raw = chunk_head
+                    head = _chunk_head(self.compression, start, end, raw, len(b))
+                    self.fh.write(head)
+                    pos += len(head)
+                self.fh.write(b)
+                pos += len(b)
+                if self._writeback and pos - self._written_back >= self._writeback:
+                    self.fh.flush()
+                    _sync_file_range(self.fh.fileno(), self._written_back, pos - self._written_back)
+                    self._written_back = pos
+            except BaseException as exc:  # for the caller's thread
+                self._failed = exc
+
+    def _drain(self) -> None:
+        """Wait until the writing thread has written everything handed to it, and stop it."""
+        if self._thread.is_alive():
+            self._q.put(None)
+            self._thread.join()
+        if self._failed is not None:
+            raise self._failed
 
     def add_schema(self, name: str, encoding: str, data: bytes, sid: int | None = None) -> int:
         from mcap.records import Schema
@@ -900,15 +948,9 @@ class ChunkWriter:
         else:
             data = raw
         start, end = int(log.min()), int(log.max())
-        comp = self.compression.encode()
-        # the Chunk record (opcode, length, start, end, uncompressed size and CRC, compression,
-        # records), its header packed here and its records written as they are
-        head = struct.pack(f"<BQQQQII{len(comp)}sQ", OP_CHUNK, 8 * 3 + 4 + 4 + len(comp) + 8 + len(data), start,
-                           end, len(raw), zlib.crc32(raw), len(comp), comp, len(data))
         chunk_offset = self._pos
-        self._write(head)
-        self._write(data)
-        rec_len = len(head) + len(data)
+        self._write(data, chunk_head=(start, end, raw))  # the Chunk record, its records as they are
+        rec_len = self._pos - chunk_offset
         index_start = self._pos
         index_offsets = {}
         order = np.argsort(ch, kind="stable")
@@ -989,6 +1031,7 @@ class ChunkWriter:
         self._write(_record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
                                    summary_crc=0)))
         self._write(MAGIC)
+        self._drain()
         self.fh.flush()
         os.fsync(self.fh.fileno())
         self.fh.close()
@@ -996,12 +1039,30 @@ class ChunkWriter:
 
     def abort(self) -> None:
         """Remove the unfinished file."""
+        self._failed = self._failed or OSError("aborted")  # the pieces still waiting are dropped
+        try:
+            self._drain()
+        except BaseException:  # noqa: BLE001 - whatever stopped it, the file goes
+            pass
         try:
             self.fh.close()
         except OSError:  # e.g. its buffer cannot be written to a full disk: it goes anyway
             pass
         finally:
             self.tmp.unlink(missing_ok=True)
+
+
+def _chunk_head_size(compression: str) -> int:
+    """Bytes of a Chunk record before its records."""
+    return 1 + 8 + 8 * 3 + 4 + 4 + len(compression.encode()) + 8
+
+
+def _chunk_head(compression: str, start: int, end: int, raw, data_len: int) -> bytes:
+    """A Chunk record's opcode, length, start and end time, uncompressed size and CRC,
+    compression and records length: everything before its records."""
+    comp = compression.encode()
+    return struct.pack(f"<BQQQQII{len(comp)}sQ", OP_CHUNK, 8 * 3 + 4 + 4 + len(comp) + 8 + data_len, start, end,
+                       len(raw), zlib.crc32(raw), len(comp), comp, data_len)
 
 
 def _libc_sync_file_range():
