@@ -23,6 +23,7 @@ import os
 import re
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -225,6 +226,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dir", default="/tmp/apo_long", help="where the long bags are (generated if missing)")
     ap.add_argument("--skip-60", action="store_true", help="only the 10-minute bag (quick look)")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="raw read and offline, alternating, this many times per bag (medians reported)")
     a = ap.parse_args()
     d = Path(a.dir)
     d.mkdir(parents=True, exist_ok=True)
@@ -235,23 +238,30 @@ def main() -> None:
     rows = []
     for m in lengths:
         bag, out = d / f"l{m}", d / f"o{m}"
-        shutil.rmtree(out, ignore_errors=True)
-        raw = run([PY, "-c", RAW_READ.format(root=str(ROOT)), str(bag)])
-        n_msgs, raw_s = raw["out"].split()
-        off = measured([PY, "-m", "apo_ros", "offline", str(bag), "-o", str(out), "--gains", str(GAINS)])
-        assert off["rc"] == 0, off["err"]
-        n = samples_of(off["out"])
-        own = own_seconds(off["out"])
+        rounds = []
+        for _ in range(max(1, a.rounds)):  # alternating: the machine's drift hits both alike
+            shutil.rmtree(out, ignore_errors=True)
+            raw = run([PY, "-c", RAW_READ.format(root=str(ROOT)), str(bag)])
+            n_msgs, raw_s = raw["out"].split()
+            off = measured([PY, "-m", "apo_ros", "offline", str(bag), "-o", str(out), "--gains", str(GAINS)])
+            assert off["rc"] == 0, off["err"]
+            rounds.append(dict(raw_process=raw["seconds"], raw_own=float(raw_s), offline_process=off["seconds"],
+                               offline_own=own_seconds(off["out"]), rss_mb=off["rss_mb"], samples=samples_of(off["out"])))
+        med = {k: statistics.median(r[k] for r in rounds) for k in rounds[0]}
+        n = rounds[0]["samples"]
+        ratio_p = statistics.median(r["offline_process"] / r["raw_process"] for r in rounds)
+        ratio_o = statistics.median(r["offline_own"] / r["raw_own"] for r in rounds)
+        rss = max(r["rss_mb"] for r in rounds)
         # like for like: both as processes (start-up and imports included), and both in-process
-        res[f"offline_{m}"] = dict(samples=n, seconds=off["seconds"], samples_per_s=n / off["seconds"],
-                                   rss_mb=off["rss_mb"], raw_read_seconds=float(raw_s), messages=int(n_msgs),
-                                   raw_read_process_seconds=raw["seconds"], in_process_seconds=own,
-                                   ratio_to_raw_read=off["seconds"] / raw["seconds"],
-                                   ratio_in_process=own / float(raw_s))
-        rows.append(f"| `offline`, {m} min ({n:,} samples, {int(n_msgs):,} messages) | {off['seconds']:.1f} s | "
-                    f"{n / off['seconds']:,.0f} samples/s | {off['rss_mb']:.0f} MB | raw read {raw['seconds']:.1f} s "
-                    f"as a process, ratio {off['seconds'] / raw['seconds']:.2f}; in-process {own:.2f} s against "
-                    f"{float(raw_s):.2f} s, ratio {own / float(raw_s):.2f} |")
+        res[f"offline_{m}"] = dict(samples=n, seconds=med["offline_process"], samples_per_s=n / med["offline_process"],
+                                   rss_mb=rss, raw_read_seconds=med["raw_own"], messages=int(n_msgs),
+                                   raw_read_process_seconds=med["raw_process"], in_process_seconds=med["offline_own"],
+                                   ratio_to_raw_read=ratio_p, ratio_in_process=ratio_o, rounds=rounds)
+        each = ", ".join(f"{r['offline_own'] / r['raw_own']:.2f}" for r in rounds)
+        rows.append(f"| `offline`, {m} min ({n:,} samples, {int(n_msgs):,} messages) | {med['offline_process']:.1f} s | "
+                    f"{n / med['offline_process']:,.0f} samples/s | {rss:.0f} MB | raw read {med['raw_process']:.1f} s "
+                    f"as a process, ratio {ratio_p:.2f}; in-process {med['offline_own']:.2f} s against "
+                    f"{med['raw_own']:.2f} s, ratio {ratio_o:.2f} (rounds: {each}) |")
         rep = measured([PY, "-m", "apo_ros", "report", str(out), "--out", str(d / f"report{m}")])
         assert rep["rc"] == 0, rep["err"]
         res[f"report_{m}"] = dict(seconds=rep["seconds"], rss_mb=rep["rss_mb"])

@@ -795,7 +795,7 @@ class ChunkWriter:
     writes, or by ``close``.
     """
 
-    BACKLOG = 64
+    BACKLOG = 16
 
     def __init__(self, path: str | Path, compression: str = "none", chunk_size: int = 1 << 20,
                  library: str = "apo_ros", writeback: int = 0):

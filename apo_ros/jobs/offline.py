@@ -2,7 +2,9 @@
 ROS needed), streaming: memory does not grow with the bag's length.
 
 The bag is read a block at a time in log-time order (io/chunks.py); each block's u, y, θ are
-decoded as arrays and go through the same ``EstimatorPipeline`` the live observer node uses
+decoded as arrays (both in a thread that runs up to two blocks ahead, io/readahead.py, while
+the estimator works on the current one; the output file is written by the writer's own thread)
+and go through the same ``EstimatorPipeline`` the live observer node uses
 (``run_block``: pairing, checks, core, evaluator), so the f_hat written here equals the live
 one on the same input. Where the messages are clean (the normal case) the batch core and the
 vectorised evaluator compute a block at once; anything unusual goes message by message through
@@ -27,6 +29,7 @@ from ..io.cdr import JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder
 from ..io.gains import load_gains
 from ..io.readahead import read_ahead
 
+READ_AHEAD = 2  # blocks decoded ahead of the estimator (memory: about 20 MB each at 100 000 messages)
 OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
                "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
                "liveliness_lease_duration": INFINITE_TIME, "avoid_ros_namespace_conventions": False}]
@@ -105,7 +108,7 @@ def input_block(block, rows_of: dict[int, np.ndarray], checker) -> InputBlock:
 
 def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namespace: str | None = None,
                 outputs_only: bool = False, compression: str = "none", progress=None,
-                block_messages: int = 200_000) -> OfflineResult:
+                block_messages: int = 100_000) -> OfflineResult:
     """The observer over a bag's u, y, θ of one namespace, into a new bag, streaming.
 
     Parameters
@@ -125,7 +128,8 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     progress : callable(done, total), optional
         Input messages read so far and in all (from metadata.yaml).
     block_messages : int
-        Messages per block (memory: a few hundred bytes each, for the block being worked on).
+        Messages per block (memory: a few hundred bytes each, for the block being worked on and
+        the ``READ_AHEAD`` blocks decoded ahead of it).
 
     Returns
     -------
@@ -192,7 +196,7 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
                 yield block, topic_of, input_block(block, rows_of, pipe.checker)
 
         copy_mask = None
-        for block, topic_of, inp in read_ahead(decoded, 2, None if outputs_only else on_chunk):
+        for block, topic_of, inp in read_ahead(decoded, READ_AHEAD, None if outputs_only else on_chunk):
             if copy_mask is None:
                 copy_mask = np.array([not outputs_only and t not in replaced for t in topic_of] + [False])
             a = time.perf_counter()
