@@ -126,9 +126,8 @@ def test_pipo_core_runs(pipo_design, circuit):
 
 @pytest.mark.parametrize("N", [0, 1, 2, 3, 8, 9, 15, 16, 17, 63, 64, 65, 1000, 4099])
 def test_affine_scan_is_the_recursion(N):
-    """_affine_scan (segments composed, entry states, then the recursion from them) against the
-    plain loop, for lengths that are and are not multiples of the segment, with zero maps (the
-    restarts run_batch writes) among them."""
+    """_affine_scan (one banded triangular solve) against the plain loop, for short and long
+    records, with zero maps (the restarts run_batch writes) among them."""
     from apo_ros.core.observer import _affine_scan
 
     rng = np.random.default_rng(N)
@@ -142,7 +141,6 @@ def test_affine_scan_is_the_recursion(N):
     for k in range(N):
         cur = A[k] @ cur + b[k]
         want[k + 1] = cur
-    for segment in (None, 1, 7, max(1, N)):
-        got = _affine_scan(A, b, x0, segment)
-        assert got.shape == want.shape
-        assert np.abs(got - want).max() <= 1e-12 * max(1.0, np.abs(want).max()), segment
+    got = _affine_scan(A, b, x0)
+    assert got.shape == want.shape
+    assert np.abs(got - want).max() <= 1e-12 * max(1.0, np.abs(want).max())

@@ -37,6 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg.lapack import dtbtrs
 
 from .observer_gains import ObserverGains
 
@@ -338,7 +339,7 @@ class ObserverCore:
         """``run`` for a whole record at once (t_ns (N,), u (N, p), y (N, m), theta (N, l)) for
         the ``vertex`` scheme (the ``exact`` one falls back to ``run``): the per-sample maps
         ξ_{k+1} = A_k ξ_k + b_k (A_k, b_k blended for every sample in one product) are built
-        vectorised, the recursion is a segmented scan (_affine_scan) and the outputs are
+        vectorised, the recursion is one banded triangular solve (_affine_scan) and the outputs are
         vectorised again. Same result as ``run`` (to rounding), tens of times faster. Like
         ``run`` it continues from where the core is (a fresh or reset core starts at the first
         sample), so a long record can be fed block by block."""
@@ -424,46 +425,27 @@ def _blend_apply(rho: np.ndarray, M: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (rho[:, :, None] * v[:, None, :]).reshape(K, h * c) @ M.transpose(0, 2, 1).reshape(h * c, -1)
 
 
-def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, segment: int | None = None) -> np.ndarray:
+def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray) -> np.ndarray:
     """ξ_0 = x0, ξ_{k+1} = A_k ξ_k + b_k for all k (A (N, nx, nx), b (N, nx) -> ξ (N + 1, nx)),
-    with a Python loop of about 3 √N steps instead of N: the record is cut into P segments of
-    ``segment`` samples (default ⌊√N⌋), and
-
-    1. every segment's whole map (Φ_s, ψ_s) is composed step by step, all segments at once
-       ((A2, b2)∘(A1, b1) = (A2 A1, A2 b1 + b2));
-    2. the state entering each segment follows, one segment after the other (P small products);
-    3. the recursion itself then runs from those states, all segments at once.
-
-    Step 3 is the plain recursion, so ξ equals the sample-by-sample one to rounding (only the
-    segments' entry states come through composed maps)."""
+    in compiled code and without a Python loop: the recursion is the unit lower-triangular
+    banded system ξ_{k+1} - A_k ξ_k = b_k, ξ_0 = x0 (order (N + 1) nx, 2 nx - 1 subdiagonals),
+    solved by forward substitution with LAPACK's ``dtbtrs`` - the recursion itself, in another
+    summation order (equal to the sample-by-sample loop to rounding)."""
     N, nx = b.shape
-    xi = np.empty((N + 1, nx))
-    xi[0] = x0
-    L = max(1, int(segment or np.sqrt(N)))
-    P = N // L
-    full = P * L
-    cur = np.asarray(x0, float)
-    if P:
-        As = A[:full].reshape(P, L, nx, nx)
-        bs = b[:full].reshape(P, L, nx)
-        Phi, psi = As[:, 0].copy(), bs[:, 0].copy()
-        for j in range(1, L):  # 1. the segments' maps
-            psi = (As[:, j] @ psi[:, :, None])[..., 0] + bs[:, j]
-            Phi = As[:, j] @ Phi
-        entry = np.empty((P + 1, nx))
-        entry[0] = x0
-        for s in range(P):  # 2. the states entering them
-            entry[s + 1] = Phi[s] @ entry[s] + psi[s]
-        out = xi[1:full + 1].reshape(P, L, nx)
-        now = entry[:-1]
-        for j in range(L):  # 3. every state
-            now = (As[:, j] @ now[:, :, None])[..., 0] + bs[:, j]
-            out[:, j] = now
-        cur = xi[full]
-    for k in range(full, N):  # the last, partial segment
-        cur = A[k] @ cur + b[k]
-        xi[k + 1] = cur
-    return xi
+    n = (N + 1) * nx
+    # band storage (Fortran order, as LAPACK reads it): ab[d, c] = L[c + d, c]; the entry of
+    # -A_k[i, j] is row (k + 1) nx + i, column k nx + j
+    ab = np.zeros((2 * nx, n), order="F")
+    for i in range(nx):
+        for j in range(nx):
+            ab[nx + i - j, j:N * nx:nx] = -A[:, i, j]
+    rhs = np.empty(n)
+    rhs[:nx] = x0
+    rhs[nx:] = b.ravel()
+    xi, info = dtbtrs(ab, rhs, uplo="L", trans="N", diag="U")
+    if info != 0:
+        raise RuntimeError(f"LAPACK dtbtrs failed (info {info})")
+    return xi.reshape(N + 1, nx)
 
 
 def _same(a: np.ndarray | None) -> bool:
