@@ -6,13 +6,15 @@ RSS), side by side in one run:
 - the I/O floor: every message of the bag read raw (no decoding) with the fastest reader here
   (apo_ros.io.chunks; rosbags' raw read of the 10-minute bag alongside), and ``offline``'s ratio
   to it (target <= 2.0), like for like: both as processes (wall time, start-up included), and
-  both in-process (the seconds each reports, start-up excluded);
+  both in-process (the seconds each reports, start-up excluded); ``--rounds`` times each,
+  alternating, medians reported with every round's ratio (this shared machine drifts);
 - ``offline`` on both bags: samples/s end to end (target >= 100 000 on the 60-minute one) and
   peak RSS (target <= 400 MB, the 10-minute one within 10 % of it: memory flat in length);
 - ``report`` on the 60-minute output (targets <= 60 s, <= 400 MB) and its metrics on the
   10-minute output against an in-memory computation (every sample held in arrays) to 1e-12;
 - ``recover`` of a 10-minute recording whose writer was SIGKILLed (the recorder's crash-safe
-  writer), and ``play`` of the 60-minute bag: seconds from start to the first message received.
+  writer), and ``play`` of the 60-minute bag: seconds from start to the first message received
+  (median of 3: DDS discovery varies).
 
     tools/netns.sh --private .venv/bin/python bench/long_bags.py [--dir /tmp/apo_long]
 """
@@ -285,10 +287,13 @@ def main() -> None:
     rows.append(f"| `recover` of a SIGKILLed 10 min recording ({written:,} messages written) | {rec['seconds']:.1f} s "
                 f"| {back:,} recovered | {rec['rss_mb']:.0f} MB | |")
     for m in lengths:  # the same for both lengths: nothing in play's start grows with the bag
-        first, open_s = first_message_seconds(d / f"l{m}", "/circuit/u")
-        res[f"play_first_message_{m}"] = dict(seconds=first, open_seconds=open_s)
-        rows.append(f"| `play` of the {m} min bag: process start to first message received here | {first:.2f} s | "
-                    f"of which opening the bag and reading its first message {open_s * 1e3:.0f} ms | | |")
+        tries = [first_message_seconds(d / f"l{m}", "/circuit/u") for _ in range(3)]  # discovery varies
+        first = statistics.median(t[0] for t in tries)
+        open_s = statistics.median(t[1] for t in tries)
+        res[f"play_first_message_{m}"] = dict(seconds=first, open_seconds=open_s, tries=tries)
+        rows.append(f"| `play` of the {m} min bag: process start to first message received here (median of 3: "
+                    f"{', '.join(f'{t[0]:.2f}' for t in tries)}) | {first:.2f} s | of which opening the bag and "
+                    f"reading its first message {open_s * 1e3:.0f} ms | | |")
     worst = in_memory_check(d / "o10")
     res["report_metrics_max_relative_difference_10"] = worst
     res["load_after"] = os.getloadavg()[0]
