@@ -543,9 +543,15 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         ls = _Listener(rt, ns)
         obs = rt.observer(GAINS, ns)
         rt.spin_until(lambda: ls.subs["f_hat"].get_publisher_count() >= 1, 30, "the observer")
-        plant = rt.plant(ns, {"rate": 1000.0, "duration": 40.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
+        # 500 Hz, not 1 kHz: on a 2-core machine where the Python plant (5 topics) and the observer
+        # each took 0.8-0.85 of a core at 1 kHz during the burst, the three processes here leave no headroom to
+        # catch up after a burst (seen on 2026-12-22: the observer then lagged further and further,
+        # 11 000-16 000 of 40 000 samples without an f_hat, with or without a burst 2.5x smaller);
+        # at 500 Hz they take 0.45 and 0.33 and this burst loses nothing. bench/burst_depth.py
+        # measures the 1 kHz case on its own.
+        plant = rt.plant(ns, {"rate": 500.0, "duration": 40.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
                               "start_delay": 1.0})
-        rt.spin_until(lambda: len(ls.f_hat) > 2000, 40, "estimates")
+        rt.spin_until(lambda: len(ls.f_hat) > 1000, 40, "estimates")
         small = _flood(rt, ns, "big", "--count", "300", "--bytes", "200000", "--linger", "2", name="flood_200k")
         rt.spin_until(lambda: not small.running(), 60, "300 messages of 200 kB")
         rt.spin_for(0.5)

@@ -192,6 +192,9 @@ try:
             said = True
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
+except Exception:  # SIGINT between rclpy.ok() and spin_once: the context is gone (RCLError)
+    if rclpy.ok():
+        raise
 with open(out, "w") as fh:
     json.dump({str(k): v for k, v in got.items()}, fh)
 """
@@ -208,11 +211,15 @@ def _readline(proc: subprocess.Popen, timeout: float) -> str:
 
 
 def test_live_view_delivers_f_hat_equal_to_a_plain_subscriber_and_the_diagnostics(tmp_path):
-    """Plant and observer at 1 kHz for 20 s, ``view`` beside them, the official client subscribed
+    """Plant and observer at 250 Hz for 20 s, ``view`` beside them, the official client subscribed
     to everything it advertises: >= 99.9 % of f_hat arrive, decoded by the advertised schema to
     exactly what a plain rclpy subscriber received for the same stamps; the diagnostics arrive;
-    a second client that vanishes mid-stream is counted, and nobody crashes."""
-    rate, seconds, ns = 1000.0, 20.0, "/live"
+    a second client that vanishes mid-stream is counted, and nobody crashes. (250 Hz: six
+    processes share 2 cores here - plant, observer, view, a plain subscriber, the client and this
+    test - and on a machine where plant and observer alone take 0.5 and 0.7 of a core at 1 kHz
+    (2026-12-22, bench/max_rate.py) the observer fell behind, 8 006 of 20 000 samples estimated
+    in time; bench/latency.py measures the view beside the observer at 1 kHz.)"""
+    rate, seconds, ns = 250.0, 20.0, "/live"
     with ros_test(tmp_path) as rt:
         (tmp_path / "plain.py").write_text(PLAIN_SUBSCRIBER)
         plain_out = tmp_path / "plain.json"
@@ -228,7 +235,7 @@ def test_live_view_delivers_f_hat_equal_to_a_plain_subscriber_and_the_diagnostic
         assert _readline(sub, 30) == "matched", "the plain subscriber did not match the observer"
         plant = rt.plant(ns, {"rate": rate, "duration": seconds, "wait_for_subscribers": 2, "wait_topics": "['y']",
                               "start_delay": 1.0})
-        a.wait_for(lambda: len(a.of("msg", topic=f"{ns}/f_hat")) >= 3000, 60, "samples")
+        a.wait_for(lambda: len(a.of("msg", topic=f"{ns}/f_hat")) >= 3 * rate, 60, "samples")
         b = ViewClient(port, "--drop", "1", "--drop-after-ms", "1500")  # connects, then vanishes mid-stream
         b.wait_for(lambda: b.of("dropped"), 30, "the second client to drop")
         b.close()
