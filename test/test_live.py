@@ -375,18 +375,24 @@ def test_observer_killed_and_restarted_recovers_within_2_s(tmp_path):
 
 def test_demo_runs_the_paper_scenario_and_reports_metrics_from_the_topics(tmp_path):
     """The README's main job (tools/demo.sh runs the same command at 1 kHz in real time): plant
-    and observer as processes, metrics computed from the topics. Here on sim time, 4x."""
+    and observer as processes, metrics computed from the topics. Here on sim time, 2x (at 4x, 800
+    samples per wall-clock second, the observer on sim time - one spin_once per event - fell
+    behind on a slower 2-core machine on 2026-12-22: 4 492 of 6 400 samples in time)."""
     import re
     import subprocess
     import sys
 
     with ros_test(tmp_path) as rt:
-        p = subprocess.run([sys.executable, "-m", "apo_ros", "demo", "--rate", "200", "--duration", "32", "--speed", "4",
+        p = subprocess.run([sys.executable, "-m", "apo_ros", "demo", "--rate", "200", "--duration", "32", "--speed", "2",
                             "--logs", str(tmp_path / "logs")], cwd=ROOT, env=rt.env, capture_output=True, text=True,
                            timeout=180)
     assert p.returncode == 0, p.stdout + p.stderr
     out = p.stdout
     assert "6400 of 6400 samples estimated on the topics" in out, out
+    from apo_ros.ros.demo import plant_rate, plant_samples  # what the demo reads off the plant's log
+    plant_log = (tmp_path / "logs" / "plant.log").read_text()
+    assert plant_samples(plant_log) == 6400 and float(plant_rate(plant_log)) == 200.0, plant_log[-1000:]
+    assert "warning:" not in out
 
     def value(label):
         m = re.search(re.escape(label) + r"\s+([-+0-9.e]+)", out)

@@ -4,6 +4,7 @@ window, detection delays from /diagnostics)."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import sys
 import time
@@ -26,6 +27,11 @@ from .launch import NodeProcess, require_private_network, ros_env
 
 
 DEMO_TOPICS = ("x", "f", "x_hat", "residual", "f_hat")  # what the metrics need (fewer topics, less load)
+# After the plant's last sample the observer and this collector may still be behind it (a loaded
+# machine: on 2 cores at 1 kHz the three processes take about 1.6 of them): wait until every
+# sample the plant sent is here and estimated, or nothing new has come for QUIET_S, at most
+# CATCH_UP_S (the middleware keeps qos.depth = 16 s of samples at 1 kHz).
+QUIET_S, CATCH_UP_S = 2.0, 30.0
 
 
 @dataclass
@@ -130,11 +136,21 @@ def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult | None:
                 last_print = now
             if not observer.running():
                 break
-        t_end = time.monotonic() + 2.0  # the last outputs
-        while not interrupted and rclpy.ok() and time.monotonic() < t_end and col.counts["f_hat"] < col.counts["f"]:
-            ex.spin_once(timeout_sec=0.05)
-        end_line = (f"interrupted after {col.counts['f_hat']} samples" if interrupted else
-                    f"finished: {col.counts['f_hat']} of {col.counts['f']} samples estimated")
+        sent = plant_samples(plant.output()) if not interrupted else None
+        if not interrupted:
+            interrupted = not catch_up(ex, col, sent)
+        if interrupted:
+            end_line = f"interrupted after {col.counts['f_hat']} samples"
+        else:
+            total = sent if sent is not None else col.counts["f"]
+            end_line = f"finished: {col.counts['f_hat']} of {total} samples estimated"
+            if col.counts["f"] < total:
+                end_line += f" (the truth f of {col.counts['f']} reached this demo)"
+            if col.counts["f_hat"] < total:  # samples the middleware dropped: the machine did not keep up
+                end_line += (f"\nwarning: {total - col.counts['f_hat']} samples without an estimate: plant, observer "
+                             f"and this demo did not keep up at {plant_rate(plant.output()) or 'this'} Hz on "
+                             f"{os.cpu_count()} cores (the observer's own count: {observer_count(col)}); "
+                             "try a lower --rate")
         print(f"\r{end_line}\x1b[K" if tty else end_line, file=out, flush=True)
     finally:
         plant_rc = plant.stop() if interrupted else plant.wait(10)
@@ -156,4 +172,45 @@ def run_demo(o: DemoOptions, out=sys.stdout) -> DemoResult | None:
     met = compute_metrics(t, f, got.data["f_hat"], windows, flags, got.data["x"], got.data["x_hat"], got.data["residual"],
                           channel_names(labels))
     table = metrics_table({"APO (live)" if gf.gains.kind == "apo" else "PIPO (live)": met})
-    return DemoResult(met, len(got.t_ns), col.counts["f"], plant_rc, observer_rc, table)
+    return DemoResult(met, len(got.t_ns), sent if sent is not None else col.counts["f"], plant_rc, observer_rc, table)
+
+
+def plant_rate(log: str) -> str | None:
+    """The plant's rate as its start-up line gives it (``...: 1000 Hz, 40 s, ...``)."""
+    found = re.findall(r"'[^']*': ([0-9.]+) Hz, ", log)
+    return found[-1] if found else None
+
+
+def observer_count(col: Collector) -> str:
+    """samples / missing / gaps from the observer's last /diagnostics."""
+    v = col.diagnostics[-1].values if col.diagnostics else {}
+    return ", ".join(f"{v[k]} {k}" for k in ("samples", "missing", "gaps") if k in v) or "none"
+
+
+def plant_samples(log: str) -> int | None:
+    """The samples the plant sent, from its last log line ``done: N samples`` (None without one)."""
+    found = re.findall(r"done: (\d+) samples", log)
+    return int(found[-1]) if found else None
+
+
+def catch_up(ex, col: Collector, sent: int | None) -> bool:
+    """Spin until the collector has f and f_hat of every one of the ``sent`` samples, or nothing
+    new came for ``QUIET_S``, at most ``CATCH_UP_S`` (see QUIET_S). False if SIGINT/SIGTERM
+    came meanwhile."""
+    start = time.monotonic()
+    last, since = None, start
+    while time.monotonic() - start < CATCH_UP_S:
+        if not rclpy.ok():
+            return False
+        c = (col.counts["f"], col.counts["f_hat"])
+        if (sent is None or c[0] >= sent) and c[1] >= c[0]:
+            return True
+        if c != last:
+            last, since = c, time.monotonic()
+        elif time.monotonic() - since > QUIET_S:
+            return True
+        try:
+            ex.spin_once(timeout_sec=0.05)
+        except (ExternalShutdownException, KeyboardInterrupt):
+            return False
+    return True
