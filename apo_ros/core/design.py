@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 
-import cvxpy as cp
+from ._lazy import cvxpy as cp  # imported on first use: a bad model is refused without it (~2-3 s)
 import numpy as np
 import scipy.linalg as sla
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-import cvxpy as cp
+from ._lazy import cvxpy as cp  # imported on first use: a bad model is refused without it (~2-3 s)
 import numpy as np
 import scipy.linalg as sla
 
