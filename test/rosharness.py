@@ -59,12 +59,19 @@ class RosTest:
         self.executor.add_node(node)
         return node
 
-    def spin_until(self, cond, timeout: float, what: str = "condition") -> None:
+    def spin_until(self, cond, timeout: float, what: str = "condition", poll: float = 0.0) -> None:
+        """Spin until ``cond()``; with ``poll`` [s] it is asked at most that often (a costly
+        condition asked after every callback would slow this process down)."""
         end = time.monotonic() + timeout
+        asked = time.monotonic()
         while not cond():
             if time.monotonic() > end:
                 raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.02)
+            while True:
+                self.executor.spin_once(timeout_sec=0.02)
+                if time.monotonic() - asked >= poll:
+                    break
+            asked = time.monotonic()
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds

@@ -234,23 +234,15 @@ def test_live_parameters_and_a_gains_swap_at_500_hz_drop_nothing(tmp_path):
             assert not res[0].successful and needle in res[0].reason, (change, res[0].reason)
         # a high threshold: every flag falls (after the hold time); a low one: e2 flagged at once
         def with_threshold(value):  # fault_state samples since k_high that carry this threshold
-            ths = [th for k, (th, _) in list(col.fault_state.items()) if k >= k_high]
-            return int(np.all(np.array(ths).reshape(len(ths), -1) == value, axis=1).sum())
+            th = _flags_after(col, k_high)[1]
+            return int(np.all(th == value, axis=1).sum()) if th.ndim == 2 else 0
 
-        def every(period, cond):  # cond() at most every period [s] (it walks every sample so far)
-            box = {"t": 0.0, "v": False}
-
-            def check():
-                if time.monotonic() - box["t"] >= period:
-                    box["t"], box["v"] = time.monotonic(), bool(cond())
-                return box["v"]
-            return check
         k_high = max(col.samples["f_hat"])
         assert op.set(detection__threshold=[100.0, 100.0])[0].successful
-        rt.spin_until(every(0.2, lambda: with_threshold(100.0) > 1000), 20, "1000 samples with the high threshold")
+        rt.spin_until(lambda: with_threshold(100.0) > 1000, 20, "1000 samples with the high threshold", poll=0.2)
         k_low = max(col.samples["f_hat"])
         assert op.set(detection__threshold=[0.05, 0.05])[0].successful
-        rt.spin_until(every(0.2, lambda: with_threshold(0.05) > 200), 20, "200 samples with the low threshold")
+        rt.spin_until(lambda: with_threshold(0.05) > 200, 20, "200 samples with the low threshold", poll=0.2)
         keys, th, fl = _flags_after(col, k_high)
         high = np.flatnonzero(np.all(th == 100.0, axis=1))
         low = np.flatnonzero(np.all(th == 0.05, axis=1))

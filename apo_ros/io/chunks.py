@@ -1052,17 +1052,23 @@ class ChunkWriter:
             self.tmp.unlink(missing_ok=True)
 
 
+def _chunk_head_format(compression: str) -> str:
+    """struct format of a Chunk record before its records: opcode, length, start and end time,
+    uncompressed size and CRC, compression and records length."""
+    return f"<BQQQQII{len(compression.encode())}sQ"
+
+
 def _chunk_head_size(compression: str) -> int:
     """Bytes of a Chunk record before its records."""
-    return 1 + 8 + 8 * 3 + 4 + 4 + len(compression.encode()) + 8
+    return struct.calcsize(_chunk_head_format(compression))
 
 
 def _chunk_head(compression: str, start: int, end: int, raw, data_len: int) -> bytes:
-    """A Chunk record's opcode, length, start and end time, uncompressed size and CRC,
-    compression and records length: everything before its records."""
+    """Everything of a Chunk record before its records (``_chunk_head_format``)."""
     comp = compression.encode()
-    return struct.pack(f"<BQQQQII{len(comp)}sQ", OP_CHUNK, 8 * 3 + 4 + 4 + len(comp) + 8 + data_len, start, end,
-                       len(raw), zlib.crc32(raw), len(comp), comp, data_len)
+    length = _chunk_head_size(compression) - 9 + data_len  # the record's length after opcode and length
+    return struct.pack(_chunk_head_format(compression), OP_CHUNK, length, start, end, len(raw), zlib.crc32(raw),
+                       len(comp), comp, data_len)
 
 
 def _libc_sync_file_range():
