@@ -1,18 +1,17 @@
 """cvxpy, imported on first use: ``design`` refuses a bad model file before paying cvxpy's
-import (2-4 s on a slow 2-core machine, most of a hostile input's time bound)."""
+import (2-4 s on a slow 2-core machine, most of a hostile input's time bound). The import
+stays a plain ``import cvxpy`` statement, so the dependency is visible to whoever reads the
+imports (test_package checks package.xml against them)."""
 from __future__ import annotations
-
-import importlib
 
 __all__ = ["cvxpy"]
 
 
-class _Lazy:
-    def __init__(self, name: str):
-        self._name = name
-
+class _Cvxpy:
     def __getattr__(self, attr):
-        return getattr(importlib.import_module(self._name), attr)
+        import cvxpy  # on first use
+
+        return getattr(cvxpy, attr)
 
 
-cvxpy = _Lazy("cvxpy")
+cvxpy = _Cvxpy()
