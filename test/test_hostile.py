@@ -579,13 +579,19 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         rt.spin_for(1.0)
         assert plant.proc.returncode == 0 and obs.running(), obs.output()[-3000:]
         y = set(ls.y)
-        # the observer can still be behind after the plant's last sample (the burst): up to 5 s for its
-        # counts to account for every sample the plant sent and for their estimates to arrive here (they
-        # may never add up: then the full 5 s)
-        end = time.monotonic() + 5.0
+        # the observer can still be behind after the plant's last sample (the burst): wait for its counts
+        # to account for every sample the plant sent and for their estimates to arrive here, as long as
+        # they still move (3 s without progress ends the wait, 60 s at most). Under a full CI run on a
+        # slow 2-core machine it was still 4 216 samples behind 5 s after the plant had left, with none
+        # missing: late, not lost - this test's claim is that nothing is lost, not how late it comes.
+        t_caught, quiet_since, seen = time.monotonic(), time.monotonic(), None
         while (int(ls.diags[-1][3]["samples"]) + int(ls.diags[-1][3]["missing"]) < len(y) or y - set(ls.f_hat)) \
-                and time.monotonic() < end:
+                and time.monotonic() - quiet_since < 3.0 and time.monotonic() - t_caught < 60.0:
             rt.spin_for(0.2)
+            now = (ls.diags[-1][3]["samples"], ls.diags[-1][3]["missing"], len(ls.f_hat))
+            if now != seen:
+                seen, quiet_since = now, time.monotonic()
+        caught_up = time.monotonic() - t_caught
         lost = len(y - set(ls.f_hat))
         last = ls.diags[-1][3]
         print(f"\nburst: {res['sent']} x 8 MB published in {(res['end_ns'] - res['start_ns']) * 1e-9:.1f} s (the "
@@ -595,7 +601,7 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
               f"{oversized_200k} of 300 x 200 kB, {int(last['oversized']) - oversized_200k} of the 8 MB ones "
               f"(the middleware dropped the others); the observer's count: {last['samples']} samples estimated, "
               f"{last['missing']} missing, {last['unpaired']} unpaired; this test's subscriber: y of {len(y)} "
-              f"samples, f_hat of {len(y) - lost}")
+              f"samples, f_hat of {len(y) - lost} ({caught_up:.1f} s after the plant's end)")
         assert back is not None and back <= 5.0, f"RSS {trace[-1][1]} MiB 8 s after the burst, baseline {base:.0f}"
         assert oversized_200k >= 250 and any("dropped before decoding" in d[2] for d in ls.diags)
         # no complete sample is lost: the middleware holds the plant's u back behind the 8 MB messages

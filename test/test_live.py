@@ -341,10 +341,14 @@ def test_observer_killed_and_restarted_recovers_within_2_s(tmp_path):
     from apo_ros.ros.launch import shm_clean
 
     sc = tmp_path / "fault.yaml"
-    # 18 s: the new observer's first estimate comes 1-4 s of plant time after the kill (a step of
-    # about 3 s at times, Fast DDS's discovery period: bench/burst_depth.py), and 2 s more must follow
+    # The new observer's first estimate came 1-4 s of plant time after the kill (a step of about 3 s
+    # at times, Fast DDS's discovery period: bench/burst_depth.py), and more than 12 s once under a
+    # full CI run on a slow machine (its start: imports, the gains, discovery). That start is not
+    # what this test claims, so the plant runs long (90 s) and the test waits for 4.5 s of the new
+    # observer's estimates, however late they begin (2 s to settle, more than 2 s checked), then
+    # ends the plant.
     sc.write_text(yaml.safe_dump({
-        "duration": 18.0, "rate": 200.0, "seed": 3,
+        "duration": 90.0, "rate": 200.0, "seed": 3,
         "inputs": {"e1": [{"sine": {"amplitude": 12.0, "omega": 2.5}}], "e2": [{"constant": 5.0}]},
         "faults": {"e2": [{"start": 3.0, "end": 100.0, "gain": 0.25}]},
         "theta": {"theta1": [{"sine": {"amplitude": 0.5, "omega": 0.7}}], "theta2": [{"constant": 0.3}]},
@@ -360,12 +364,19 @@ def test_observer_killed_and_restarted_recovers_within_2_s(tmp_path):
         shm_clean()
         killed_at = max(col.samples["f_hat"])
         second = rt.observer(GAINS, "/kill", name="observer_b")
-        rt.spin_until(lambda: not plant.running(), 60, "the plant")
-        rt.spin_for(0.5)
-        assert second.running(), second.output()
-    after = sorted(s for s in col.samples["f_hat"] if s > killed_at)
-    assert after, "the restarted observer published nothing"
+
+        def estimates_after_the_kill():
+            return sorted(s for s in col.samples["f_hat"] if s > killed_at)
+
+        def four_and_a_half_seconds():
+            after = estimates_after_the_kill()
+            return bool(after) and after[-1] - after[0] >= 4_500_000_000
+        rt.spin_until(four_and_a_half_seconds, 80, "4.5 s of the restarted observer's estimates", poll=0.2)
+        assert second.running() and plant.running(), second.output()
+    after = estimates_after_the_kill()
     restart = after[0]
+    print(f"\nrestart: the new observer's first estimate {(restart - killed_at) * 1e-9:.1f} s of plant time "
+          "after the last one of the killed observer")
     settled = [s for s in after if s >= restart + 2_000_000_000]
     assert len(settled) > 400  # > 2 s of estimates after settling
     err = max(abs(col.samples["f_hat"][s][1] - 1.25) for s in settled)
