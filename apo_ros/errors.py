@@ -43,6 +43,8 @@ EXIT_OK = 0
 EXIT_BAD_INPUT = 2  # a file, field, parameter or argument is wrong (also an unusable pencil)
 EXIT_ASSUMPTION = 3  # the model violates an assumption of the paper
 EXIT_DESIGN = 4  # infeasible LMI, solver failure, or the result did not verify
+EXIT_INTERRUPTED = 130  # Ctrl-C (SIGINT), as a shell reports it
+EXIT_BROKEN_PIPE = 141  # stdout closed by its reader (piped into head), as a shell reports SIGPIPE
 
 
 def exit_code(exc: ApoError) -> int:

@@ -150,3 +150,19 @@ def test_help_shows_the_documented_api():
         obj = getattr(apo_ros, name)
         if name != "__version__":
             assert (obj.__doc__ or "").strip(), name
+
+
+def test_output_closed_by_its_reader_ends_quietly_with_141(tmp_path):
+    """``apo_ros offline ... | head -1``: the reader closes the pipe; the command's work is done
+    (the bag complete), it ends with 141 (as a shell reports SIGPIPE) and no traceback."""
+    out = tmp_path / "out"
+    p = subprocess.Popen([PY, "-m", "apo_ros", "offline", ROOT / "bags" / "paper_circuit", "-o", out], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    p.stdout.close()  # as head does after its line (here: before the first)
+    try:
+        err = p.stderr.read().decode()
+        p.wait(timeout=120)
+    finally:
+        p.kill()
+    assert p.returncode == 141 and err == "", (p.returncode, err)
+    assert (out / "metadata.yaml").exists() and list(out.glob("*.mcap"))

@@ -128,7 +128,7 @@ def test_pipo_core_runs(pipo_design, circuit):
 def test_affine_scan_is_the_recursion(N):
     """_affine_scan (one banded triangular solve) against the plain loop, for short and long
     records, with zero maps (the restarts run_batch writes) among them."""
-    from apo_ros.core.observer import _affine_scan
+    from apo_ros.core.observer import _affine_scan, band_workspace
 
     rng = np.random.default_rng(N)
     nx = 5
@@ -144,3 +144,7 @@ def test_affine_scan_is_the_recursion(N):
     got = _affine_scan(A, b, x0)
     assert got.shape == want.shape
     assert np.abs(got - want).max() <= 1e-12 * max(1.0, np.abs(want).max())
+    # a workspace reused after a longer record (run_batch keeps one): the same result
+    band = band_workspace(N + 50, nx)
+    _affine_scan(rng.normal(size=(N + 49, nx, nx)), rng.normal(size=(N + 49, nx)), x0, band)
+    assert np.array_equal(_affine_scan(A, b, x0, band), got)

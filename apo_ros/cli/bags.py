@@ -8,7 +8,6 @@ import sys
 from ..io.bag import recover
 from ..jobs.offline import run_offline
 from ..io.paths import config_file
-from ..jobs.report import ENVELOPE_BINS, RAW_LIMIT, make_report
 from .common import Progress, run_main
 
 
@@ -61,6 +60,8 @@ def offline_main(argv: list[str] | None = None) -> int:
 
 
 def report_main(argv: list[str] | None = None) -> int:
+    from ..jobs.report import ENVELOPE_BINS, RAW_LIMIT, make_report  # here: its imports (scipy, matplotlib) are report's
+
     a = report_parser().parse_args(argv)
     with Progress("report") as bar:
         rep = make_report(a.bag, a.out, a.namespace, bar)

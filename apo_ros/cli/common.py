@@ -1,11 +1,12 @@
 """Shared by the entry points: exit codes and error reporting."""
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from typing import Callable
 
-from ..errors import ApoError, error_line, exit_code
+from ..errors import EXIT_BROKEN_PIPE, EXIT_INTERRUPTED, ApoError, error_line, exit_code
 
 
 def stoppable_by_sigint() -> None:
@@ -20,18 +21,23 @@ def stoppable_by_sigint() -> None:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
-def run_main(fn: Callable[[list[str] | None], int], argv: list[str] | None = None, interrupted: int = 130) -> int:
+def run_main(fn: Callable[[list[str] | None], int], argv: list[str] | None = None, interrupted: int = EXIT_INTERRUPTED) -> int:
     """Run an entry point; a project error prints one clear line and sets the exit code; Ctrl-C
     (SIGINT, even if inherited ignored: ``stoppable_by_sigint``) exits with ``interrupted`` (130
     by convention; 0 for the long-running demo)."""
     stoppable_by_sigint()
     try:
-        return fn(argv)
+        code = fn(argv)
+        sys.stdout.flush()  # here, not at exit: a closed stdout is then the case below
+        return code
     except ApoError as exc:
         print(error_line(exc), file=sys.stderr)
         return exit_code(exc)
     except KeyboardInterrupt:
         return interrupted
+    except BrokenPipeError:  # stdout closed by its reader (``apo_ros ... | head -1``): nothing more to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return EXIT_BROKEN_PIPE
 
 
 class Progress:

@@ -36,9 +36,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg as sla
-from scipy.linalg.lapack import dtbtrs
+from numpy.lib.stride_tricks import as_strided
 
+from ._lazy import scipy_linalg as sla
 from .observer_gains import ObserverGains
 
 
@@ -117,6 +117,7 @@ class ObserverCore:
         self.kind = g.kind
         self.discretization = discretization
         self.reset_after_ns = int(round(reset_after * 1e9))
+        self._band = None  # run_batch's workspace for _affine_scan (grown to the longest block)
         n, m, p, h = g.n, g.m, g.p, g.h
         self.n, self.m, self.p, self.h = n, m, p, h  # p inputs u
         self.pf = g.pf  # fault channels: entries of f_hat
@@ -367,8 +368,9 @@ class ObserverCore:
             raise StampError(f"stamp {t_all[k]} ns is not after the previous one ({t_all[k - 1]} ns)")
         A = np.empty((len(dt), nx, nx))
         b = np.empty((len(dt), nx))
-        for d in np.unique(dt):  # usually one value
-            sel = np.flatnonzero(dt == d)
+        steps = np.unique(dt)
+        for d in steps:  # usually one value: then every map at once, without index copies
+            sel = np.flatnonzero(dt == d) if len(steps) > 1 else slice(None)
             if d > self.reset_after_ns:
                 continue
             M = self._vertex_step_matrix(int(d)).reshape(h, nx, nx + p + m)
@@ -379,14 +381,16 @@ class ObserverCore:
         gap = np.flatnonzero(dt > self.reset_after_ns)
         A[gap] = 0.0
         b[gap] = 0.0
+        if self._band is None or len(self._band) < len(dt) + 1:  # the scan's workspace, kept for the next block
+            self._band = band_workspace(len(dt) + 1, nx)
         if fresh:
             x0 = np.zeros(nx)
             x0[:n] = init[0]
             b[gap, :n] = init[gap + 1]
-            xi = _affine_scan(A, b, x0)
+            xi = _affine_scan(A, b, x0, self._band)
         else:
             b[gap, :n] = init[gap]
-            xi = _affine_scan(A, b, self.xi)[1:]
+            xi = _affine_scan(A, b, self.xi, self._band)[1:]
         z = xi[:, :n]
         x_hat = z + y @ g.T2.T
         r = y @ self.Dr.T - z @ self.SC.T
@@ -425,27 +429,44 @@ def _blend_apply(rho: np.ndarray, M: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (rho[:, :, None] * v[:, None, :]).reshape(K, h * c) @ M.transpose(0, 2, 1).reshape(h * c, -1)
 
 
-def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray) -> np.ndarray:
+def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, band: np.ndarray | None = None) -> np.ndarray:
     """ξ_0 = x0, ξ_{k+1} = A_k ξ_k + b_k for all k (A (N, nx, nx), b (N, nx) -> ξ (N + 1, nx)),
     in compiled code and without a Python loop: the recursion is the unit lower-triangular
     banded system ξ_{k+1} - A_k ξ_k = b_k, ξ_0 = x0 (order (N + 1) nx, 2 nx - 1 subdiagonals),
     solved by forward substitution with LAPACK's ``dtbtrs`` - the recursion itself, in another
-    summation order (equal to the sample-by-sample loop to rounding)."""
+    summation order (equal to the sample-by-sample loop to rounding).
+
+    ``band``: a workspace (at least N + 1, nx, 2 nx) from ``band_workspace`` or an earlier call,
+    reused across calls (a fresh 16 MB array per 20 000 samples costs its page faults each
+    time); its entries outside those written here are zero and stay so."""
     N, nx = b.shape
     n = (N + 1) * nx
     # band storage (Fortran order, as LAPACK reads it): ab[d, c] = L[c + d, c]; the entry of
-    # -A_k[i, j] is row (k + 1) nx + i, column k nx + j
-    ab = np.zeros((2 * nx, n), order="F")
-    for i in range(nx):
-        for j in range(nx):
-            ab[nx + i - j, j:N * nx:nx] = -A[:, i, j]
+    # -A_k[i, j] is row (k + 1) nx + i, column k nx + j, so d = nx + i - j. Built as its C-order
+    # transpose band[k, j, d] (= ab[d, k nx + j]): column j of every A_k is one contiguous run
+    if band is None:
+        band = band_workspace(N + 1, nx)
+    band = band[:N + 1]
+    band[N] = 0.0  # the last block column has no A (a longer earlier call wrote one there)
+    # band[k, j, nx - j + i] = -A_k[i, j] in one pass: that entry sits at flat offset
+    # k 2nx² + j (2nx - 1) + i + nx, a plain strided view (N, nx, nx) of the workspace
+    it = band.itemsize
+    entries = as_strided(band.reshape(-1)[nx:], shape=(N, nx, nx), strides=(2 * nx * nx * it, (2 * nx - 1) * it, it),
+                         writeable=True)
+    np.negative(A.transpose(0, 2, 1), out=entries)
+    ab = band.reshape(n, 2 * nx).T
     rhs = np.empty(n)
     rhs[:nx] = x0
     rhs[nx:] = b.ravel()
-    xi, info = dtbtrs(ab, rhs, uplo="L", trans="N", diag="U")
+    xi, info = sla.lapack.dtbtrs(ab, rhs, uplo="L", trans="N", diag="U")
     if info != 0:
         raise RuntimeError(f"LAPACK dtbtrs failed (info {info})")
     return xi.reshape(N + 1, nx)
+
+
+def band_workspace(rows: int, nx: int) -> np.ndarray:
+    """A zeroed workspace for ``_affine_scan`` of up to ``rows`` - 1 maps of order ``nx``."""
+    return np.zeros((rows, nx, 2 * nx))
 
 
 def _same(a: np.ndarray | None) -> bool:

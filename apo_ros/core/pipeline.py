@@ -19,6 +19,7 @@ values, non-finite values or unknown labels is rejected; θ outside its box is c
 """
 from __future__ import annotations
 
+import functools
 import time
 from bisect import bisect_left, insort
 from collections import deque
@@ -599,13 +600,13 @@ class EstimatorPipeline:
             shortest = min(int(dt.min()), min(self._dts, default=int(dt.min())))
             if dt.max() > self.s.gap_factor * shortest or dt.max() > self.core.reset_after_ns:
                 return None
-        counts = np.cumsum(np.eye(len(TOPICS), dtype=np.int64)[block.topic], axis=0)  # messages per topic so far
-        if int((counts.max(axis=1) - counts.min(axis=1)).max()) > self.s.max_pending:
+        counts = [np.cumsum(block.topic == i) for i in range(len(TOPICS))]  # messages per topic so far
+        if int((functools.reduce(np.maximum, counts) - functools.reduce(np.minimum, counts)).max()) > self.s.max_pending:
             return None  # a topic would have more than max_pending stamps waiting: PAIRING_RULE drops some
         u, y, th = (block.values[i][block.row[s]] for i, s in enumerate(sel))
         if th.size and np.any(beyond_box(th, g.theta_lo, g.theta_hi)):
             return None
-        log = np.max(np.stack([block.log_ns[s] for s in sel]), axis=0)
+        log = functools.reduce(np.maximum, [block.log_ns[s] for s in sel])  # the message completing each sample
         return t, u, y, np.clip(th, g.theta_lo, g.theta_hi), log
 
     def _batch(self, t, u, y, th, log) -> OutputBlock:

@@ -39,7 +39,7 @@ from mcap.writer import CompressionType, Writer
 from .. import __version__
 from ..core.topics import expected_type
 from ..errors import BagError
-from .chunks import ChunkReader, ChunkWriter, MessageBlock, message_records
+from .chunks import ChunkReader, ChunkWriter, MessageBlock, interleaved_records, message_records
 from .files import atomic_write_text, load_yaml, load_yaml_text
 from .readahead import read_ahead as _read_ahead
 
@@ -385,10 +385,12 @@ class BagWriter:
         self._seen(int(log.min()), int(log.max()), K)
 
     @_output
-    def write_samples(self, topics: list[str], rows: list[np.ndarray], log_ns: np.ndarray) -> None:
+    def write_samples(self, topics: list[str], rows: list, log_ns: np.ndarray) -> None:
         """K samples of several topics at once, interleaved sample by sample in the file (a
-        chunk then covers a stretch of time): ``rows[i]`` (K, L_i) uint8 the messages of
-        ``topics[i]``; log (= publish) times (K,) [ns]."""
+        chunk then covers a stretch of time): ``rows[i]`` the messages of ``topics[i]``, either
+        (K, L_i) uint8 or an (encoder, *arrays) tuple, the encoder's ``encode_many(*arrays,
+        out=...)`` then writing them straight into the records (no copy); log (= publish)
+        times (K,) [ns]."""
         K = len(log_ns)
         if not K:
             return
@@ -397,16 +399,16 @@ class BagWriter:
         parts = []
         for t, r in zip(topics, rows):
             info = self.topics[t]
-            cid = self._channels[t]
             seq = ((info.count + np.arange(K)) & 0xFFFFFFFF).astype(np.uint32)
-            recs, _ = message_records(np.full(K, cid), seq, log, log, data=r)
-            parts.append(recs.reshape(K, -1))
+            if isinstance(r, np.ndarray):
+                parts.append((self._channels[t], seq, r.shape[1], lambda out, r=r: out.__setitem__(Ellipsis, r)))
+            else:
+                enc, *args = r
+                parts.append((self._channels[t], seq, enc.width, lambda out, enc=enc, args=args: enc.encode_many(
+                    *args, out=out)))
             info.count += K
-        merged = np.hstack(parts)  # row k: the records of sample k, one per topic
-        widths = np.array([p.shape[1] for p in parts], dtype=np.int64)
-        offs = (np.arange(K)[:, None] * merged.shape[1] + (np.cumsum(widths) - widths)[None, :]).ravel()
-        ch = np.tile(np.array([self._channels[t] for t in topics]), K)
-        self.chunks.write_records(merged.ravel(), offs, ch, np.repeat(log, len(topics)))
+        recs, offs, ch = interleaved_records(log, parts)
+        self.chunks.write_records(recs, offs, ch, np.repeat(log, len(topics)))
         self._seen(int(log.min()), int(log.max()), K * len(topics))
 
     @_output

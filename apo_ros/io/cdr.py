@@ -89,12 +89,19 @@ class FaultStateEncoder:
                          eps.astype("<f8", copy=False).tobytes(), self.middle,
                          flags.astype("<f8").tobytes()))
 
-    def encode_many(self, stamp_ns: np.ndarray, eps: np.ndarray, flags: np.ndarray) -> np.ndarray:
-        """``encode`` for K samples at once: (K, L) uint8, row k the bytes of sample k."""
+    @property
+    def width(self) -> int:
+        """[bytes] of every message."""
+        return 12 + len(self.head) + 8 * self.p + len(self.middle) + 8 * self.p
+
+    def encode_many(self, stamp_ns: np.ndarray, eps: np.ndarray, flags: np.ndarray, out: np.ndarray | None = None
+                    ) -> np.ndarray:
+        """``encode`` for K samples at once: (K, L) uint8, row k the bytes of sample k (into
+        ``out``, a (K, L) uint8 array or view, when given)."""
         K, p = len(stamp_ns), self.p
         a = 12 + len(self.head)
         b = a + 8 * p + len(self.middle)
-        rows = np.empty((K, b + 8 * p), np.uint8)
+        rows = np.empty((K, self.width), np.uint8) if out is None else out
         rows[:, :4] = np.frombuffer(_CDR_LE, np.uint8)
         _stamps_into(rows, stamp_ns)
         rows[:, 12:a] = np.frombuffer(self.head, np.uint8)
@@ -202,11 +209,17 @@ class JointStateEncoder:
         sec, nsec = _STAMP.unpack_from(data, 4)
         return sec * 1_000_000_000 + nsec, np.frombuffer(data, "<f8", self.size, 12 + n).astype(float)
 
-    def encode_many(self, stamp_ns: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """``encode`` for K samples at once: (K, L) uint8, row k the bytes of sample k."""
+    @property
+    def width(self) -> int:
+        """[bytes] of every message."""
+        return 12 + len(self.middle) + 8 * self.size + 8
+
+    def encode_many(self, stamp_ns: np.ndarray, values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``encode`` for K samples at once: (K, L) uint8, row k the bytes of sample k (into
+        ``out``, a (K, L) uint8 array or view, when given)."""
         K = len(stamp_ns)
         a = 12 + len(self.middle)
-        rows = np.empty((K, a + 8 * self.size + 8), np.uint8)
+        rows = np.empty((K, self.width), np.uint8) if out is None else out
         rows[:, :4] = np.frombuffer(_CDR_LE, np.uint8)
         _stamps_into(rows, stamp_ns)
         rows[:, 12:a] = np.frombuffer(self.middle, np.uint8)

@@ -768,6 +768,42 @@ def message_records(channel: np.ndarray, sequence: np.ndarray, log_time: np.ndar
     return out, offs
 
 
+def interleaved_records(log_time: np.ndarray, parts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Message records of K samples of several channels at once, interleaved sample by sample
+    (row k: sample k's record on each channel in turn), built in one buffer: each part is
+    (channel, sequence (K,), L, fill), ``fill(out)`` writing the K messages' bytes into ``out``,
+    a (K, L) uint8 view of the buffer (an encoder's ``encode_many(..., out=out)``); log (=
+    publish) times (K,) [ns]. Returns (the records as one uint8 array, the offset of each
+    record, the channel of each), in file order."""
+    K = len(log_time)
+    widths = [MESSAGE_HEADER + int(L) for _, _, L, _ in parts]
+    W = sum(widths)
+    merged = np.empty((K, W), np.uint8)
+    col = 0
+    for (channel, sequence, L, fill), w in zip(parts, widths):
+        head = merged[:, col:col + MESSAGE_HEADER].view(_MSG_HEAD)[:, 0]  # the header fields, in place
+        head["op"] = OP_MESSAGE
+        head["len"] = w - 9
+        head["channel"] = channel
+        head["seq"] = sequence
+        head["log"] = log_time
+        head["pub"] = log_time
+        fill(merged[:, col + MESSAGE_HEADER:col + w])
+        col += w
+    offs = (np.arange(K, dtype=np.int64)[:, None] * W + (np.cumsum(widths) - widths)[None, :]).ravel()
+    ch = np.tile(np.array([p[0] for p in parts], dtype=np.int64), K)
+    return merged.reshape(-1), offs, ch
+
+
+def _joined(pieces: list) -> tuple:
+    """Pieces (records, offsets, channels, log times) as one (no copy for a single piece)."""
+    if len(pieces) == 1:
+        return pieces[0]
+    shift = np.cumsum([0] + [p[0].size for p in pieces[:-1]])
+    return (np.concatenate([p[0] for p in pieces]), np.concatenate([p[1] + s for p, s in zip(pieces, shift)]),
+            np.concatenate([p[2] for p in pieces]), np.concatenate([p[3] for p in pieces]))
+
+
 class ChunkWriter:
     """A chunked, indexed MCAP file written from columns (profile ros2). Schemas and channels
     are registered first (``add_schema``, ``add_channel``, with the ids the caller chooses or
@@ -906,34 +942,37 @@ class ChunkWriter:
             self._flush(final=False)
 
     def _flush(self, final: bool) -> None:
+        """Cut the buffered records at message boundaries into chunks of about chunk_size bytes
+        (a chunk ends before the first record that starts chunk_size or more bytes after its
+        first one) and write them; unless ``final``, a last, partial chunk is kept for later
+        (when a chunk was written before it). Records are copied only to join the pieces of
+        a chunk that spans two ``write_records`` calls; the others are written from where they
+        are."""
         if not self._parts:
             return
-        parts = self._parts
-        recs = np.concatenate([p[0] for p in parts]) if len(parts) > 1 else parts[0][0]
-        shift = np.cumsum([0] + [p[0].size for p in parts[:-1]])
-        offs = np.concatenate([p[1] + s for p, s in zip(parts, shift)])
-        ch = np.concatenate([p[2] for p in parts])
-        log = np.concatenate([p[3] for p in parts])
-        self._parts, self._pending_bytes = [], 0
-        ends = np.append(offs[1:], recs.size)
-        # cut at message boundaries into chunks of about chunk_size bytes
-        cuts = [0]
-        while True:
-            base = offs[cuts[-1]]
-            j = int(np.searchsorted(offs, base + self.chunk_size, side="left"))
-            if j >= len(offs):
-                break
-            cuts.append(max(j, cuts[-1] + 1))
-        cuts.append(len(offs))
-        for a, b in zip(cuts[:-1], cuts[1:]):
-            if not final and b == len(offs) and cuts[-2] != 0 and a == cuts[-2]:
-                # keep the last, partial chunk for later
+        parts, self._parts, self._pending_bytes = self._parts, [], 0
+        held: list = []  # pieces (records, offsets, channels, log times) of the chunk being gathered
+        held_bytes = 0
+        written = 0
+        for recs, offs, ch, log in parts:
+            a, n = 0, len(offs)
+            while a < n:
+                base = int(offs[a]) - held_bytes  # where the chunk being gathered starts, in this part
+                j = max(int(np.searchsorted(offs, base + self.chunk_size, side="left")), a if held else a + 1)
                 lo = int(offs[a])
-                self._parts = [(recs[lo:], offs[a:] - lo, ch[a:], log[a:])]
-                self._pending_bytes = recs.size - lo
-                break
-            lo, hi = int(offs[a]), int(ends[b - 1])
-            self._chunk(recs[lo:hi], offs[a:b] - lo, ch[a:b], log[a:b])
+                hi = int(offs[j]) if j < n else recs.size
+                held.append((recs[lo:hi], offs[a:j] - lo, ch[a:j], log[a:j]))
+                held_bytes += hi - lo
+                if j == n:
+                    break
+                self._chunk(*_joined(held))  # the next record starts a new chunk
+                held, held_bytes, written = [], 0, written + 1
+                a = j
+        if held:
+            if final or not written:
+                self._chunk(*_joined(held))
+            else:
+                self._parts, self._pending_bytes = held, held_bytes
 
     def _chunk(self, recs: np.ndarray, offs: np.ndarray, ch: np.ndarray, log: np.ndarray) -> None:
         from mcap.records import ChunkIndex

@@ -60,27 +60,26 @@ def namespaces_in(reader: BagReader) -> list[str]:
     return sorted(n for n in ns if all(f"{n}/{t}" in reader.topics for t in ("u", "y", "theta")))
 
 
-def input_block(block, rows_of: dict[int, np.ndarray], checker) -> InputBlock:
+def input_block(block, topic_index: np.ndarray, checker) -> InputBlock:
     """The u, y, θ messages of a read block as the pipeline's ``InputBlock``: decoded as arrays
     where a topic's messages share one layout (``decode_joint_states``), checked as arrays by the
     pipeline's checker; anything else decoded one by one and left to the per-message rules.
-    ``rows_of[i]``: the block's rows of TOPICS[i], in log-time order."""
-    sel = np.sort(np.concatenate([rows_of[i] for i in range(len(TOPICS))]))
+    ``topic_index`` (len(block),): each message's index in TOPICS, -1 for other topics."""
+    sel = np.flatnonzero(topic_index >= 0)  # the block's input messages, in log-time order
     K = len(sel)
-    topic = np.empty(K, np.int64)
+    topic = topic_index[sel].astype(np.int64)
     row = np.full(K, -1, np.int64)
     stamp = np.zeros(K, np.int64)
     raw: dict = {}
     values = []
     for i, name in enumerate(TOPICS):
-        rows = rows_of[i]
-        where = np.searchsorted(sel, rows)  # their places among the block's input messages
-        topic[where] = i
+        where = np.flatnonzero(topic == i)  # their places among the block's input messages
+        rows = sel[where]
         vecs: list[np.ndarray] = []
         n_ok = 0
         sizes = block.size[rows]
-        for size in np.unique(sizes):
-            grp = np.flatnonzero(sizes == size)
+        one_size = len(sizes) and bool(np.all(sizes == sizes[0]))  # the normal case: no sort for np.unique
+        for grp in [np.arange(len(sizes))] if one_size else [np.flatnonzero(sizes == z) for z in np.unique(sizes)]:
             same = np.zeros(len(grp), bool)
             try:
                 st, vals, names, same = decode_joint_states(block.rows_equal_size(rows[grp]))
@@ -158,57 +157,68 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     replaced = {f"{namespace}/{t}" for t in OUTPUT_TOPICS + (FAULT_STATE,)}
     cr = reader.chunk_reader()
     total = max(1, reader.message_count)
-    writer = BagWriter(out, compression=compression, metadata_every=0, crash_safe=False)
+    single = len(reader.files) == 1
+    copy_ids: dict[int, str] = {}  # input channel id -> topic (one file), copied under the same id
+    if single and not outputs_only:
+        copy_ids = {ch.id: ch.topic for ch in cr.channels if ch.topic not in replaced}
+
+    def copied_whole(raw) -> bool:  # a chunk with nothing but copied channels: written as it is
+        return bool(raw.counts) and all(c in copy_ids for c in raw.counts)
+
+    def decoded(chunk_seen):
+        """The blocks' u, y, θ decoded (``input_block``) and the block's messages to copy one by
+        one (those of chunks not copied whole; usually none), with the messages read so far:
+        run ahead of the estimator in a thread of its own (read_ahead), the chunks to copy
+        whole passed to ``chunk_seen`` in their places."""
+        whole: set[int] = set()
+
+        def seen(raw) -> None:
+            if copied_whole(raw):
+                whole.add(raw.serial)
+                chunk_seen(raw)
+        index_of = copy_mask = None  # channel id -> index in TOPICS (-1: other); copied channels
+        for block, topic_of in reader.blocks(max_messages=block_messages, chunk_reader=cr,
+                                             on_chunk=None if outputs_only else seen):
+            if index_of is None or len(index_of) != len(topic_of) + 1:
+                index_of = np.array([inputs.index(t) if t in inputs else -1 for t in topic_of] + [-1], np.int8)
+                copy_mask = np.array([not outputs_only and t not in replaced for t in topic_of] + [False])
+            inp = input_block(block, index_of[block.channel], pipe.checker)
+            rows = np.flatnonzero(copy_mask[block.channel] & ~np.isin(block.chunk, list(whole)))
+            yield inp, ((block, rows) if len(rows) else None), topic_of, cr.read
+
     copied: set[int] = set()  # serial numbers of input chunks copied unchanged
     estimate = 0.0
     samples_batch = True
+    writer = BagWriter(out, compression=compression, metadata_every=0, crash_safe=False)
     with writer:
-        single = len(reader.files) == 1
-        copy_ids: dict[int, str] = {}  # input channel id -> topic (file 0), copied under the same id
         for ch in cr.channels:
             if outputs_only or ch.topic in replaced:
                 continue
             info = reader.topics.get(ch.topic)
             qos = info.qos if info is not None else []
             type_name = info.type if info is not None else ch.schema_name
-            if single and ch.id not in writer.chunks.channels:
+            if ch.id in copy_ids:
                 writer.add_topic(ch.topic, type_name, qos, channel_id=ch.id,
                                  schema=(ch.schema_name, ch.schema_encoding, ch.schema_data), metadata=ch.metadata)
-                copy_ids[ch.id] = ch.topic
             else:
                 writer.add_topic(ch.topic, type_name, qos)
         for t in out_topics:
             writer.add_topic(t, JOINT_STATE, OUTPUT_QOS)
 
-        def on_chunk(raw) -> None:  # a chunk with nothing but copied channels: written as it is
-            if single and raw.counts and all(c in copy_ids for c in raw.counts):
-                writer.copy_chunk(raw, {copy_ids[c]: n for c, n in raw.counts.items()})
-                copied.add(raw.serial)
+        def on_chunk(raw) -> None:
+            writer.copy_chunk(raw, {copy_ids[c]: n for c, n in raw.counts.items()})
+            copied.add(raw.serial)
 
-        def decoded(chunk_seen):
-            """The blocks with their u, y, θ decoded: run ahead of the estimator in a thread of
-            their own (read_ahead), the chunks' on_chunk calls kept in their places."""
-            topic_ids = None
-            for block, topic_of in reader.blocks(max_messages=block_messages, chunk_reader=cr, on_chunk=chunk_seen):
-                if topic_ids is None:
-                    topic_ids = [np.array([c for c, t in enumerate(topic_of) if t == name]) for name in inputs]
-                rows_of = {i: np.flatnonzero(np.isin(block.channel, ids)) for i, ids in enumerate(topic_ids)}
-                yield block, topic_of, input_block(block, rows_of, pipe.checker)
-
-        copy_mask = None
-        for block, topic_of, inp in read_ahead(decoded, READ_AHEAD, None if outputs_only else on_chunk):
-            if copy_mask is None:
-                copy_mask = np.array([not outputs_only and t not in replaced for t in topic_of] + [False])
+        for inp, rest, topic_of, read in read_ahead(decoded, READ_AHEAD, None if outputs_only else on_chunk):
             a = time.perf_counter()
             ob = pipe.run_block(inp, final=False)
             estimate += time.perf_counter() - a
             samples_batch &= ob.batch or not len(ob)
             _write_outputs(writer, out_topics, encoders, ob)
-            if not outputs_only:
-                rows = np.flatnonzero(copy_mask[block.channel] & ~np.isin(block.chunk, list(copied)))
-                writer.write_block(block, rows, topic_of)
+            if rest is not None:
+                writer.write_block(*rest, topic_of)
             if progress is not None:
-                progress(min(cr.read, total), total)
+                progress(min(read, total), total)
         ob = pipe.run_block(InputBlock.empty(len(TOPICS), pipe.checker.sizes), final=True)
         _write_outputs(writer, out_topics, encoders, ob)
     if progress is not None:
@@ -221,8 +231,7 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
 def _write_outputs(writer: BagWriter, topics: list[str], encoders: list, ob) -> None:
     if not len(ob):
         return
-    rows = [encoders[0].encode_many(ob.stamp_ns, ob.x_hat), encoders[1].encode_many(ob.stamp_ns, ob.r),
-            encoders[2].encode_many(ob.stamp_ns, ob.f_hat)]
+    rows = [(encoders[0], ob.stamp_ns, ob.x_hat), (encoders[1], ob.stamp_ns, ob.r), (encoders[2], ob.stamp_ns, ob.f_hat)]
     if len(encoders) > 3:
-        rows.append(encoders[3].encode_many(ob.stamp_ns, ob.eps, ob.flags))
+        rows.append((encoders[3], ob.stamp_ns, ob.eps, ob.flags))  # encoded straight into the records
     writer.write_samples(topics, rows, ob.log_ns)
