@@ -97,27 +97,55 @@ class FaultStateEncoder:
     def encode_many(self, stamp_ns: np.ndarray, eps: np.ndarray, flags: np.ndarray, out: np.ndarray | None = None
                     ) -> np.ndarray:
         """``encode`` for K samples at once: (K, L) uint8, row k the bytes of sample k (into
-        ``out``, a (K, L) uint8 array or view, when given)."""
+        ``out``, a (K, L) uint8 array or view, when given); ``stamp_ns`` (K,) [ns] or their
+        ``header_stamps``."""
         K, p = len(stamp_ns), self.p
         a = 12 + len(self.head)
         b = a + 8 * p + len(self.middle)
         rows = np.empty((K, self.width), np.uint8) if out is None else out
-        rows[:, :4] = np.frombuffer(_CDR_LE, np.uint8)
+        set_bytes(rows, 0, _CDR_LE)
         _stamps_into(rows, stamp_ns)
-        rows[:, 12:a] = np.frombuffer(self.head, np.uint8)
-        rows[:, a:a + 8 * p] = np.ascontiguousarray(eps, dtype="<f8").reshape(K, p).view(np.uint8)
-        rows[:, a + 8 * p:b] = np.frombuffer(self.middle, np.uint8)
-        rows[:, b:] = np.ascontiguousarray(flags, dtype="<f8").reshape(K, p).view(np.uint8)
+        set_bytes(rows, 12, self.head)
+        set_bytes(rows, a, np.ascontiguousarray(eps, dtype="<f8").reshape(K, p).view(np.uint8))
+        set_bytes(rows, a + 8 * p, self.middle)
+        set_bytes(rows, b, np.ascontiguousarray(flags, dtype="<f8").reshape(K, p).view(np.uint8))
         return rows
 
 
-def _stamps_into(rows: np.ndarray, stamp_ns: np.ndarray) -> None:
-    """Header stamps (sec int32, nanosec uint32) of K samples into bytes 4..12 of each row."""
+def set_bytes(rows: np.ndarray, start: int, src) -> None:
+    """Bytes ``start``.. of every row of ``rows`` (K, L) uint8 (a view whose rows may be apart
+    in memory) set to ``src``: the same bytes for every row, or (K, n) uint8 one row each. As
+    one n-byte item per row (a void view): 3-4x faster than a (K, n) byte-slice assignment for
+    the short runs of a message (measured: 32 bytes x 20 000 rows 0.28 ms against 1.05 ms)."""
+    if isinstance(src, (bytes, bytearray)):
+        n = len(src)
+        if not n:
+            return
+        rows[:, start:start + n].view(np.dtype((np.void, n)))[:, 0] = np.frombuffer(src, np.dtype((np.void, n)))[0]
+        return
+    n = src.shape[1]
+    if not n or not len(rows):
+        return
+    item = np.dtype((np.void, n))
+    rows[:, start:start + n].view(item)[:, 0] = np.ascontiguousarray(src).view(item)[:, 0]
+
+
+def header_stamps(stamp_ns: np.ndarray) -> np.ndarray:
+    """Header stamps of K samples [ns] as their 8 CDR bytes each (sec int32, nanosec uint32):
+    (K, 8) uint8. Encoders take these in place of ``stamp_ns`` (several topics of the same
+    samples then split the stamps once)."""
     t = np.asarray(stamp_ns, dtype=np.int64)
     st = np.empty((len(t), 2), "<u4")
     st[:, 0] = (t // 1_000_000_000).astype("<i4").view("<u4")
     st[:, 1] = t % 1_000_000_000
-    rows[:, 4:12] = st.view(np.uint8)
+    return st.view(np.uint8)
+
+
+def _stamps_into(rows: np.ndarray, stamp_ns: np.ndarray) -> None:
+    """Header stamps of K samples into bytes 4..12 of each row: ``stamp_ns`` (K,) [ns] or
+    ``header_stamps`` of them."""
+    st = stamp_ns if getattr(stamp_ns, "dtype", None) == np.uint8 and stamp_ns.ndim == 2 else header_stamps(stamp_ns)
+    set_bytes(rows, 4, st)
 
 
 def decode_joint_states(rows: np.ndarray, fields: tuple[str, ...] = ("position",)) -> tuple:
@@ -169,14 +197,25 @@ def decode_joint_states(rows: np.ndarray, fields: tuple[str, ...] = ("position",
     for start, n in spans.values():
         fixed[start:start + 8 * n] = False
     same = np.all(rows[:, fixed] == rows[0, fixed], axis=1) & (rows[:, 0] == 0) & (rows[:, 1] == 1)
-    st = rows[:, 4:12].copy().view("<u4")
+    st = _byte_columns(rows, 4, 12).view("<u4")
     stamp = st[:, 0].view("<i4").astype(np.int64) * 1_000_000_000 + st[:, 1].astype(np.int64)
     out = [stamp]
     for name in fields:
         start, n = spans[name]
-        out.append(rows[:, start:start + 8 * n].copy().view("<f8").astype(float).reshape(K, n) if n
+        out.append(_byte_columns(rows, start, start + 8 * n).view("<f8").astype(float).reshape(K, n) if n
                    else np.zeros((K, 0)))
     return (*out, names, same)
+
+
+def _byte_columns(rows: np.ndarray, a: int, b: int) -> np.ndarray:
+    """Bytes a..b of every row of ``rows`` (K, L) uint8 as a new (K, b - a) array, each row's
+    run copied as one item (4x faster than ``rows[:, a:b].copy()`` for a few bytes a row)."""
+    K = len(rows)
+    if b <= a or not K:
+        return np.zeros((K, max(0, b - a)), np.uint8)
+    if rows.strides[1] != 1:  # bytes of a row not next to each other: the plain copy
+        return rows[:, a:b].copy()
+    return rows[:, a:b].view(np.dtype((np.void, b - a)))[:, 0].copy().view(np.uint8).reshape(K, b - a)
 
 
 def joint_state_max_bytes(labels, slack: float = 4.0, extra: int = 4096) -> int:
@@ -216,15 +255,16 @@ class JointStateEncoder:
 
     def encode_many(self, stamp_ns: np.ndarray, values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``encode`` for K samples at once: (K, L) uint8, row k the bytes of sample k (into
-        ``out``, a (K, L) uint8 array or view, when given)."""
+        ``out``, a (K, L) uint8 array or view, when given); ``stamp_ns`` (K,) [ns] or their
+        ``header_stamps``."""
         K = len(stamp_ns)
         a = 12 + len(self.middle)
         rows = np.empty((K, self.width), np.uint8) if out is None else out
-        rows[:, :4] = np.frombuffer(_CDR_LE, np.uint8)
+        set_bytes(rows, 0, _CDR_LE)
         _stamps_into(rows, stamp_ns)
-        rows[:, 12:a] = np.frombuffer(self.middle, np.uint8)
-        rows[:, a:a + 8 * self.size] = np.ascontiguousarray(values, dtype="<f8").reshape(K, self.size).view(np.uint8)
-        rows[:, a + 8 * self.size:] = np.frombuffer(self.tail, np.uint8)
+        set_bytes(rows, 12, self.middle)
+        set_bytes(rows, a, np.ascontiguousarray(values, dtype="<f8").reshape(K, self.size).view(np.uint8))
+        set_bytes(rows, a + 8 * self.size, self.tail)
         return rows
 
     def encode(self, stamp_ns: int, values: np.ndarray) -> bytes:

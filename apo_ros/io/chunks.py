@@ -107,7 +107,18 @@ class MessageBlock:
             return None
         if L == 0 or len(self.buf) < L:
             return np.zeros((len(rows), L), np.uint8)
-        return sliding_window_view(self.buf, L)[self.start[rows]]  # a row copy each: no (R, L) index array
+        return byte_rows(self.buf, self.start[rows], L)
+
+
+def byte_rows(buf: np.ndarray, starts: np.ndarray, L: int) -> np.ndarray:
+    """``buf[s:s + L]`` for every s of ``starts`` as one (R, L) uint8 array: each run taken as
+    one L-byte item of an overlapping view (no (R, L) index array; 1.6x faster than rows of a
+    sliding_window_view for the short runs of a message, measured 0.96 ms against 1.58 ms
+    for 20 935 x 68 bytes)."""
+    if not L or not len(starts):
+        return np.zeros((len(starts), L), np.uint8)
+    items = np.ndarray(shape=(buf.size - L + 1,), dtype=np.dtype((np.void, L)), buffer=buf, strides=(1,))
+    return items[starts].view(np.uint8).reshape(len(starts), L)
 
 
 def _empty_block() -> MessageBlock:
@@ -992,12 +1003,9 @@ class ChunkWriter:
         rec_len = self._pos - chunk_offset
         index_start = self._pos
         index_offsets = {}
-        order = np.argsort(ch, kind="stable")
-        chs, first = np.unique(ch[order], return_index=True)
-        bounds = np.append(first, len(order))
         pieces = []
-        for c, a, b in zip(chs.tolist(), bounds[:-1], bounds[1:]):
-            rows = order[a:b]
+        for c in np.flatnonzero(np.bincount(ch)).tolist():  # the chunk's channels, in id order (no sort)
+            rows = np.flatnonzero(ch == c)
             pairs = np.empty((len(rows), 2), "<u8")
             pairs[:, 0] = log[rows]
             pairs[:, 1] = offs[rows]

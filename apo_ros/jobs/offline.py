@@ -25,7 +25,8 @@ import numpy as np
 from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, TOPICS, EstimatorPipeline, InputBlock
 from ..errors import BagError
 from ..io.bag import INFINITE_TIME, BagReader, BagWriter
-from ..io.cdr import JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state, decode_joint_states
+from ..io.cdr import (JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state, decode_joint_states,
+                      header_stamps)
 from ..io.gains import load_gains
 from ..io.readahead import read_ahead
 
@@ -231,7 +232,8 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
 def _write_outputs(writer: BagWriter, topics: list[str], encoders: list, ob) -> None:
     if not len(ob):
         return
-    rows = [(encoders[0], ob.stamp_ns, ob.x_hat), (encoders[1], ob.stamp_ns, ob.r), (encoders[2], ob.stamp_ns, ob.f_hat)]
+    st = header_stamps(ob.stamp_ns)  # split once for every topic
+    rows = [(encoders[0], st, ob.x_hat), (encoders[1], st, ob.r), (encoders[2], st, ob.f_hat)]
     if len(encoders) > 3:
-        rows.append((encoders[3], ob.stamp_ns, ob.eps, ob.flags))  # encoded straight into the records
+        rows.append((encoders[3], st, ob.eps, ob.flags))  # encoded straight into the records
     writer.write_samples(topics, rows, ob.log_ns)
