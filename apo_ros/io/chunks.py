@@ -757,13 +757,7 @@ def message_records(channel: np.ndarray, sequence: np.ndarray, log_time: np.ndar
     rec_len = lens + MESSAGE_HEADER
     offs = np.cumsum(rec_len) - rec_len
     out = np.empty(int(rec_len.sum()), np.uint8)
-    head = np.empty(K, _MSG_HEAD)
-    head["op"] = OP_MESSAGE
-    head["len"] = rec_len - 9
-    head["channel"] = channel
-    head["seq"] = sequence
-    head["log"] = log_time
-    head["pub"] = publish_time
+    head = _message_heads(np.empty(K, _MSG_HEAD), rec_len, channel, sequence, log_time, publish_time)
     hb = head.view(np.uint8).reshape(K, MESSAGE_HEADER)
     if data is not None:
         rows = out.reshape(K, MESSAGE_HEADER + L) if K else out.reshape(0, MESSAGE_HEADER + L)
@@ -779,6 +773,18 @@ def message_records(channel: np.ndarray, sequence: np.ndarray, log_time: np.ndar
     return out, offs
 
 
+def _message_heads(head: np.ndarray, rec_len, channel, sequence, log_time, publish_time) -> np.ndarray:
+    """Message record headers (``_MSG_HEAD`` items, in place) for records of ``rec_len`` bytes
+    each (header included)."""
+    head["op"] = OP_MESSAGE
+    head["len"] = np.asarray(rec_len) - 9
+    head["channel"] = channel
+    head["seq"] = sequence
+    head["log"] = log_time
+    head["pub"] = publish_time
+    return head
+
+
 def interleaved_records(log_time: np.ndarray, parts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Message records of K samples of several channels at once, interleaved sample by sample
     (row k: sample k's record on each channel in turn), built in one buffer: each part is
@@ -792,13 +798,8 @@ def interleaved_records(log_time: np.ndarray, parts) -> tuple[np.ndarray, np.nda
     merged = np.empty((K, W), np.uint8)
     col = 0
     for (channel, sequence, L, fill), w in zip(parts, widths):
-        head = merged[:, col:col + MESSAGE_HEADER].view(_MSG_HEAD)[:, 0]  # the header fields, in place
-        head["op"] = OP_MESSAGE
-        head["len"] = w - 9
-        head["channel"] = channel
-        head["seq"] = sequence
-        head["log"] = log_time
-        head["pub"] = log_time
+        _message_heads(merged[:, col:col + MESSAGE_HEADER].view(_MSG_HEAD)[:, 0], w, channel, sequence, log_time,
+                       log_time)  # the header fields, in place
         fill(merged[:, col + MESSAGE_HEADER:col + w])
         col += w
     offs = (np.arange(K, dtype=np.int64)[:, None] * W + (np.cumsum(widths) - widths)[None, :]).ravel()
