@@ -344,3 +344,52 @@ def test_writing_back_early_changes_no_byte(tmp_path):
     import threading
 
     assert not [t for t in threading.enumerate() if t.name == "apo_ros-chunk-writer"]
+
+
+def test_chunks_are_cut_by_size_whatever_the_write_calls_were(tmp_path):
+    """ChunkWriter cuts chunks at message boundaries by size alone (a chunk ends before the first
+    record that starts chunk_size or more bytes after its first one): records handed over in
+    many calls of random sizes (of one or several channels, records of several lengths) give
+    the same file, byte for byte, as the same records in one call; every chunk obeys the rule;
+    the mcap reader reads every message back."""
+    from apo_ros.io import chunks
+
+    rng = np.random.default_rng(11)
+    K = 6_000
+    lens = rng.choice([5, 40, 300, 2_000], K)
+    src = rng.integers(0, 256, int(lens.sum()), dtype=np.uint8)
+    start = np.cumsum(lens) - lens
+    log = np.cumsum(rng.integers(1, 1000, K)).astype(np.int64)
+    ch_of = rng.integers(0, 3, K)
+
+    def write(path, cuts):
+        w = chunks.ChunkWriter(path, "none", 16 << 10)
+        sid = w.add_schema("std_msgs/msg/Empty", "ros2msg", b"")
+        ids = [w.add_channel(f"/t{i}", "cdr", sid, {}) for i in range(3)]
+        cid = np.array(ids)[ch_of]
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            recs, offs = chunks.message_records(cid[a:b], np.arange(a, b, dtype=np.uint32), log[a:b], log[a:b],
+                                                src=src, start=start[a:b], size=lens[a:b])
+            w.write_records(recs, offs, cid[a:b], log[a:b])
+        w.close()
+        return path.read_bytes()
+
+    whole = write(tmp_path / "one.mcap", [0, K])
+    for seed in range(3):
+        inner = np.sort(np.random.default_rng(seed).choice(np.arange(1, K), 40 + 200 * seed, replace=False))
+        assert write(tmp_path / f"many{seed}.mcap", [0, *inner.tolist(), K]) == whole, seed
+    reader = make_reader(io.BytesIO(whole))
+    summary = reader.get_summary()
+    assert len(summary.chunk_indexes) > 20
+    got = [(m.log_time, m.data) for _, _, m in reader.iter_messages(log_time_order=False)]
+    assert [t for t, _ in got] == log.tolist() and got[777][1] == src[start[777]:start[777] + lens[777]].tobytes()
+    rec = lens + chunks.MESSAGE_HEADER  # the rule, chunk by chunk, from the chunk indexes' sizes
+    first = 0
+    for ci in summary.chunk_indexes:
+        n = int(np.searchsorted(np.cumsum(rec[first:]), ci.uncompressed_size, side="right"))
+        assert rec[first:first + n].sum() == ci.uncompressed_size
+        assert rec[first:first + n - 1].sum() < 16 << 10  # the last record starts inside the chunk size
+        if first + n < K:  # the next record would have started at or past it
+            assert rec[first:first + n].sum() >= 16 << 10
+        first += n
+    assert first == K

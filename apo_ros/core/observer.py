@@ -117,7 +117,7 @@ class ObserverCore:
         self.kind = g.kind
         self.discretization = discretization
         self.reset_after_ns = int(round(reset_after * 1e9))
-        self._band = None  # run_batch's workspace for _affine_scan (grown to the longest block)
+        self._band = None  # run_batch's workspace for _affine_scan (grown to the longest block: 16 MB at 20 000)
         n, m, p, h = g.n, g.m, g.p, g.h
         self.n, self.m, self.p, self.h = n, m, p, h  # p inputs u
         self.pf = g.pf  # fault channels: entries of f_hat
@@ -436,9 +436,9 @@ def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, band: np.ndarray 
     solved by forward substitution with LAPACK's ``dtbtrs`` - the recursion itself, in another
     summation order (equal to the sample-by-sample loop to rounding).
 
-    ``band``: a workspace (at least N + 1, nx, 2 nx) from ``band_workspace`` or an earlier call,
-    reused across calls (a fresh 16 MB array per 20 000 samples costs its page faults each
-    time); its entries outside those written here are zero and stay so."""
+    ``band``: a workspace (at least N + 1, nx, 2 nx) from ``band_workspace``, reused across calls
+    (no fresh zeroed 16 MB array per 20 000 samples of the circuit); its entries outside those
+    written here are zero and stay so."""
     N, nx = b.shape
     n = (N + 1) * nx
     # band storage (Fortran order, as LAPACK reads it): ab[d, c] = L[c + d, c]; the entry of
