@@ -387,10 +387,9 @@ class BagWriter:
     @_output
     def write_samples(self, topics: list[str], rows: list, log_ns: np.ndarray) -> None:
         """K samples of several topics at once, interleaved sample by sample in the file (a
-        chunk then covers a stretch of time): ``rows[i]`` the messages of ``topics[i]``, either
-        (K, L_i) uint8 or an (encoder, *arrays) tuple, the encoder's ``encode_many(*arrays,
-        out=...)`` then writing them straight into the records (no copy); log (= publish)
-        times (K,) [ns]."""
+        chunk then covers a stretch of time): ``rows[i]`` = (encoder, *arrays) the messages of
+        ``topics[i]``, the encoder's ``encode_many(*arrays, out=...)`` writing them straight
+        into the records (no copy); log (= publish) times (K,) [ns]."""
         K = len(log_ns)
         if not K:
             return
@@ -400,12 +399,9 @@ class BagWriter:
         for t, r in zip(topics, rows):
             info = self.topics[t]
             seq = ((info.count + np.arange(K)) & 0xFFFFFFFF).astype(np.uint32)
-            if isinstance(r, np.ndarray):
-                parts.append((self._channels[t], seq, r.shape[1], lambda out, r=r: out.__setitem__(Ellipsis, r)))
-            else:
-                enc, *args = r
-                parts.append((self._channels[t], seq, enc.width, lambda out, enc=enc, args=args: enc.encode_many(
-                    *args, out=out)))
+            enc, *args = r
+            parts.append((self._channels[t], seq, enc.width,
+                          lambda out, enc=enc, args=args: enc.encode_many(*args, out=out)))
             info.count += K
         recs, offs, ch = interleaved_records(log, parts)
         self.chunks.write_records(recs, offs, ch, np.repeat(log, len(topics)))

@@ -42,7 +42,7 @@ def write_scenario_bag(folder: str | Path, model: PlantModel, sc: Scenario, name
         Samples written.
     """
     from ..io.bag import INFINITE_TIME, BagWriter
-    from ..io.cdr import JOINT_STATE, JointStateEncoder
+    from ..io.cdr import JOINT_STATE, JointStateEncoder, header_stamps
 
     qos = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
             "deadline": INFINITE_TIME, "lifespan": INFINITE_TIME, "liveliness": "automatic",
@@ -61,7 +61,8 @@ def write_scenario_bag(folder: str | Path, model: PlantModel, sc: Scenario, name
         while done < n:
             b = stream.next_block(min(block, n - done))
             series = {"u": b.u, "y": b.y, "theta": b.theta, "x": b.x, "f": b.f}
-            rows = [enc[t].encode_many(b.t_ns, series[t]) for t in labels]  # u, y, theta first, as the plant publishes
+            st = header_stamps(b.t_ns)  # split once for the five topics
+            rows = [(enc[t], st, series[t]) for t in labels]  # u, y, theta first, as the plant publishes
             w.write_samples(topics, rows, np.asarray(b.t_ns) + LATENCY_NS)
             done += len(b.t_ns)
             if progress is not None:
