@@ -21,6 +21,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._lazy import scipy_linalg as sla
+
 
 class Detection(NamedTuple):
     """The evaluator over a record of N samples (unpacks as ``flags, eps``).
@@ -188,25 +190,27 @@ class ResidualEvaluator:
         return E
 
 
-def first_order(a: float, c: np.ndarray, e0: np.ndarray, block: int = 64) -> np.ndarray:
+def first_order(a: float, c: np.ndarray, e0: np.ndarray) -> np.ndarray:
     """E_k = a E_{k-1} + c_k for k = 0..N-1 with E_{-1} = e0 (c (N, p), e0 (p,) -> E (N, p)),
-    vectorised: each block of ``block`` samples is one product with the lower-triangular matrix
-    of a^(j-i), the state entering it carried over by a^(j+1); equal to the recursion to rounding."""
+    in compiled code: the recursion is the unit lower-bidiagonal system E_k - a E_{k-1} = c_k,
+    solved by forward substitution (LAPACK ``dtbtrs``, every column at once), which computes
+    c_k - (-a) E_{k-1}, the recursion's own operations: equal to the sample-by-sample loop
+    (bit for bit with the OpenBLAS here; to rounding wherever a BLAS fuses the multiply-add).
+    A blocked product with powers of a was 3.7x slower (16 ms against 4.3 ms for 100 000 x 2,
+    most of it a Python loop holding the GIL that the reading thread waits for)."""
+    c = np.asarray(c, dtype=float)
     N, p = c.shape
-    nb = -(-N // block)
-    C = np.zeros((nb * block, p))
-    C[:N] = c
-    j = np.arange(block)
-    d = j[:, None] - j[None, :]
-    L = np.where(d >= 0, a ** np.maximum(d, 0), 0.0)  # (block, block)
-    Z = L @ C.reshape(nb, block, p)  # each block's response from a zero state
-    P = (a ** (j + 1))[:, None]  # how the entering state decays through the block
-    out = np.empty((nb, block, p))
-    s = np.asarray(e0, float)
-    for k in range(nb):
-        out[k] = P * s + Z[k]
-        s = out[k, -1]
-    return out.reshape(-1, p)[:N]
+    if N == 0:
+        return np.zeros((0, p))
+    ab = np.empty((2, N))  # band storage: the unit diagonal (not read), then -a below it
+    ab[0] = 1.0
+    ab[1] = -a
+    rhs = np.array(c, order="F")  # a copy, solved in place
+    rhs[0] += a * np.asarray(e0, dtype=float)
+    E, info = sla.lapack.dtbtrs(ab, rhs, uplo="L", trans="N", diag="U", overwrite_b=1)
+    if info != 0:
+        raise RuntimeError(f"LAPACK dtbtrs failed (info {info})")
+    return E
 
 
 def filtered(t_ns: np.ndarray, f_hat: np.ndarray, tau: float) -> np.ndarray:
