@@ -10,7 +10,7 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
 
 from apo_ros.io.bag import BagReader, BagWriter, message_definition, recover, type_hash
-from apo_ros.io.cdr import decode_joint_state, encode_joint_state
+from apo_ros.io.cdr import decode_joint_state, decode_joint_states, encode_joint_state
 from apo_ros.errors import BagError
 from apo_ros.jobs.offline import run_offline
 from apo_ros.jobs.report import make_report
@@ -87,6 +87,33 @@ def check_layout(folder):
             assert sc.encoding == "ros2msg"
             assert sc.data.decode() == message_definition(sc.name)
     return meta
+
+
+@pytest.mark.parametrize("labels", [["u1"], ["u1", "u2"], ["i_L", "v_C", "x3"]])
+def test_batch_decoding_takes_a_row_only_when_laid_out_as_the_first(labels):
+    """decode_joint_states marks a row ``same`` exactly when every byte outside its stamp and
+    its values equals the first row's: one byte changed anywhere else (frame_id, names, array
+    lengths, the CDR header, padding) takes that row out, changed stamps and values do not;
+    stamps and values decode as decode_joint_state decodes them, row by row."""
+    rng = np.random.default_rng(len(labels))
+    K = 64
+    msgs = [encode_joint_state(int(rng.integers(0, 2**40)), rng.normal(size=len(labels)), labels, frame_id="base")
+            for _ in range(K)]
+    rows = np.frombuffer(b"".join(msgs), np.uint8).reshape(K, -1).copy()
+    L = rows.shape[1]
+    value_at = len(msgs[0]) - 8 * len(labels) - 8  # position's values, then velocity's and effort's lengths
+    free = set(range(4, 12)) | set(range(value_at, value_at + 8 * len(labels)))
+    for b in range(L):
+        bad = rows.copy()
+        bad[5] = rows[5]
+        bad[5, b] ^= 0x5A
+        st, pos, names, same = decode_joint_states(bad)
+        assert names == labels
+        assert same[5] == (b in free), b
+        assert same.sum() == K - 1 + (b in free)
+        for k in np.flatnonzero(same)[:8]:
+            s1, v1, _ = decode_joint_state(bad[k].tobytes())
+            assert st[k] == s1 and np.array_equal(pos[k], v1)
 
 
 def test_message_definition_has_the_full_dependency_text():

@@ -321,7 +321,10 @@ class InputChecker:
             return np.zeros((K, want)), np.zeros(K, bool)
         if names and list(names) != list(self.labels[topic]):
             v = v[:, [list(names).index(lab) for lab in self.labels[topic]]]
-        return v, np.all(np.isfinite(v), axis=1)
+        ok = np.ones(K, bool)
+        for j in range(want):  # column by column: faster than a reduction along short rows
+            ok &= np.isfinite(v[:, j])
+        return v, ok
 
 
 class EstimatorPipeline:

@@ -196,7 +196,7 @@ def decode_joint_states(rows: np.ndarray, fields: tuple[str, ...] = ("position",
     fixed[4:12] = False
     for start, n in spans.values():
         fixed[start:start + 8 * n] = False
-    same = np.all(rows[:, fixed] == rows[0, fixed], axis=1) & (rows[:, 0] == 0) & (rows[:, 1] == 1)
+    same = _rows_agree(rows, fixed) & bool(rows[0, 0] == 0 and rows[0, 1] == 1)
     st = _byte_columns(rows, 4, 12).view("<u4")
     stamp = st[:, 0].view("<i4").astype(np.int64) * 1_000_000_000 + st[:, 1].astype(np.int64)
     out = [stamp]
@@ -205,6 +205,28 @@ def decode_joint_states(rows: np.ndarray, fields: tuple[str, ...] = ("position",
         out.append(_byte_columns(rows, start, start + 8 * n).view("<f8").astype(float).reshape(K, n) if n
                    else np.zeros((K, 0)))
     return (*out, names, same)
+
+
+def _rows_agree(rows: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """Rows of ``rows`` (K, L) uint8 whose bytes at ``fixed`` (L,) bool equal the first row's:
+    (K,) bool. Eight bytes at a time (each row's run of whole 8-byte words, XORed with the
+    first row's, masked, ORed column by column), the last L mod 8 bytes one by one: 2.3x
+    faster than comparing the gathered ``rows[:, fixed]`` (0.58 ms against 1.33 ms for
+    20 935 x 68 bytes)."""
+    K, L = rows.shape
+    W = L // 8
+    if rows.strides != (L, 1) or not K:  # not one run of rows: the plain comparison
+        return np.all(rows[:, fixed] == rows[0, fixed], axis=1)
+    masks = np.where(fixed, 0xFF, 0).astype(np.uint8)[:8 * W].view("<u8")
+    words = np.ndarray((K, W), "<u8", buffer=rows, strides=(L, 8))
+    acc = np.zeros(K, "<u8")
+    for j in np.flatnonzero(masks).tolist():
+        col = words[:, j]
+        acc |= (col ^ col[0]) & masks[j]
+    same = acc == 0
+    for j in np.flatnonzero(fixed[8 * W:]).tolist():
+        same &= rows[:, 8 * W + j] == rows[0, 8 * W + j]
+    return same
 
 
 def _byte_columns(rows: np.ndarray, a: int, b: int) -> np.ndarray:

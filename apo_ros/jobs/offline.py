@@ -87,14 +87,19 @@ def input_block(block, topic_index: np.ndarray, checker) -> InputBlock:
             except CdrError:
                 pass
             if same.any():
-                lay, st, vals = grp[same], st[same], vals[same]  # decoded as arrays
-                stamp[where[lay]] = st
+                every = bool(same.all())  # the normal case: no copies
+                lay = grp if every else grp[same]  # decoded as arrays
+                if not every:
+                    st, vals = st[same], vals[same]
+                pos = where[lay]
+                stamp[pos] = st
                 v, ok = checker.check_many(name, vals, names)
-                row[where[lay[ok]]] = n_ok + np.arange(int(ok.sum()))
-                n_ok += int(ok.sum())
-                vecs.append(v[ok])
+                n = int(ok.sum())
+                row[pos if n == len(ok) else pos[ok]] = n_ok + np.arange(n)
+                n_ok += n
+                vecs.append(v if n == len(ok) else v[ok])
                 for j in np.flatnonzero(~ok):  # rejected by the checker: the per-message rules say why
-                    raw[int(where[lay[j]])] = (int(st[j]), vals[j], names)
+                    raw[int(pos[j])] = (int(st[j]), vals[j], names)
             for k in grp[~same]:  # another layout: decoded one by one
                 try:
                     s, v, nm = decode_joint_state(block.data(int(rows[k])))
