@@ -346,6 +346,53 @@ def test_writing_back_early_changes_no_byte(tmp_path):
     assert not [t for t in threading.enumerate() if t.name == "apo_ros-chunk-writer"]
 
 
+def test_the_output_file_past_the_page_cache_holds_exactly_the_bytes_written(tmp_path):
+    """_UncachedFile (ChunkWriter's file, O_DIRECT where the file system allows it): pieces of
+    any size, bytes or uint8 views, across several aligned buffers and a partial last one; the
+    same bytes when O_DIRECT is given up in the middle (a file system refusing it at a write);
+    and a ChunkWriter whose backlog is a few bytes (every piece waits for the writing thread)
+    and which syncs after every piece writes the same file as one with the defaults."""
+    from apo_ros.io import chunks
+
+    rng = np.random.default_rng(11)
+    B = chunks._UncachedFile.BUFFER
+    pieces = []
+    while sum(len(p) for p in pieces) < 2.5 * B:
+        n = int(rng.choice([1, 7, 4096, 65_537, 1 << 20, 3 * (1 << 20) + 5]))
+        pieces.append(rng.integers(0, 256, n, dtype=np.uint8))
+    want = b"".join(p.tobytes() for p in pieces)
+    for leave_at in (None, len(pieces) // 2):
+        path = tmp_path / f"u{leave_at}.bin"
+        f = chunks._UncachedFile(path)
+        assert f.direct or not sys.platform.startswith("linux")  # tmp_path's file system allows it here
+        for i, p in enumerate(pieces):
+            if i == leave_at and f.direct:
+                f._leave_direct()
+            f.write(p.tobytes() if i % 2 else memoryview(p))
+        f.flush()
+        f.close()
+        assert path.read_bytes() == want
+    K = 30_000
+    data = rng.integers(0, 256, (K, 41), dtype=np.uint8)
+    log = np.cumsum(rng.integers(1, 1000, K)).astype(np.int64)
+    files = []
+    for backlog in (None, 10):
+        path = tmp_path / f"b{backlog}.mcap"
+        w = chunks.ChunkWriter(path, "none", 32 << 10, writeback=4096)
+        if backlog is not None:
+            w.BACKLOG_BYTES = backlog
+            w.SYNC_BYTES = 1  # and an fdatasync after every piece
+        sid = w.add_schema("std_msgs/msg/Empty", "ros2msg", b"")
+        cid = w.add_channel("/t", "cdr", sid, {})
+        recs, offs = chunks.message_records(np.full(K, cid), np.arange(K, dtype=np.uint32), log, log, data=data)
+        w.write_records(recs, offs, np.full(K, cid), log)  # about 50 chunks, each with its index: 100 pieces
+        w.close()
+        files.append(path.read_bytes())
+    assert files[0] == files[1]
+    msgs = [m for _, _, m in make_reader(io.BytesIO(files[1])).iter_messages()]
+    assert len(msgs) == K and msgs[-1].data == data[-1].tobytes()
+
+
 def test_chunks_are_cut_by_size_whatever_the_write_calls_were(tmp_path):
     """ChunkWriter cuts chunks at message boundaries by size alone (a chunk ends before the first
     record that starts chunk_size or more bytes after its first one): records handed over in

@@ -24,7 +24,9 @@ uncompressed and at most ``MAX_RATIO`` times its compressed size (plus 1 MiB); a
 """
 from __future__ import annotations
 
+import errno
 import io
+import mmap
 import os
 import queue
 import struct
@@ -834,16 +836,22 @@ class ChunkWriter:
     writeback : int
         [bytes] ask the OS to start writing the file out every this many bytes (Linux:
         ``sync_file_range``, which does not wait), so that the ``fsync`` in ``close`` finds
-        little left to do; 0: never.
+        little left to do; 0: never. A file written past the page cache (``_UncachedFile``)
+        is fdatasync'ed every ``SYNC_BYTES`` instead, in the writing thread: the disk's own
+        write cache then holds little at ``close`` (measured, 2.5 GB: close's fsync 0.09 s
+        with a sync every 128 MB, 2.5-3.1 s without; the same total time).
 
     The file itself is written by a thread of its own (``write`` calls, the chunks' CRCs and
     the write-back, all of which release the GIL), so that the caller's work overlaps with the
-    copying into the OS and the checksums; at most ``BACKLOG`` pieces (about a chunk each)
-    wait for it. An error of that thread (a full disk) is raised by the next call here that
-    writes, or by ``close``.
+    writing (``_UncachedFile``: past the page cache where it can) and the checksums; at most
+    ``BACKLOG_BYTES`` (plus one piece) wait for it, which rides out the disk's slower moments
+    (16 pieces of about a chunk each were not enough: ``offline`` of the 60-minute bench bag
+    waited 1.3-3.7 s for the disk; with 96 pieces, about 100 MB, not at all). An error of that thread (a full disk) is
+    raised by the next call here that writes, or by ``close``.
     """
 
-    BACKLOG = 16
+    BACKLOG_BYTES = 32 << 20
+    SYNC_BYTES = 128 << 20  # written past the page cache: fdatasync this often (with ``writeback``)
 
     def __init__(self, path: str | Path, compression: str = "none", chunk_size: int = 1 << 20,
                  library: str = "apo_ros", writeback: int = 0):
@@ -855,8 +863,10 @@ class ChunkWriter:
         self.chunk_size = chunk_size
         self._writeback = int(writeback) if _sync_file_range is not None else 0
         self._written_back = 0
-        self.fh = open(self.tmp, "wb")
-        self._q: queue.Queue = queue.Queue(maxsize=self.BACKLOG)
+        self.fh = _UncachedFile(self.tmp)
+        self._q: queue.Queue = queue.Queue()  # bounded in bytes: _queued, _room
+        self._queued = 0
+        self._room = threading.Condition()
         self._failed: BaseException | None = None
         self._thread = threading.Thread(target=self._work, name="apo_ros-chunk-writer", daemon=True)
         self._thread.start()
@@ -883,6 +893,10 @@ class ChunkWriter:
         is, when ``chunk_head`` is (start, end, records), the CRC computed there)."""
         if self._failed is not None:
             raise self._failed
+        with self._room:  # pieces are bytes or 1-D uint8 views: len is their size
+            while self._queued > self.BACKLOG_BYTES and self._failed is None and self._thread.is_alive():
+                self._room.wait(0.1)
+            self._queued += len(b)
         self._q.put((b, chunk_head))
         self._pos += len(b) + (_chunk_head_size(self.compression) if chunk_head is not None else 0)
 
@@ -893,9 +907,12 @@ class ChunkWriter:
             job = self._q.get()
             if job is None:
                 return
+            b, chunk_head = job
+            with self._room:
+                self._queued -= len(b)
+                self._room.notify()
             if self._failed is not None:
                 continue
-            b, chunk_head = job
             try:
                 if chunk_head is not None:
                     start, end, raw = chunk_head
@@ -904,7 +921,13 @@ class ChunkWriter:
                     pos += len(head)
                 self.fh.write(b)
                 pos += len(b)
-                if self._writeback and pos - self._written_back >= self._writeback:
+                if not self._writeback:
+                    continue
+                if self.fh.direct:  # written past the page cache: the device's own cache, flushed now and then
+                    if pos - self._written_back >= self.SYNC_BYTES:
+                        os.fdatasync(self.fh.fileno())
+                        self._written_back = pos
+                elif pos - self._written_back >= self._writeback:
                     self.fh.flush()
                     _sync_file_range(self.fh.fileno(), self._written_back, pos - self._written_back)
                     self._written_back = pos
@@ -1117,6 +1140,101 @@ def _chunk_head(compression: str, start: int, end: int, raw, data_len: int) -> b
     length = _chunk_head_size(compression) - 9 + data_len  # the record's length after opcode and length
     return struct.pack(_chunk_head_format(compression), OP_CHUNK, length, start, end, len(raw), zlib.crc32(raw),
                        len(comp), comp, data_len)
+
+
+class _UncachedFile:
+    """The ChunkWriter's output, written past the OS page cache where the file system allows it
+    (Linux ``O_DIRECT``). Measured here side by side, 2.5 GB in 1 MiB pieces then fsync:
+    through the page cache 3.0-4.1 s of kernel CPU (copying into the cache and writing it
+    back), with O_DIRECT 0.2 s plus 0.45 s of copying into the aligned buffer, the same wall
+    time (the disk's) - CPU that ``offline`` needs for its own work on two cores. Bytes are
+    gathered in a page-aligned buffer of ``BUFFER`` bytes written whole (O_DIRECT wants
+    aligned addresses, offsets and lengths); the last, partial one is written through the
+    cache by ``flush`` (O_DIRECT turned off for it). Where O_DIRECT is refused (EINVAL: some
+    file systems), at ``open`` or at a write, the file is written through the cache from there
+    on: the same bytes. ``write`` / ``flush`` / ``close``; an OSError (a full disk) is the
+    caller's.
+    """
+
+    BUFFER = 8 << 20  # a multiple of every block size O_DIRECT may require (4096)
+
+    def __init__(self, path: Path):
+        flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC
+        direct = getattr(os, "O_DIRECT", 0)
+        self.fd = -1
+        if direct:
+            try:
+                self.fd = os.open(path, flags | direct, 0o644)
+            except OSError as exc:
+                if exc.errno != errno.EINVAL:
+                    raise
+        self.direct = self.fd >= 0
+        if not self.direct:
+            self.fd = os.open(path, flags, 0o644)
+        self._buf = None
+        if self.direct:  # page-aligned
+            raw = np.empty(self.BUFFER + mmap.PAGESIZE, np.uint8)
+            at = -raw.ctypes.data % mmap.PAGESIZE
+            self._buf = raw[at:at + self.BUFFER]
+        self._at = 0  # bytes waiting in the buffer
+
+    def write(self, data) -> None:
+        if not self.direct:  # data: bytes or a 1-D uint8 view
+            if self._at:  # gathered before O_DIRECT was given up: first
+                self._write_buffer()
+            self._write_all(memoryview(data))
+            return
+        src = np.frombuffer(data, np.uint8)
+        i, n = 0, src.size
+        while i < n:
+            k = min(n - i, self.BUFFER - self._at)
+            self._buf[self._at:self._at + k] = src[i:i + k]  # a numpy copy: the GIL is released
+            self._at += k
+            i += k
+            if self._at == self.BUFFER:
+                self._write_buffer()
+
+    def _write_buffer(self) -> None:
+        view, self._at = memoryview(self._buf)[:self._at], 0
+        if not self.direct:
+            self._write_all(view)
+            return
+        try:
+            done = os.write(self.fd, view)
+        except OSError as exc:
+            if exc.errno != errno.EINVAL:
+                raise
+            done = 0
+        if done < len(view):  # refused or short: the rest through the cache
+            self._leave_direct()
+            self._write_all(view[done:])
+
+    def _leave_direct(self) -> None:
+        import fcntl
+
+        fcntl.fcntl(self.fd, fcntl.F_SETFL, fcntl.fcntl(self.fd, fcntl.F_GETFL) & ~os.O_DIRECT)
+        self.direct = False
+
+    def _write_all(self, view: memoryview) -> None:
+        while len(view):
+            view = view[os.write(self.fd, view):]
+
+    def fileno(self) -> int:
+        return self.fd
+
+    def flush(self) -> None:
+        """What waits in the buffer, written (O_DIRECT off for the partial buffer: the file's
+        end need not be aligned)."""
+        if self._at:
+            if self.direct:
+                self._leave_direct()
+            self._write_buffer()
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+        self._buf = None
 
 
 def _libc_sync_file_range():
