@@ -125,6 +125,13 @@ def ensure_bag(folder: Path, minutes: float) -> None:
         sys.exit(f"generating {folder} failed:\n{r['err']}")
 
 
+def settle() -> None:
+    """Before a measured command: the previous one's output (gigabytes, just removed) is off
+    the disk's hands, so that neither the raw read nor ``offline`` pays for the other's I/O."""
+    os.sync()
+    time.sleep(1.0)
+
+
 def samples_of(out: str) -> int:
     m = re.search(r"^(\d+) samples from", out, re.M)
     return int(m.group(1)) if m else 0
@@ -243,7 +250,9 @@ def main() -> None:
         rounds = []
         for _ in range(max(1, a.rounds)):  # alternating: the machine's drift hits both alike
             shutil.rmtree(out, ignore_errors=True)
+            settle()
             raw = run([PY, "-c", RAW_READ.format(root=str(ROOT)), str(bag)])
+            settle()
             n_msgs, raw_s = raw["out"].split()
             off = measured([PY, "-m", "apo_ros", "offline", str(bag), "-o", str(out), "--gains", str(GAINS)])
             assert off["rc"] == 0, off["err"]
