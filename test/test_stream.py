@@ -314,8 +314,10 @@ def test_reading_ahead_is_bounded_raises_where_reading_failed_and_stops_with_its
 
 
 def test_writing_back_early_changes_no_byte(tmp_path):
-    """ChunkWriter's writeback (sync_file_range as it writes, so close's fsync waits less) and
-    its writing thread."""
+    """ChunkWriter's writeback, both ways (so close's fsync waits less): through the page cache
+    (sync_file_range as it writes: the file system refusing O_DIRECT, as _UncachedFile then
+    writes) and past it (fdatasync after every piece here), against no writeback; and its
+    writing thread."""
     from apo_ros.io import chunks
 
     assert not sys.platform.startswith("linux") or chunks._sync_file_range is not None
@@ -324,16 +326,19 @@ def test_writing_back_early_changes_no_byte(tmp_path):
     data = rng.integers(0, 256, (K, 37), dtype=np.uint8)
     log = np.cumsum(rng.integers(1, 1000, K)).astype(np.int64)
     files = []
-    for every in (0, 4096):
-        path = tmp_path / f"w{every}.mcap"
+    for every, how in ((0, "as opened"), (4096, "through the cache"), (4096, "past the cache")):
+        path = tmp_path / f"w{every}{how[0]}.mcap"
         w = chunks.ChunkWriter(path, "none", 64 << 10, writeback=every)
+        if how == "through the cache" and w.fh.direct:
+            w.fh._leave_direct()
+        w.SYNC_BYTES = 1
         sid = w.add_schema("std_msgs/msg/Empty", "ros2msg", b"")
         cid = w.add_channel("/t", "cdr", sid, {})
         recs, offs = chunks.message_records(np.full(K, cid), np.arange(K, dtype=np.uint32), log, log, data=data)
         w.write_records(recs, offs, np.full(K, cid), log)
         w.close()
         files.append(path.read_bytes())
-    assert files[0] == files[1]
+    assert files[0] == files[1] == files[2]
     msgs = [m for _, _, m in make_reader(io.BytesIO(files[1])).iter_messages()]
     assert len(msgs) == K and msgs[123].data == data[123].tobytes()
     # the writing thread: gone after close, and after abort (which leaves no file)
@@ -351,7 +356,7 @@ def test_the_output_file_past_the_page_cache_holds_exactly_the_bytes_written(tmp
     any size, bytes or uint8 views, across several aligned buffers and a partial last one; the
     same bytes when O_DIRECT is given up in the middle (a file system refusing it at a write);
     and a ChunkWriter whose backlog is a few bytes (every piece waits for the writing thread)
-    and which syncs after every piece writes the same file as one with the defaults."""
+    writes the same file as one with the default backlog."""
     from apo_ros.io import chunks
 
     rng = np.random.default_rng(11)
@@ -363,8 +368,7 @@ def test_the_output_file_past_the_page_cache_holds_exactly_the_bytes_written(tmp
     want = b"".join(p.tobytes() for p in pieces)
     for leave_at in (None, len(pieces) // 2):
         path = tmp_path / f"u{leave_at}.bin"
-        f = chunks._UncachedFile(path)
-        assert f.direct or not sys.platform.startswith("linux")  # tmp_path's file system allows it here
+        f = chunks._UncachedFile(path)  # past the cache where tmp_path's file system allows it
         for i, p in enumerate(pieces):
             if i == leave_at and f.direct:
                 f._leave_direct()
@@ -378,10 +382,9 @@ def test_the_output_file_past_the_page_cache_holds_exactly_the_bytes_written(tmp
     files = []
     for backlog in (None, 10):
         path = tmp_path / f"b{backlog}.mcap"
-        w = chunks.ChunkWriter(path, "none", 32 << 10, writeback=4096)
+        w = chunks.ChunkWriter(path, "none", 32 << 10)
         if backlog is not None:
             w.BACKLOG_BYTES = backlog
-            w.SYNC_BYTES = 1  # and an fdatasync after every piece
         sid = w.add_schema("std_msgs/msg/Empty", "ros2msg", b"")
         cid = w.add_channel("/t", "cdr", sid, {})
         recs, offs = chunks.message_records(np.full(K, cid), np.arange(K, dtype=np.uint32), log, log, data=data)

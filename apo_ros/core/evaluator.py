@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._lazy import scipy_linalg as sla
+from .observer import forward_substitution
 
 
 class Detection(NamedTuple):
@@ -193,7 +193,7 @@ class ResidualEvaluator:
 def first_order(a: float, c: np.ndarray, e0: np.ndarray) -> np.ndarray:
     """E_k = a E_{k-1} + c_k for k = 0..N-1 with E_{-1} = e0 (c (N, p), e0 (p,) -> E (N, p)),
     in compiled code: the recursion is the unit lower-bidiagonal system E_k - a E_{k-1} = c_k,
-    solved by forward substitution (LAPACK ``dtbtrs``, every column at once), which computes
+    solved by ``forward_substitution`` (LAPACK ``dtbtrs``, every column at once), which computes
     c_k - (-a) E_{k-1}, the recursion's own operations: equal to the sample-by-sample loop
     (bit for bit with the OpenBLAS here; to rounding wherever a BLAS fuses the multiply-add).
     A blocked product with powers of a was 3.7x slower (16 ms against 4.3 ms for 100 000 x 2,
@@ -207,10 +207,7 @@ def first_order(a: float, c: np.ndarray, e0: np.ndarray) -> np.ndarray:
     ab[1] = -a
     rhs = np.array(c, order="F")  # a copy, solved in place
     rhs[0] += a * np.asarray(e0, dtype=float)
-    E, info = sla.lapack.dtbtrs(ab, rhs, uplo="L", trans="N", diag="U", overwrite_b=1)
-    if info != 0:
-        raise RuntimeError(f"LAPACK dtbtrs failed (info {info})")
-    return E
+    return forward_substitution(ab, rhs, overwrite=True)
 
 
 def filtered(t_ns: np.ndarray, f_hat: np.ndarray, tau: float) -> np.ndarray:

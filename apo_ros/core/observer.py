@@ -458,10 +458,19 @@ def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, band: np.ndarray 
     rhs = np.empty(n)
     rhs[:nx] = x0
     rhs[nx:] = b.ravel()
-    xi, info = sla.lapack.dtbtrs(ab, rhs, uplo="L", trans="N", diag="U")
+    return forward_substitution(ab, rhs).reshape(N + 1, nx)
+
+
+def forward_substitution(ab: np.ndarray, rhs: np.ndarray, overwrite: bool = False) -> np.ndarray:
+    """x of L x = rhs for a unit lower-triangular banded L in LAPACK band storage ``ab``
+    (kd + 1, n) (row d: the d-th subdiagonal; row 0, the unit diagonal, is not read), rhs (n,)
+    or (n, k): LAPACK ``dtbtrs``, the recursion x_i = rhs_i - Σ_d L_{i,i-d} x_{i-d} in compiled
+    code (``_affine_scan``; the evaluator's ``first_order``). ``overwrite``: rhs may be solved
+    in place (when it is a Fortran-ordered float array)."""
+    x, info = sla.lapack.dtbtrs(ab, rhs, uplo="L", trans="N", diag="U", overwrite_b=int(overwrite))
     if info != 0:
         raise RuntimeError(f"LAPACK dtbtrs failed (info {info})")
-    return xi.reshape(N + 1, nx)
+    return x
 
 
 def band_workspace(rows: int, nx: int) -> np.ndarray:

@@ -846,8 +846,8 @@ class ChunkWriter:
     writing (``_UncachedFile``: past the page cache where it can) and the checksums; at most
     ``BACKLOG_BYTES`` (plus one piece) wait for it, which rides out the disk's slower moments
     (16 pieces of about a chunk each were not enough: ``offline`` of the 60-minute bench bag
-    waited 1.3-3.7 s for the disk; with 96 pieces, about 100 MB, not at all). An error of that thread (a full disk) is
-    raised by the next call here that writes, or by ``close``.
+    waited 1.3-3.7 s for the disk; with 96 pieces, about 100 MB, not at all). An error of
+    that thread (a full disk) is raised by the next call here that writes, or by ``close``.
     """
 
     BACKLOG_BYTES = 32 << 20
