@@ -149,6 +149,7 @@ class ObserverCore:
         if discretization == "exact":
             self._prepare_exact()
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._cache_band: dict[int, np.ndarray] = {}  # the same Φ'_i as band_blocks, for run_batch
         self._cache_size = vertex_cache_size
         self.reset()
 
@@ -238,8 +239,10 @@ class ObserverCore:
             blocks.append(np.hstack([Phi, ex[:nx, nx:nx + p + m]]))
         M = np.vstack(blocks)
         self._cache[dt_ns] = M
+        self._cache_band[dt_ns] = band_blocks(M.reshape(self.h, nx, -1)[:, :, :nx])
         if len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
+            old, _ = self._cache.popitem(last=False)
+            del self._cache_band[old]
         return M
 
     # -- state --------------------------------------------------------------------------------
@@ -366,31 +369,39 @@ class ObserverCore:
         if np.any(dt <= 0):
             k = int(np.flatnonzero(dt <= 0)[0]) + 1
             raise StampError(f"stamp {t_all[k]} ns is not after the previous one ({t_all[k - 1]} ns)")
-        A = np.empty((len(dt), nx, nx))
-        b = np.empty((len(dt), nx))
+        K = len(dt)
+        if self._band is None or len(self._band) < K + 1:  # the scan's workspace, kept for the next block
+            self._band = band_workspace(K + 1, nx)
+        band = self._band[:K + 1]
+        flat = band.reshape(K + 1, 2 * nx * nx)
+        b = np.empty((K, nx))
         steps = np.unique(dt)
         for d in steps:  # usually one value: then every map at once, without index copies
-            sel = np.flatnonzero(dt == d) if len(steps) > 1 else slice(None)
             if d > self.reset_after_ns:
                 continue
-            M = self._vertex_step_matrix(int(d)).reshape(h, nx, nx + p + m)
-            A[sel] = (rho_from[sel] @ M[:, :, :nx].reshape(h, nx * nx)).reshape(-1, nx, nx)  # Σ_i ρ_i A_i, one GEMM
-            b[sel] = _blend_apply(rho_from[sel], M[:, :, nx:], v_from[sel])
+            M, B = self._vertex_step_matrix(int(d)), self._cache_band[int(d)]
+            M = M.reshape(h, nx, nx + p + m)
+            if len(steps) == 1:  # -Σ_i ρ_i A_i in the scan's band layout, one GEMM straight into it
+                np.matmul(rho_from, B, out=flat[:K])
+                b[:] = _blend_apply(rho_from, M[:, :, nx:], v_from)
+            else:
+                sel = np.flatnonzero(dt == d)
+                flat[sel] = rho_from[sel] @ B
+                b[sel] = _blend_apply(rho_from[sel], M[:, :, nx:], v_from[sel])
         # a restart (gap longer than reset_after) maps whatever came before to the start value
         init = y @ self.init_map.T  # z0 with r0 = 0 at every possible restart (sample k of this block)
         gap = np.flatnonzero(dt > self.reset_after_ns)
-        A[gap] = 0.0
+        flat[gap] = 0.0
+        flat[K] = 0.0  # the last block column has no map
         b[gap] = 0.0
-        if self._band is None or len(self._band) < len(dt) + 1:  # the scan's workspace, kept for the next block
-            self._band = band_workspace(len(dt) + 1, nx)
         if fresh:
             x0 = np.zeros(nx)
             x0[:n] = init[0]
             b[gap, :n] = init[gap + 1]
-            xi = _affine_scan(A, b, x0, self._band)
+            xi = _banded_scan(band, b, x0)
         else:
             b[gap, :n] = init[gap]
-            xi = _affine_scan(A, b, self.xi, self._band)[1:]
+            xi = _banded_scan(band, b, self.xi)[1:]
         z = xi[:, :n]
         x_hat = z + y @ g.T2.T
         r = y @ self.Dr.T - z @ self.SC.T
@@ -440,7 +451,6 @@ def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, band: np.ndarray 
     (no fresh zeroed 16 MB array per 20 000 samples of the circuit); its entries outside those
     written here are zero and stay so."""
     N, nx = b.shape
-    n = (N + 1) * nx
     # band storage (Fortran order, as LAPACK reads it): ab[d, c] = L[c + d, c]; the entry of
     # -A_k[i, j] is row (k + 1) nx + i, column k nx + j, so d = nx + i - j. Built as its C-order
     # transpose band[k, j, d] (= ab[d, k nx + j]): column j of every A_k is one contiguous run
@@ -454,7 +464,26 @@ def _affine_scan(A: np.ndarray, b: np.ndarray, x0: np.ndarray, band: np.ndarray 
     entries = as_strided(band.reshape(-1)[nx:], shape=(N, nx, nx), strides=(2 * nx * nx * it, (2 * nx - 1) * it, it),
                          writeable=True)
     np.negative(A.transpose(0, 2, 1), out=entries)
-    ab = band.reshape(n, 2 * nx).T
+    return _banded_scan(band, b, x0)
+
+
+def band_blocks(A: np.ndarray) -> np.ndarray:
+    """-A_i in ``_affine_scan``'s band layout of one block column, flattened (A (h, nx, nx) ->
+    (h, 2 nx²)): Σ_i ρ_ki of these rows is block column k of the band (run_batch: one GEMM
+    writes the whole band, with the zeros in between)."""
+    h, nx, _ = A.shape
+    B = np.zeros((h, nx, 2 * nx))
+    for j in range(nx):
+        B[:, j, nx - j:2 * nx - j] = -A[:, :, j]
+    return B.reshape(h, 2 * nx * nx)
+
+
+def _banded_scan(band: np.ndarray, b: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    """ξ of the recursion whose maps are already in the band workspace (N + 1, nx, 2 nx)
+    (``_affine_scan``), b (N, nx), ξ_0 = x0 -> ξ (N + 1, nx)."""
+    N, nx = b.shape
+    n = (N + 1) * nx
+    ab = band[:N + 1].reshape(n, 2 * nx).T
     rhs = np.empty(n)
     rhs[:nx] = x0
     rhs[nx:] = b.ravel()
