@@ -9,6 +9,9 @@ class ApoError(Exception):
         self.where = where
         super().__init__(f"{where}: {message}" if where else message)
 
+    def __reduce__(self):  # pickles as itself (an error raised in a reading process, io/readproc.py)
+        return type(self), (self.message, self.where)
+
 
 class ModelError(ApoError):
     """A plant model file is malformed (shape, value, missing field) or unusable (pencil)."""

@@ -137,6 +137,13 @@ def samples_of(out: str) -> int:
     return int(m.group(1)) if m else 0
 
 
+def reader_mb(out: str) -> float:
+    """The peak memory of offline's reading process [MB] (0 if it read in a thread): the
+    bench's peak RSS of offline is its own plus this one's (an upper bound of the two together)."""
+    m = re.search(r"^read in a process of its own \(peak memory ([0-9.]+) MB", out, re.M)
+    return float(m.group(1)) if m else 0.0
+
+
 def own_seconds(out: str) -> float:
     """The seconds ``offline`` says it took (open the bag to the new bag in place: no start-up)."""
     m = re.search(r"^\d+ samples from \d+ messages in ([0-9.]+) s", out, re.M)
@@ -257,7 +264,8 @@ def main() -> None:
             off = measured([PY, "-m", "apo_ros", "offline", str(bag), "-o", str(out), "--gains", str(GAINS)])
             assert off["rc"] == 0, off["err"]
             rounds.append(dict(raw_process=raw["seconds"], raw_own=float(raw_s), offline_process=off["seconds"],
-                               offline_own=own_seconds(off["out"]), rss_mb=off["rss_mb"], samples=samples_of(off["out"])))
+                               offline_own=own_seconds(off["out"]), rss_mb=off["rss_mb"] + reader_mb(off["out"]),
+                               reader_rss_mb=reader_mb(off["out"]), samples=samples_of(off["out"])))
         med = {k: statistics.median(r[k] for r in rounds) for k in rounds[0]}
         n = rounds[0]["samples"]
         ratio_p = statistics.median(r["offline_process"] / r["raw_process"] for r in rounds)

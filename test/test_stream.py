@@ -196,6 +196,9 @@ def test_a_damaged_middle_chunk_costs_offline_report_and_recover_exactly_that_ch
     # offline: every complete sample of the intact messages estimated, the loss reported exactly
     res = run_offline(bag, tmp_path / "off", GAINS, outputs_only=True)
     assert res.lost == len(inside) and "skipped" in res.damage
+    other = run_offline(bag, tmp_path / "off_p", GAINS, outputs_only=True, reading="process")
+    assert (other.lost, other.damage, other.samples, other.counters) == (res.lost, res.damage, res.samples,
+                                                                         res.counters)
     stamps = {}
     for topic, _, data in intact:
         if topic in INPUTS:
@@ -443,3 +446,73 @@ def test_chunks_are_cut_by_size_whatever_the_write_calls_were(tmp_path):
             assert rec[first:first + n].sum() >= 16 << 10
         first += n
     assert first == K
+
+
+def test_reading_in_a_process_of_its_own_writes_the_same_bag_byte_for_byte(long_bag, offline_out, tmp_path):
+    """offline reads long bags in a process of its own (io/readproc.py): the same file as reading
+    in a thread, and the same findings (a damaged chunk: test below)."""
+    out = tmp_path / "proc"
+    res = run_offline(long_bag, out, GAINS, reading="process")
+    assert res.samples == 32_000 and res.batch and res.chunks_copied > 0 and res.messages_in == 160_000
+    assert res.reader_rss_mb is not None and 20 < res.reader_rss_mb < 400
+    (a,), (b,) = offline_out.glob("*.mcap"), out.glob("*.mcap")
+    assert a.read_bytes() == b.read_bytes()
+    outs = tmp_path / "proc_small"
+    res = run_offline(long_bag, outs, GAINS, block_messages=7_919, outputs_only=True, compression="zstd",
+                      reading="process")
+    thread = run_offline(long_bag, tmp_path / "thread_small", GAINS, block_messages=7_919, outputs_only=True,
+                         compression="zstd", reading="thread")
+    assert res.counters == thread.counters and res.reader_rss_mb is not None and thread.reader_rss_mb is None
+    assert_same(read_rosbags(outs), read_rosbags(tmp_path / "thread_small"))
+
+
+def test_reading_in_a_process_is_bounded_raises_where_reading_failed_and_stops_with_its_caller(tmp_path):
+    import os
+    import signal
+    import time
+
+    from apo_ros.errors import BagError
+    from apo_ros.io.readproc import ReadResult, read_in_process
+    from reading_targets import counting, failing_otherwise, made
+
+    def gone(pid) -> bool:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        return False
+
+    # every item and chunk call, in order, through the slots and (too big for a slot) the pipe
+    for size, slot in ((10, 1 << 20), (50_000, 1 << 16)):
+        seen, res = [], ReadResult()
+        for i, pid, arr in read_in_process(counting, (7, None, size, 0.0, None), 2, seen.append, res, slot_bytes=slot):
+            assert np.array_equal(arr, np.arange(size) * i) and arr.flags.writeable and pid != os.getpid()
+            seen.append(("item", i))
+        assert seen == [e for i in range(7) for e in (("chunk", i), ("item", i))]
+        assert res.finish == "made 7" and 10 < res.peak_rss_mb < 400
+        assert gone(pid)
+    # bounded: the reader runs ahead, but only so far; a caller that stops early stops it
+    log = tmp_path / "made"
+    it = read_in_process(counting, (1000, None, 10, 0.0, str(log)), 2, lambda c: None)
+    first = [next(it) for _ in range(3)]
+    time.sleep(1.0)
+    assert 3 <= made(log) <= 3 + 2 + 1, made(log)
+    it.close()
+    assert gone(first[0][1])
+    # a project error as itself, where it happened; anything else as a BagError saying what
+    got = []
+    with pytest.raises(BagError, match="this item is damaged") as err:
+        for i, pid, _ in read_in_process(counting, (1000, 5, 10, 0.0, None), 2, lambda c: None):
+            got.append(i)
+    assert got == [0, 1, 2, 3, 4] and err.value.where == "item 5" and gone(pid)
+    with pytest.raises(BagError, match="the_input: reading failed .KeyError: 'not a project error'"):
+        list(read_in_process(failing_otherwise, (), 2, where="the_input"))
+    # a reading process killed: an error naming its exit code, not a hang
+    it = read_in_process(counting, (1000, None, 10, 0.2, None), 2, lambda c: None, where="the_input")
+    _, pid, _ = next(it)
+    os.kill(pid, signal.SIGKILL)
+    t = time.monotonic()
+    with pytest.raises(BagError, match=r"the_input: the reading process ended without a word \(exit code -9\)"):
+        for _ in range(10):
+            next(it)
+    assert time.monotonic() - t < 10

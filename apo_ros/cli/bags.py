@@ -52,6 +52,8 @@ def offline_main(argv: list[str] | None = None) -> int:
           f"({res.samples / max(res.seconds, 1e-9):,.0f} samples/s end to end; estimating {res.estimate_seconds:.2f} s, "
           f"{how}; {res.chunks_copied} input chunks copied as they were) -> {a.output}")
     print(f"rejected {c.rejected}, missing {c.missing}, gaps {c.gaps}, resets {c.resets}, clipped {c.clipped}")
+    if res.reader_rss_mb is not None:
+        print(f"read in a process of its own (peak memory {res.reader_rss_mb:.0f} MB, beside this one's)")
     if res.unsorted:
         print("note: the input's chunks are out of log-time order in the file; they were read in log-time order", file=sys.stderr)
     if res.damage:

@@ -341,7 +341,7 @@ def process_bag(task: BagTask) -> list[dict]:
                     shutil.rmtree(out)
             else:
                 out = work / f"out{len(rows)}"
-            res = run_offline(task.bag, out, gains, ns, outputs_only=True)
+            res = run_offline(task.bag, out, gains, ns, outputs_only=True, reading="thread")  # a core per bag already
             rows.append(namespace_row(task, ns, res, BagReader(out), reader, detection))
         for r in rows:
             r["seconds"] = time.perf_counter() - t0

@@ -22,13 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, TOPICS, EstimatorPipeline, InputBlock
+from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, TOPICS, EstimatorPipeline, InputBlock, InputChecker
 from ..errors import BagError
 from ..io.bag import INFINITE_TIME, BagReader, BagWriter
 from ..io.cdr import (JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state, decode_joint_states,
                       header_stamps)
 from ..io.gains import load_gains
 from ..io.readahead import read_ahead
+from ..io.readproc import ReadResult, can_read_in_process, read_in_process
 
 READ_AHEAD = 2  # blocks decoded ahead of the estimator (memory: about 20 MB each at 100 000 messages)
 OUTPUT_QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile",
@@ -41,7 +42,9 @@ class OfflineResult:
     """What ``run_offline`` did: samples estimated, input messages read, seconds end to end
     (read, decode, estimate, encode, write), the pipeline's counters, the damage found in the
     input (and ``lost`` messages with it), the seconds spent estimating, whether every block went
-    through the batch core, and how many input chunks were copied unchanged."""
+    through the batch core, how many input chunks were copied unchanged, whether the input's
+    chunks were far out of log-time order, and the reading process's peak memory [MB] (None:
+    read in a thread)."""
 
     samples: int
     messages_in: int
@@ -53,6 +56,7 @@ class OfflineResult:
     lost: int = 0
     chunks_copied: int = 0
     unsorted: bool = False
+    reader_rss_mb: float | None = None
 
 
 def namespaces_in(reader: BagReader) -> list[str]:
@@ -113,7 +117,7 @@ def input_block(block, topic_index: np.ndarray, checker) -> InputBlock:
 
 def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namespace: str | None = None,
                 outputs_only: bool = False, compression: str = "none", progress=None,
-                block_messages: int = 100_000) -> OfflineResult:
+                block_messages: int = 100_000, reading: str = "auto") -> OfflineResult:
     """The observer over a bag's u, y, θ of one namespace, into a new bag, streaming.
 
     Parameters
@@ -135,6 +139,11 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     block_messages : int
         Messages per block (memory: a few hundred bytes each, for the block being worked on and
         the ``READ_AHEAD`` blocks decoded ahead of it).
+    reading : {"auto", "process", "thread"}
+        Where the bag is read and decoded, beside the estimator: in a process of its own (its
+        own GIL, another core: faster on a long bag; io/readproc.py), or in a thread; "auto": a
+        process for bags of at least ``READ_PROCESS_MESSAGES`` messages. The results are the
+        same, byte for byte.
 
     Returns
     -------
@@ -168,30 +177,6 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     if single and not outputs_only:
         copy_ids = {ch.id: ch.topic for ch in cr.channels if ch.topic not in replaced}
 
-    def copied_whole(raw) -> bool:  # a chunk with nothing but copied channels: written as it is
-        return bool(raw.counts) and all(c in copy_ids for c in raw.counts)
-
-    def decoded(chunk_seen):
-        """The blocks' u, y, θ decoded (``input_block``) and the block's messages to copy one by
-        one (those of chunks not copied whole; usually none), with the messages read so far:
-        run ahead of the estimator in a thread of its own (read_ahead), the chunks to copy
-        whole passed to ``chunk_seen`` in their places."""
-        whole: set[int] = set()
-
-        def seen(raw) -> None:
-            if copied_whole(raw):
-                whole.add(raw.serial)
-                chunk_seen(raw)
-        index_of = copy_mask = None  # channel id -> index in TOPICS (-1: other); copied channels
-        for block, topic_of in reader.blocks(max_messages=block_messages, chunk_reader=cr,
-                                             on_chunk=None if outputs_only else seen):
-            if index_of is None or len(index_of) != len(topic_of) + 1:
-                index_of = np.array([inputs.index(t) if t in inputs else -1 for t in topic_of] + [-1], np.int8)
-                copy_mask = np.array([not outputs_only and t not in replaced for t in topic_of] + [False])
-            inp = input_block(block, index_of[block.channel], pipe.checker)
-            rows = np.flatnonzero(copy_mask[block.channel] & ~np.isin(block.chunk, list(whole)))
-            yield inp, ((block, rows) if len(rows) else None), topic_of, cr.read
-
     copied: set[int] = set()  # serial numbers of input chunks copied unchanged
     estimate = 0.0
     samples_batch = True
@@ -215,7 +200,16 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
             writer.copy_chunk(raw, {copy_ids[c]: n for c, n in raw.counts.items()})
             copied.add(raw.serial)
 
-        for inp, rest, topic_of, read in read_ahead(decoded, READ_AHEAD, None if outputs_only else on_chunk):
+        args = (str(bag), inputs, sorted(replaced), sorted(copy_ids), outputs_only, block_messages,
+                pipe.checker.labels, pipe.checker.sizes)
+        found = ReadResult()
+        if _in_process(reading, reader):
+            source = read_in_process(read_inputs, args, READ_AHEAD, None if outputs_only else on_chunk, found,
+                                     where=str(bag))
+        else:
+            source = read_ahead(lambda cb: _keep_return(read_inputs(*args, cb), found), READ_AHEAD,
+                                None if outputs_only else on_chunk)
+        for inp, rest, topic_of, read in source:
             a = time.perf_counter()
             ob = pipe.run_block(inp, final=False)
             estimate += time.perf_counter() - a
@@ -229,9 +223,76 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
         _write_outputs(writer, out_topics, encoders, ob)
     if progress is not None:
         progress(total, total)
-    return OfflineResult(pipe.counters.samples, cr.read, time.perf_counter() - t0, pipe.counters, reader.damage,
-                         estimate, samples_batch and pipe.counters.samples > 0, reader.lost, len(copied),
-                         reader.unsorted)
+    f = found.finish
+    return OfflineResult(pipe.counters.samples, f.read, time.perf_counter() - t0, pipe.counters, f.damage,
+                         estimate, samples_batch and pipe.counters.samples > 0, f.lost, len(copied),
+                         f.unsorted, found.peak_rss_mb)
+
+
+@dataclass
+class ReadFindings:
+    """What reading the bag found (``read_inputs``' return value): input messages read, the
+    damage (text, '' if none), messages known lost with it, whether the chunks were far out of
+    log-time order (they were sorted)."""
+
+    read: int
+    damage: str
+    lost: int
+    unsorted: bool
+
+
+def read_inputs(bag: str, inputs: list[str], replaced: list[str], copy_ids: list[int], outputs_only: bool,
+                block_messages: int, labels: dict, sizes: dict, chunk_seen):
+    """The bag's blocks in log-time order, each as (its u, y, θ decoded: ``input_block``; its
+    messages to copy one by one - those of chunks not copied whole, usually none - as
+    (block, rows) or None; the topic of each channel; input messages read so far), the chunks
+    to copy whole (nothing but channels in ``copy_ids``) passed to ``chunk_seen`` in their
+    places. Returns the ``ReadFindings``. Runs in a reading process of its own or a thread
+    (``run_offline``): everything it is given and yields pickles."""
+    reader = BagReader(bag)
+    cr = reader.chunk_reader()
+    checker = InputChecker(labels, sizes)
+    copy = set(copy_ids)
+    drop = set(replaced)
+    whole = np.zeros(0, bool)  # by chunk serial number: copied whole
+
+    def seen(raw) -> None:
+        nonlocal whole
+        if raw.counts and all(c in copy for c in raw.counts):
+            if raw.serial >= len(whole):
+                whole = np.concatenate([whole, np.zeros(max(raw.serial + 1 - len(whole), 1024), bool)])
+            whole[raw.serial] = True
+            # its bytes as arrays (ChunkWriter takes either): out of a reading process's pickle stream, one copy less
+            raw.record, raw.index = np.frombuffer(raw.record, np.uint8), np.frombuffer(raw.index, np.uint8)
+            chunk_seen(raw)
+    index_of = copy_mask = None  # channel id -> index in TOPICS (-1: other); copied channels
+    for block, topic_of in reader.blocks(max_messages=block_messages, chunk_reader=cr,
+                                         on_chunk=None if outputs_only else seen):
+        if index_of is None or len(index_of) != len(topic_of) + 1:
+            index_of = np.array([inputs.index(t) if t in inputs else -1 for t in topic_of] + [-1], np.int8)
+            copy_mask = np.array([not outputs_only and t not in drop for t in topic_of] + [False])
+        inp = input_block(block, index_of[block.channel], checker)
+        chunk = block.chunk
+        done = np.zeros(len(chunk), bool)
+        known = (chunk >= 0) & (chunk < len(whole))
+        done[known] = whole[chunk[known]]
+        rows = np.flatnonzero(copy_mask[block.channel] & ~done)
+        yield inp, ((block, rows) if len(rows) else None), topic_of, cr.read
+    return ReadFindings(cr.read, reader.damage, reader.lost, reader.unsorted)
+
+
+def _keep_return(gen, result: ReadResult):
+    """``gen``'s items, its return value kept in ``result.finish``."""
+    result.finish = yield from gen
+
+
+READ_PROCESS_MESSAGES = 1_000_000  # bags of at least this many messages are read in a process of their own
+
+
+def _in_process(reading: str, reader: BagReader) -> bool:
+    if reading == "auto":
+        return reader.message_count >= READ_PROCESS_MESSAGES and can_read_in_process()
+    return reading == "process"
 
 
 def _write_outputs(writer: BagWriter, topics: list[str], encoders: list, ob) -> None:
