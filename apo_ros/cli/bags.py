@@ -23,7 +23,8 @@ def offline_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gains", default=str(config_file("circuit_apo.yaml")), help="gains file")
     ap.add_argument("--namespace", help="whose u, y, theta (default: the only namespace that has them)")
     ap.add_argument("--outputs-only", action="store_true", help="do not copy the input messages into the new bag")
-    ap.add_argument("--compression", choices=("none", "zstd", "lz4"), default="none", help="of the new bag's chunks")
+    ap.add_argument("--compression", choices=("lz4", "zstd", "none"), default="lz4",
+                    help="of the new bag's chunks (the copied input chunks keep their own)")
     return ap
 
 

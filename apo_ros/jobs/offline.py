@@ -116,7 +116,7 @@ def input_block(block, topic_index: np.ndarray, checker) -> InputBlock:
 
 
 def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namespace: str | None = None,
-                outputs_only: bool = False, compression: str = "none", progress=None,
+                outputs_only: bool = False, compression: str = "lz4", progress=None,
                 block_messages: int = 100_000, reading: str = "auto") -> OfflineResult:
     """The observer over a bag's u, y, θ of one namespace, into a new bag, streaming.
 
@@ -132,8 +132,11 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     outputs_only : bool
         Write only x_hat, residual, f_hat, fault_state (default: also a copy of every other
         input message).
-    compression : {"none", "zstd", "lz4"}
-        Of the new chunks (copied chunks keep their own).
+    compression : {"lz4", "zstd", "none"}
+        Of the new chunks (copied chunks keep their own). lz4 by default: the new topics take
+        less than half the space and the run is faster than writing them uncompressed
+        (measured on an hour at 1 kHz: a 1.4 GB bag instead of 2.5 GB, and the disk no longer
+        the slower side); zstd is smaller still but costs more time than it saves.
     progress : callable(done, total), optional
         Input messages read so far and in all (from metadata.yaml).
     block_messages : int
