@@ -34,6 +34,7 @@ import signal
 import struct
 import subprocess
 import sys
+import weakref
 from typing import Any, Callable, Iterator
 
 from ..errors import ApoError, BagError
@@ -173,9 +174,11 @@ def read_in_process(target: Callable[..., Iterator], args: tuple, depth: int = 2
     where : str
         What is being read (a file, a bag folder): named by the errors raised here.
 
-    Yields
-    ------
-    What ``target`` yields.
+    Returns
+    -------
+    iterator
+        What ``target`` yields. The child starts at once (it imports and starts reading while
+        the caller prepares); closing the iterator, or dropping it unstarted, stops it.
     """
     depth = max(1, int(depth))
     fd = os.memfd_create("apo_ros-read", os.MFD_CLOEXEC)
@@ -194,10 +197,19 @@ def read_in_process(target: Callable[..., Iterator], args: tuple, depth: int = 2
         os.close(fd)
         if theirs is not None:
             theirs.close()
-    mv = memoryview(mem)
     try:
         ours.send(list(sys.path))
         ours.send((target, args, depth, slot_bytes, where))
+    except OSError:
+        pass  # the child is gone already: said when the caller reads
+    items = _receive(proc, ours, mem, depth, slot_bytes, on_chunk, result, where)
+    weakref.finalize(items, _stop, proc, ours)  # an iterator dropped unstarted: its finally never runs
+    return items
+
+
+def _receive(proc, ours, mem, depth, slot_bytes, on_chunk, result, where):
+    mv = memoryview(mem)
+    try:
         while True:
             try:
                 head = ours.recv()
@@ -237,10 +249,14 @@ def read_in_process(target: Callable[..., Iterator], args: tuple, depth: int = 2
                 raise payload[1]
             yield payload[1]
     finally:
-        ours.close()  # the child's next wait ends: it stops
-        _wait(proc)
+        _stop(proc, ours)
         mv.release()
         mem.close()
+
+
+def _stop(proc, ours) -> None:
+    ours.close()  # the child's next wait or send ends: it stops
+    _wait(proc)
 
 
 def _wait(proc) -> int:

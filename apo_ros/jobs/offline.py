@@ -184,6 +184,21 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     estimate = 0.0
     samples_batch = True
     writer = BagWriter(out, compression=compression, metadata_every=0, crash_safe=False)
+
+    def on_chunk(raw) -> None:
+        writer.copy_chunk(raw, {copy_ids[c]: n for c, n in raw.counts.items()})
+        copied.add(raw.serial)
+
+    args = (str(bag), inputs, sorted(replaced), sorted(copy_ids), outputs_only, block_messages,
+            pipe.checker.labels, pipe.checker.sizes)
+    found = ReadResult()
+    if _in_process(reading, reader):  # it starts now: it imports and reads while the writer is set up
+        source = read_in_process(read_inputs, args, READ_AHEAD, None if outputs_only else on_chunk, found,
+                                 where=str(bag))
+        import scipy.linalg  # noqa: F401 - meanwhile, what the estimator's first block would import
+    else:
+        source = read_ahead(lambda cb: _keep_return(read_inputs(*args, cb), found), READ_AHEAD,
+                            None if outputs_only else on_chunk)
     with writer:
         for ch in cr.channels:
             if outputs_only or ch.topic in replaced:
@@ -198,20 +213,6 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
                 writer.add_topic(ch.topic, type_name, qos)
         for t in out_topics:
             writer.add_topic(t, JOINT_STATE, OUTPUT_QOS)
-
-        def on_chunk(raw) -> None:
-            writer.copy_chunk(raw, {copy_ids[c]: n for c, n in raw.counts.items()})
-            copied.add(raw.serial)
-
-        args = (str(bag), inputs, sorted(replaced), sorted(copy_ids), outputs_only, block_messages,
-                pipe.checker.labels, pipe.checker.sizes)
-        found = ReadResult()
-        if _in_process(reading, reader):
-            source = read_in_process(read_inputs, args, READ_AHEAD, None if outputs_only else on_chunk, found,
-                                     where=str(bag))
-        else:
-            source = read_ahead(lambda cb: _keep_return(read_inputs(*args, cb), found), READ_AHEAD,
-                                None if outputs_only else on_chunk)
         for inp, rest, topic_of, read in source:
             a = time.perf_counter()
             ob = pipe.run_block(inp, final=False)
