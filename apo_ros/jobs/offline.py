@@ -65,37 +65,58 @@ def namespaces_in(reader: BagReader) -> list[str]:
     return sorted(n for n in ns if all(f"{n}/{t}" in reader.topics for t in ("u", "y", "theta")))
 
 
-def input_block(block, topic_index: np.ndarray, checker) -> InputBlock:
-    """The u, y, θ messages of a read block as the pipeline's ``InputBlock``: decoded as arrays
-    where a topic's messages share one layout (``decode_joint_states``), checked as arrays by the
-    pipeline's checker; anything else decoded one by one and left to the per-message rules.
-    ``topic_index`` (len(block),): each message's index in TOPICS, -1 for other topics."""
+@dataclass
+class GatheredInputs:
+    """The u, y, θ messages of a read block with their bytes gathered (``gather_inputs``), not yet
+    decoded: what ``decode_inputs`` turns into the pipeline's ``InputBlock``. ``topic`` (K,):
+    each one's index in TOPICS, in log-time order; ``log_ns`` (K,) [ns]; ``groups``, per topic,
+    (where (R,): their places among the K, data (R, L) uint8: their bytes) for each message size."""
+
+    topic: np.ndarray
+    log_ns: np.ndarray
+    groups: list
+
+
+def gather_inputs(block, topic_index: np.ndarray) -> GatheredInputs:
+    """The first half of ``input_block``: the u, y, θ messages' bytes as one (R, L) array per
+    topic and message size. ``topic_index`` (len(block),): each message's index in TOPICS, -1
+    for other topics."""
     sel = np.flatnonzero(topic_index >= 0)  # the block's input messages, in log-time order
-    K = len(sel)
     topic = topic_index[sel].astype(np.int64)
+    groups = []
+    for i in range(len(TOPICS)):
+        where = np.flatnonzero(topic == i)  # their places among the block's input messages
+        rows = sel[where]
+        sizes = block.size[rows]
+        one_size = len(sizes) and bool(np.all(sizes == sizes[0]))  # the normal case: no sort for np.unique
+        grps = [np.arange(len(sizes))] if one_size else [np.flatnonzero(sizes == z) for z in np.unique(sizes)]
+        groups.append([(where[g], block.rows_equal_size(rows[g])) for g in grps])
+    return GatheredInputs(topic, block.log_time[sel], groups)
+
+
+def decode_inputs(gathered: GatheredInputs, checker) -> InputBlock:
+    """The second half of ``input_block``: decoded as arrays where a topic's messages share one
+    layout (``decode_joint_states``), checked as arrays by the pipeline's checker; anything else
+    decoded one by one and left to the per-message rules."""
+    K = len(gathered.topic)
     row = np.full(K, -1, np.int64)
     stamp = np.zeros(K, np.int64)
     raw: dict = {}
     values = []
     for i, name in enumerate(TOPICS):
-        where = np.flatnonzero(topic == i)  # their places among the block's input messages
-        rows = sel[where]
         vecs: list[np.ndarray] = []
         n_ok = 0
-        sizes = block.size[rows]
-        one_size = len(sizes) and bool(np.all(sizes == sizes[0]))  # the normal case: no sort for np.unique
-        for grp in [np.arange(len(sizes))] if one_size else [np.flatnonzero(sizes == z) for z in np.unique(sizes)]:
-            same = np.zeros(len(grp), bool)
+        for where, data in gathered.groups[i]:
+            same = np.zeros(len(where), bool)
             try:
-                st, vals, names, same = decode_joint_states(block.rows_equal_size(rows[grp]))
+                st, vals, names, same = decode_joint_states(data)
             except CdrError:
                 pass
             if same.any():
                 every = bool(same.all())  # the normal case: no copies
-                lay = grp if every else grp[same]  # decoded as arrays
+                pos = where if every else where[same]  # decoded as arrays
                 if not every:
                     st, vals = st[same], vals[same]
-                pos = where[lay]
                 stamp[pos] = st
                 v, ok = checker.check_many(name, vals, names)
                 n = int(ok.sum())
@@ -104,15 +125,22 @@ def input_block(block, topic_index: np.ndarray, checker) -> InputBlock:
                 vecs.append(v if n == len(ok) else v[ok])
                 for j in np.flatnonzero(~ok):  # rejected by the checker: the per-message rules say why
                     raw[int(pos[j])] = (int(st[j]), vals[j], names)
-            for k in grp[~same]:  # another layout: decoded one by one
+            for k in np.flatnonzero(~same):  # another layout: decoded one by one
                 try:
-                    s, v, nm = decode_joint_state(block.data(int(rows[k])))
+                    s, v, nm = decode_joint_state(data[k].tobytes())
                     raw[int(where[k])] = (s, v, nm)
                     stamp[where[k]] = s
                 except CdrError as exc:
                     raw[int(where[k])] = exc
         values.append(np.concatenate(vecs) if vecs else np.zeros((0, checker.sizes[name])))
-    return InputBlock(topic, block.log_time[sel], stamp, row, tuple(values), raw)
+    return InputBlock(gathered.topic, gathered.log_ns, stamp, row, tuple(values), raw)
+
+
+def input_block(block, topic_index: np.ndarray, checker) -> InputBlock:
+    """The u, y, θ messages of a read block as the pipeline's ``InputBlock`` (``gather_inputs``
+    then ``decode_inputs``). ``topic_index`` (len(block),): each message's index in TOPICS, -1
+    for other topics."""
+    return decode_inputs(gather_inputs(block, topic_index), checker)
 
 
 def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namespace: str | None = None,
@@ -193,11 +221,12 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
             pipe.checker.labels, pipe.checker.sizes)
     found = ReadResult()
     if _in_process(reading, reader):  # it starts now: it imports and reads while the writer is set up
-        source = read_in_process(read_inputs, args, READ_AHEAD, None if outputs_only else on_chunk, found,
-                                 where=str(bag))
+        # the bytes gathered there, decoded here: the reading process is the slower side
+        source = read_in_process(read_inputs, args + (False,), READ_AHEAD, None if outputs_only else on_chunk,
+                                 found, where=str(bag))
         import scipy.linalg  # noqa: F401 - meanwhile, what the estimator's first block would import
     else:
-        source = read_ahead(lambda cb: _keep_return(read_inputs(*args, cb), found), READ_AHEAD,
+        source = read_ahead(lambda cb: _keep_return(read_inputs(*args, True, cb), found), READ_AHEAD,
                             None if outputs_only else on_chunk)
     with writer:
         for ch in cr.channels:
@@ -214,6 +243,8 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
         for t in out_topics:
             writer.add_topic(t, JOINT_STATE, OUTPUT_QOS)
         for inp, rest, topic_of, read in source:
+            if not isinstance(inp, InputBlock):
+                inp = decode_inputs(inp, pipe.checker)
             a = time.perf_counter()
             ob = pipe.run_block(inp, final=False)
             estimate += time.perf_counter() - a
@@ -246,8 +277,9 @@ class ReadFindings:
 
 
 def read_inputs(bag: str, inputs: list[str], replaced: list[str], copy_ids: list[int], outputs_only: bool,
-                block_messages: int, labels: dict, sizes: dict, chunk_seen):
-    """The bag's blocks in log-time order, each as (its u, y, θ decoded: ``input_block``; its
+                block_messages: int, labels: dict, sizes: dict, decode: bool, chunk_seen):
+    """The bag's blocks in log-time order, each as (its u, y, θ decoded: ``input_block``, or with
+    ``decode`` False only gathered, ``gather_inputs``, for the caller to decode; its
     messages to copy one by one - those of chunks not copied whole, usually none - as
     (block, rows) or None; the topic of each channel; input messages read so far), the chunks
     to copy whole (nothing but channels in ``copy_ids``) passed to ``chunk_seen`` in their
@@ -275,7 +307,8 @@ def read_inputs(bag: str, inputs: list[str], replaced: list[str], copy_ids: list
         if index_of is None or len(index_of) != len(topic_of) + 1:
             index_of = np.array([inputs.index(t) if t in inputs else -1 for t in topic_of] + [-1], np.int8)
             copy_mask = np.array([not outputs_only and t not in drop for t in topic_of] + [False])
-        inp = input_block(block, index_of[block.channel], checker)
+        gathered = gather_inputs(block, index_of[block.channel])
+        inp = decode_inputs(gathered, checker) if decode else gathered
         chunk = block.chunk
         done = np.zeros(len(chunk), bool)
         known = (chunk >= 0) & (chunk < len(whole))
