@@ -242,7 +242,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dir", default="/tmp/apo_long", help="where the long bags are (generated if missing)")
     ap.add_argument("--skip-60", action="store_true", help="only the 10-minute bag (quick look)")
-    ap.add_argument("--rounds", type=int, default=3,
+    ap.add_argument("--rounds", type=int, default=5,
                     help="raw read and offline, alternating, this many times per bag (medians reported)")
     a = ap.parse_args()
     d = Path(a.dir)
