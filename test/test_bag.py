@@ -153,6 +153,45 @@ def test_written_bag_reads_back_identically_with_rosbags_and_mcap(tmp_path, comp
     assert_same(a, ours)
 
 
+@pytest.mark.parametrize("preset", [True, False])
+def test_samples_written_at_once_are_the_messages_encoded_one_by_one(tmp_path, preset):
+    """BagWriter.write_samples (offline's outputs) against encode() per sample, read back by
+    the mcap reader: the bytes, sequence numbers and times of every message; with the
+    encoders' templates (every row starts as their shared bytes) and without."""
+    from apo_ros.io.cdr import FaultStateEncoder, JointStateEncoder
+
+    class NoTemplate:  # the same encoder, without a template: every byte written per part
+        def __init__(self, enc):
+            self.enc, self.width = enc, enc.width
+
+        def encode_many(self, *args, out=None, preset=False):
+            assert not preset
+            return self.enc.encode_many(*args, out=out)
+
+    rng = np.random.default_rng(7)
+    K = 1000
+    t = 10**12 + np.cumsum(rng.integers(1, 10**6, K))
+    x, f = rng.normal(size=(K, 3)), rng.normal(size=(K, 2))
+    flags = rng.random((K, 2)) > 0.5
+    js, fs = JointStateEncoder(["a", "bb", "ccc"], 3, "frame"), FaultStateEncoder(["u1", "u2"], [0.5, 2.0])
+    folder = tmp_path / "s"
+    with BagWriter(folder, metadata_every=0, crash_safe=False) as w:  # as offline writes
+        for name in ("/n/x_hat", "/n/fault_state"):
+            w.add_topic(name, JS, QOS)
+        for a, b in ((0, 400), (400, K)):  # two calls: sequence numbers go on
+            encs = (js, fs) if preset else (NoTemplate(js), NoTemplate(fs))
+            w.write_samples(["/n/x_hat", "/n/fault_state"],
+                            [(encs[0], t[a:b], x[a:b]), (encs[1], t[a:b], f[a:b], flags[a:b])], t[a:b] + 7)
+    (path,) = folder.glob("*.mcap")
+    got = {}
+    with open(path, "rb") as fh:
+        for _, channel, msg in make_reader(fh).iter_messages(log_time_order=False):
+            got.setdefault(channel.topic, []).append((msg.sequence, msg.log_time, msg.publish_time, bytes(msg.data)))
+    assert got["/n/x_hat"] == [(k, int(t[k]) + 7, int(t[k]) + 7, js.encode(int(t[k]), x[k])) for k in range(K)]
+    assert got["/n/fault_state"] == [(k, int(t[k]) + 7, int(t[k]) + 7, fs.encode(int(t[k]), f[k], flags[k]))
+                                     for k in range(K)]
+
+
 def test_reference_recording_reads_identically():
     assert REFERENCE.is_dir() and sum(f.stat().st_size for f in REFERENCE.iterdir()) < 5_000_000
     meta = check_layout(REFERENCE)

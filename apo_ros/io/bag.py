@@ -401,7 +401,8 @@ class BagWriter:
             seq = ((info.count + np.arange(K)) & 0xFFFFFFFF).astype(np.uint32)
             enc, *args = r
             parts.append((self._channels[t], seq, enc.width,
-                          lambda out, enc=enc, args=args: enc.encode_many(*args, out=out)))
+                          lambda out, preset, enc=enc, args=args: enc.encode_many(*args, out=out, preset=preset),
+                          getattr(enc, "template", None)))
             info.count += K
         recs, offs, ch = interleaved_records(log, parts)
         self.chunks.write_records(recs, offs, ch, np.repeat(log, len(topics)))

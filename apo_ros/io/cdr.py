@@ -94,20 +94,27 @@ class FaultStateEncoder:
         """[bytes] of every message."""
         return 12 + len(self.head) + 8 * self.p + len(self.middle) + 8 * self.p
 
-    def encode_many(self, stamp_ns: np.ndarray, eps: np.ndarray, flags: np.ndarray, out: np.ndarray | None = None
-                    ) -> np.ndarray:
+    @property
+    def template(self) -> bytes:
+        """The bytes every message shares, zeros where the stamp, ε and the flags go."""
+        return b"".join((_CDR_LE, bytes(8), self.head, bytes(8 * self.p), self.middle, bytes(8 * self.p)))
+
+    def encode_many(self, stamp_ns: np.ndarray, eps: np.ndarray, flags: np.ndarray, out: np.ndarray | None = None,
+                    preset: bool = False) -> np.ndarray:
         """``encode`` for K samples at once: (K, L) uint8, row k the bytes of sample k (into
-        ``out``, a (K, L) uint8 array or view, when given); ``stamp_ns`` (K,) [ns] or their
+        ``out``, a (K, L) uint8 array or view, when given; with ``preset`` its rows already hold
+        ``template`` and only the stamps and values are written); ``stamp_ns`` (K,) [ns] or their
         ``header_stamps``."""
         K, p = len(stamp_ns), self.p
         a = 12 + len(self.head)
         b = a + 8 * p + len(self.middle)
         rows = np.empty((K, self.width), np.uint8) if out is None else out
-        set_bytes(rows, 0, _CDR_LE)
+        if not preset:
+            set_bytes(rows, 0, _CDR_LE)
+            set_bytes(rows, 12, self.head)
+            set_bytes(rows, a + 8 * p, self.middle)
         _stamps_into(rows, stamp_ns)
-        set_bytes(rows, 12, self.head)
         set_bytes(rows, a, np.ascontiguousarray(eps, dtype="<f8").reshape(K, p).view(np.uint8))
-        set_bytes(rows, a + 8 * p, self.middle)
         set_bytes(rows, b, np.ascontiguousarray(flags, dtype="<f8").reshape(K, p).view(np.uint8))
         return rows
 
@@ -275,18 +282,26 @@ class JointStateEncoder:
         """[bytes] of every message."""
         return 12 + len(self.middle) + 8 * self.size + 8
 
-    def encode_many(self, stamp_ns: np.ndarray, values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    @property
+    def template(self) -> bytes:
+        """The bytes every message shares, zeros where the stamp and the values go."""
+        return b"".join((_CDR_LE, bytes(8), self.middle, bytes(8 * self.size), self.tail))
+
+    def encode_many(self, stamp_ns: np.ndarray, values: np.ndarray, out: np.ndarray | None = None,
+                    preset: bool = False) -> np.ndarray:
         """``encode`` for K samples at once: (K, L) uint8, row k the bytes of sample k (into
-        ``out``, a (K, L) uint8 array or view, when given); ``stamp_ns`` (K,) [ns] or their
+        ``out``, a (K, L) uint8 array or view, when given; with ``preset`` its rows already hold
+        ``template`` and only the stamps and values are written); ``stamp_ns`` (K,) [ns] or their
         ``header_stamps``."""
         K = len(stamp_ns)
         a = 12 + len(self.middle)
         rows = np.empty((K, self.width), np.uint8) if out is None else out
-        set_bytes(rows, 0, _CDR_LE)
+        if not preset:
+            set_bytes(rows, 0, _CDR_LE)
+            set_bytes(rows, 12, self.middle)
+            set_bytes(rows, a + 8 * self.size, self.tail)
         _stamps_into(rows, stamp_ns)
-        set_bytes(rows, 12, self.middle)
         set_bytes(rows, a, np.ascontiguousarray(values, dtype="<f8").reshape(K, self.size).view(np.uint8))
-        set_bytes(rows, a + 8 * self.size, self.tail)
         return rows
 
     def encode(self, stamp_ns: int, values: np.ndarray) -> bytes:

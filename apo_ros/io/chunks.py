@@ -790,19 +790,34 @@ def _message_heads(head: np.ndarray, rec_len, channel, sequence, log_time, publi
 def interleaved_records(log_time: np.ndarray, parts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Message records of K samples of several channels at once, interleaved sample by sample
     (row k: sample k's record on each channel in turn), built in one buffer: each part is
-    (channel, sequence (K,), L, fill), ``fill(out)`` writing the K messages' bytes into ``out``,
-    a (K, L) uint8 view of the buffer (an encoder's ``encode_many(..., out=out)``); log (=
-    publish) times (K,) [ns]. Returns (the records as one uint8 array, the offset of each
-    record, the channel of each), in file order."""
+    (channel, sequence (K,), L, fill, template), ``fill(out, preset)`` writing the K messages'
+    bytes into ``out``, a (K, L) uint8 view of the buffer (an encoder's ``encode_many(...,
+    out=out, preset=preset)``), ``template`` the L bytes every message of the part shares (zeros
+    where they differ), or None. When every part has one, every row starts as the same bytes
+    (one copy: record headers and messages' constant parts) and ``fill`` is told so (preset
+    True: only what varies is written). Log (= publish) times (K,) [ns]. Returns (the records
+    as one uint8 array, the offset of each record, the channel of each), in file order."""
     K = len(log_time)
-    widths = [MESSAGE_HEADER + int(L) for _, _, L, _ in parts]
+    widths = [MESSAGE_HEADER + int(L) for _, _, L, _, _ in parts]
     W = sum(widths)
     merged = np.empty((K, W), np.uint8)
+    preset = all(p[4] is not None for p in parts)
+    if preset and K:
+        heads = np.zeros(len(parts), _MSG_HEAD)
+        heads["op"] = OP_MESSAGE
+        heads["len"] = np.array(widths) - 9
+        heads["channel"] = [p[0] for p in parts]
+        merged[:] = np.frombuffer(b"".join(h.tobytes() + p[4] for h, p in zip(heads, parts)), np.uint8)
     col = 0
-    for (channel, sequence, L, fill), w in zip(parts, widths):
-        _message_heads(merged[:, col:col + MESSAGE_HEADER].view(_MSG_HEAD)[:, 0], w, channel, sequence, log_time,
-                       log_time)  # the header fields, in place
-        fill(merged[:, col + MESSAGE_HEADER:col + w])
+    for (channel, sequence, L, fill, _), w in zip(parts, widths):
+        head = merged[:, col:col + MESSAGE_HEADER].view(_MSG_HEAD)[:, 0]
+        if preset:  # what varies: the header's sequence and times
+            head["seq"] = sequence
+            head["log"] = log_time
+            head["pub"] = log_time
+        else:
+            _message_heads(head, w, channel, sequence, log_time, log_time)  # the header fields, in place
+        fill(merged[:, col + MESSAGE_HEADER:col + w], preset)
         col += w
     offs = (np.arange(K, dtype=np.int64)[:, None] * W + (np.cumsum(widths) - widths)[None, :]).ravel()
     ch = np.tile(np.array([p[0] for p in parts], dtype=np.int64), K)
