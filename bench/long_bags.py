@@ -10,11 +10,14 @@ RSS), side by side in one run:
   alternating, medians reported with every round's ratio (this shared machine drifts);
 - ``offline`` on both bags: samples/s end to end (target >= 100 000 on the 60-minute one) and
   peak RSS (target <= 400 MB, the 10-minute one within 10 % of it: memory flat in length);
+  its reading process's peak (VmHWM, which offline prints) is added to wait4's, so the figure
+  is an upper bound of the two processes together;
 - ``report`` on the 60-minute output (targets <= 60 s, <= 400 MB) and its metrics on the
   10-minute output against an in-memory computation (every sample held in arrays) to 1e-12;
 - ``recover`` of a 10-minute recording whose writer was SIGKILLed (the recorder's crash-safe
   writer), and ``play`` of the 60-minute bag: seconds from start to the first message received
-  (median of 3: DDS discovery varies).
+  (median of 3: DDS discovery varies; a round of about 3.6 s comes now and then, 1 in 5 on
+  2026-12-23 with this code and with the code of the day before alike: discovery, not reading).
 
     tools/netns.sh --private .venv/bin/python bench/long_bags.py [--dir /tmp/apo_long]
 """
