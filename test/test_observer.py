@@ -124,6 +124,23 @@ def test_pipo_core_runs(pipo_design, circuit):
     assert np.abs(F[rec.t > 1]).max() < 0.01 * 1.25
 
 
+
+def test_batch_core_without_a_vertex_cache_gives_the_same_estimates():
+    """run_batch builds the band from the vertex matrices whether or not they are kept."""
+    from apo_ros.io.gains import load_gains
+    from conftest import ROOT
+
+    gf = load_gains(ROOT / "config" / "circuit_apo.yaml")
+    rng = np.random.default_rng(5)
+    N = 3000
+    t = 10**9 + np.cumsum(rng.choice([1_000_000, 2_000_000], N))  # two step sizes
+    a, b = (ObserverCore(gf.gains, "vertex", vertex_cache_size=k) for k in (16, 0))
+    u, y = rng.normal(size=(N, a.p)), rng.normal(size=(N, a.m))
+    th = rng.uniform(a.lo, a.hi, size=(N, a.lo.size))
+    for part in (slice(0, 1000), slice(1000, N)):
+        ea, eb = a.run_batch(t[part], u[part], y[part], th[part]), b.run_batch(t[part], u[part], y[part], th[part])
+        assert all(np.array_equal(x, z) for x, z in zip(ea, eb))
+
 @pytest.mark.parametrize("N", [0, 1, 2, 3, 8, 9, 15, 16, 17, 63, 64, 65, 1000, 4099])
 def test_affine_scan_is_the_recursion(N):
     """_affine_scan (one banded triangular solve) against the plain loop, for short and long

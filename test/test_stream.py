@@ -471,7 +471,7 @@ def test_reading_in_a_process_is_bounded_raises_where_reading_failed_and_stops_w
     import signal
     import time
 
-    from apo_ros.errors import BagError
+    from apo_ros.errors import BagError, ParameterError
     from apo_ros.io.readproc import ReadResult, read_in_process
     from reading_targets import counting, failing_otherwise, made
 
@@ -507,6 +507,20 @@ def test_reading_in_a_process_is_bounded_raises_where_reading_failed_and_stops_w
     assert got == [0, 1, 2, 3, 4] and err.value.where == "item 5" and gone(pid)
     with pytest.raises(BagError, match="the_input: reading failed .KeyError: 'not a project error'"):
         list(read_in_process(failing_otherwise, (), 2, where="the_input"))
+    # closed before its first item, or dropped: stopped all the same
+    it = read_in_process(counting, (1000, None, 10, 0.0, None), 2, lambda c: None)
+    pid = it.pid
+    it.close()
+    assert gone(pid)
+    it = read_in_process(counting, (1000, None, 10, 0.0, None), 2, lambda c: None)
+    pid = it.pid
+    del it
+    assert gone(pid)
+    # what cannot go to a reading process: said before anything starts
+    with pytest.raises(BagError, match="the_input: cannot start a reading process"):
+        read_in_process(lambda on_chunk: iter(()), (), 2, where="the_input")
+    with pytest.raises(ParameterError, match="reading: must be 'auto', 'process' or 'thread'"):
+        run_offline(tmp_path / "nowhere", tmp_path / "out", GAINS, reading="processes")
     # a reading process killed: an error naming its exit code, not a hang
     it = read_in_process(counting, (1000, None, 10, 0.2, None), 2, lambda c: None, where="the_input")
     _, pid, _ = next(it)

@@ -117,7 +117,7 @@ class ObserverCore:
         self.kind = g.kind
         self.discretization = discretization
         self.reset_after_ns = int(round(reset_after * 1e9))
-        self._band = None  # run_batch's workspace for _affine_scan (grown to the longest block: 16 MB at 20 000)
+        self._band = None  # run_batch's band workspace for _banded_scan (grown to the longest block)
         n, m, p, h = g.n, g.m, g.p, g.h
         self.n, self.m, self.p, self.h = n, m, p, h  # p inputs u
         self.pf = g.pf  # fault channels: entries of f_hat
@@ -343,7 +343,8 @@ class ObserverCore:
         """``run`` for a whole record at once (t_ns (N,), u (N, p), y (N, m), theta (N, l)) for
         the ``vertex`` scheme (the ``exact`` one falls back to ``run``): the per-sample maps
         ξ_{k+1} = A_k ξ_k + b_k (A_k, b_k blended for every sample in one product) are built
-        vectorised, the recursion is one banded triangular solve (_affine_scan) and the outputs are
+        vectorised, the recursion is one banded triangular solve (_banded_scan, the maps written
+        straight into its band by one GEMM) and the outputs are
         vectorised again. Same result as ``run`` (to rounding), tens of times faster. Like
         ``run`` it continues from where the core is (a fresh or reset core starts at the first
         sample), so a long record can be fed block by block."""
@@ -379,8 +380,10 @@ class ObserverCore:
         for d in steps:  # usually one value: then every map at once, without index copies
             if d > self.reset_after_ns:
                 continue
-            M, B = self._vertex_step_matrix(int(d)), self._cache_band[int(d)]
-            M = M.reshape(h, nx, nx + p + m)
+            M = self._vertex_step_matrix(int(d)).reshape(h, nx, nx + p + m)
+            B = self._cache_band.get(int(d))
+            if B is None:  # not kept (a vertex cache of size 0)
+                B = band_blocks(M[:, :, :nx])
             if len(steps) == 1:  # -Σ_i ρ_i A_i in the scan's band layout, one GEMM straight into it
                 np.matmul(rho_from, B, out=flat[:K])
                 b[:] = _blend_apply(rho_from, M[:, :, nx:], v_from)

@@ -8,7 +8,8 @@ The caller sees exactly what the generator yields, in the same order, with its `
 callbacks delivered in the caller's thread just before the block they preceded, and the
 generator's return value as ``finish`` (the reading's findings: damage, messages lost, ...). An
 exception raised while reading is raised in the caller at the place of the block it stopped (a
-project error as itself, naming the file; anything else as a ``BagError`` with its text); a
+project error as itself, with its own ``where``; anything else as a ``BagError`` naming what
+is read, with its text; so is a reading process that cannot start); a
 child that dies without a word (killed, out of memory) is a ``BagError`` naming its exit code,
 never a hang. A caller that stops early stops the child: asked first (its socket closed), then
 terminated and killed after timeouts; a caller that dies takes the child with it (its next
@@ -16,7 +17,7 @@ send or wait fails).
 
 Transport: items are pickled (protocol 5, arrays out of band) into one of ``depth`` slots of an
 anonymous shared memory file (``memfd_create``: nothing in /dev/shm to leak if either process
-is killed) and copied out by the caller as soon as they arrive, so a slot is reused at once
+is killed) and copied out by the caller when it takes them, the slot handed back at once
 (measured here, 1.3 GB in 7 MB items under load: 4.2 GB/s, against 0.23 GB/s through a default
 pipe); an item bigger than a slot goes through the socket. Memory: at most ``depth`` items
 wait, plus the slots themselves.
@@ -68,7 +69,8 @@ def _dumps(obj) -> tuple[bytes, list]:
     return stream, [b.raw() for b in bufs]
 
 
-_BOOT = ("import sys; from multiprocessing.connection import Connection; conn = Connection(int(sys.argv[1])); "
+_BOOT = ("import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); "  # Ctrl-C is the caller's, from the start
+         "import sys; from multiprocessing.connection import Connection; conn = Connection(int(sys.argv[1])); "
          "sys.path[:] = conn.recv(); from apo_ros.io.readproc import _child; _child(conn, int(sys.argv[2]))")
 
 
@@ -78,6 +80,14 @@ def _child(conn, fd: int) -> None:
     try:
         target, args, depth, slot_bytes, where = conn.recv()
     except EOFError:
+        return
+    except Exception as exc:  # noqa: BLE001 - e.g. a target that does not import here: said, not a traceback
+        try:
+            conn.send((_INLINE, _ERROR, 0))
+            conn.send_bytes(pickle.dumps(([], BagError(f"the reading process could not start ({type(exc).__name__}: "
+                                                       f"{exc})")), protocol=5))
+        except (OSError, EOFError):
+            pass
         return
     mem = mmap.mmap(fd, depth * slot_bytes)
     os.close(fd)
@@ -126,8 +136,13 @@ def _child(conn, fd: int) -> None:
             exc = BagError(f"reading failed ({type(exc).__name__}: {exc})", where)
         try:
             send(_ERROR, (list(pending), exc))
-        except (OSError, EOFError, pickle.PicklingError):
+        except (OSError, EOFError):
             pass
+        except Exception:  # noqa: BLE001 - the chunks with it did not pickle: the error alone, as text
+            try:
+                send(_ERROR, ([], BagError(str(exc), getattr(exc, "where", where))))
+            except (OSError, EOFError):
+                pass
     finally:
         if gen is not None:
             gen.close()
@@ -181,30 +196,51 @@ def read_in_process(target: Callable[..., Iterator], args: tuple, depth: int = 2
         the caller prepares); closing the iterator, or dropping it unstarted, stops it.
     """
     depth = max(1, int(depth))
-    fd = os.memfd_create("apo_ros-read", os.MFD_CLOEXEC)
-    ours = theirs = None
+    fd = ours = theirs = mem = proc = None
     try:
+        fd = os.memfd_create("apo_ros-read", os.MFD_CLOEXEC)
         os.ftruncate(fd, depth * slot_bytes)
         mem = mmap.mmap(fd, depth * slot_bytes)
         ours, theirs = mp.Pipe(duplex=True)
         proc = subprocess.Popen([sys.executable, "-c", _BOOT, str(theirs.fileno()), str(fd)],
                                 pass_fds=(theirs.fileno(), fd), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
-    except BaseException:
-        if ours is not None:
-            ours.close()
-        raise
-    finally:
-        os.close(fd)
-        if theirs is not None:
-            theirs.close()
-    try:
+        theirs.close()
         ours.send(list(sys.path))
         ours.send((target, args, depth, slot_bytes, where))
-    except OSError:
-        pass  # the child is gone already: said when the caller reads
-    items = _receive(proc, ours, mem, depth, slot_bytes, on_chunk, result, where)
-    weakref.finalize(items, _stop, proc, ours)  # an iterator dropped unstarted: its finally never runs
-    return items
+    except BaseException as exc:
+        if proc is not None:
+            _stop(proc, ours)
+        for thing in (ours, theirs, mem):
+            if thing is not None:
+                thing.close()
+        if isinstance(exc, (OSError, pickle.PicklingError, TypeError, AttributeError)):
+            raise BagError(f"cannot start a reading process ({type(exc).__name__}: {exc})", where) from None
+        raise
+    finally:
+        if fd is not None:
+            os.close(fd)
+    return _Reading(_receive(proc, ours, mem, depth, slot_bytes, on_chunk, result, where), proc, ours)
+
+
+class _Reading:
+    """``read_in_process``'s iterator (``pid``: the reading process's): ``close()`` stops the
+    child whether or not iteration has begun (so does dropping it: a generator never started
+    never runs its ``finally``)."""
+
+    def __init__(self, items, proc, ours):
+        self._items = items
+        self.pid = proc.pid  # the reading process's
+        self._stop = weakref.finalize(self, _stop, proc, ours)
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        return next(self._items)
+
+    def close(self) -> None:
+        self._items.close()
+        self._stop()
 
 
 def _receive(proc, ours, mem, depth, slot_bytes, on_chunk, result, where):
@@ -212,31 +248,10 @@ def _receive(proc, ours, mem, depth, slot_bytes, on_chunk, result, where):
     try:
         while True:
             try:
-                head = ours.recv()
+                kind, stream, bufs = _message(ours, mv, slot_bytes)
             except (EOFError, ConnectionResetError):
                 code = _wait(proc)
                 raise BagError(f"the reading process ended without a word (exit code {code})", where) from None
-            if head[0] == _INLINE:
-                _, kind, nbufs = head
-                stream = ours.recv_bytes()
-                bufs = [bytearray(ours.recv_bytes()) for _ in range(nbufs)]
-            else:
-                _, kind, s = head
-                at = s * slot_bytes
-                slen, nbufs = _HEAD.unpack_from(mv, at)
-                at += _HEAD.size
-                lens = struct.unpack_from(f"<{nbufs}q", mv, at)
-                at += 8 * nbufs
-                stream = bytes(mv[at:at + slen])
-                at += slen
-                bufs = []
-                for n in lens:  # copied out (writable), so the slot is free at once
-                    bufs.append(bytearray(mv[at:at + n]))
-                    at += n
-                try:
-                    ours.send(s)
-                except OSError:  # the child has stopped (what it said before is still to be read)
-                    pass
             payload = pickle.loads(stream, buffers=bufs)
             if on_chunk is not None:
                 for raw in payload[0]:
@@ -252,6 +267,33 @@ def _receive(proc, ours, mem, depth, slot_bytes, on_chunk, result, where):
         _stop(proc, ours)
         mv.release()
         mem.close()
+
+
+def _message(ours, mv, slot_bytes: int) -> tuple[int, bytes, list]:
+    """The next message from the child: (kind, pickle stream, out-of-band buffers), copied
+    out of its slot (writable), the slot handed back at once."""
+    head = ours.recv()
+    if head[0] == _INLINE:
+        _, kind, nbufs = head
+        stream = ours.recv_bytes()
+        return kind, stream, [bytearray(ours.recv_bytes()) for _ in range(nbufs)]
+    _, kind, s = head
+    at = s * slot_bytes
+    slen, nbufs = _HEAD.unpack_from(mv, at)
+    at += _HEAD.size
+    lens = struct.unpack_from(f"<{nbufs}q", mv, at)
+    at += 8 * nbufs
+    stream = bytes(mv[at:at + slen])
+    at += slen
+    bufs = []
+    for n in lens:
+        bufs.append(bytearray(mv[at:at + n]))
+        at += n
+    try:
+        ours.send(s)
+    except OSError:  # the child has stopped (what it said before is still to be read)
+        pass
+    return kind, stream, bufs
 
 
 def _stop(proc, ours) -> None:

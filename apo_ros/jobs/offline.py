@@ -2,8 +2,10 @@
 ROS needed), streaming: memory does not grow with the bag's length.
 
 The bag is read a block at a time in log-time order (io/chunks.py); each block's u, y, θ are
-decoded as arrays (both in a thread that runs up to two blocks ahead, io/readahead.py, while
-the estimator works on the current one; the output file is written by the writer's own thread)
+decoded as arrays (a long bag read and its input bytes gathered in a process of its own,
+io/readproc.py, decoded in this one; a shorter one read and decoded in a thread,
+io/readahead.py; either runs up to two blocks ahead while the estimator works on the current
+one; the output file is written by the writer's own thread)
 and go through the same ``EstimatorPipeline`` the live observer node uses
 (``run_block``: pairing, checks, core, evaluator), so the f_hat written here equals the live
 one on the same input. Where the messages are clean (the normal case) the batch core and the
@@ -17,13 +19,14 @@ all), the others message by message.
 from __future__ import annotations
 
 import time
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, TOPICS, EstimatorPipeline, InputBlock, InputChecker
-from ..errors import BagError
+from ..errors import BagError, ParameterError, quote
 from ..io.bag import INFINITE_TIME, BagReader, BagWriter
 from ..io.cdr import (JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state, decode_joint_states,
                       header_stamps)
@@ -171,16 +174,19 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
         Messages per block (memory: a few hundred bytes each, for the block being worked on and
         the ``READ_AHEAD`` blocks decoded ahead of it).
     reading : {"auto", "process", "thread"}
-        Where the bag is read and decoded, beside the estimator: in a process of its own (its
-        own GIL, another core: faster on a long bag; io/readproc.py), or in a thread; "auto": a
-        process for bags of at least ``READ_PROCESS_MESSAGES`` messages. The results are the
-        same, byte for byte.
+        Where the bag is read, beside the estimator: in a process of its own (its own GIL,
+        another core: faster on a long bag; the input bytes gathered there, decoded here;
+        io/readproc.py), or in a thread (read and decoded there); "auto": a process for bags of
+        at least ``READ_PROCESS_MESSAGES`` messages where one can start (else a thread). The
+        results are the same, byte for byte.
 
     Returns
     -------
     OfflineResult
     """
     t0 = time.perf_counter()
+    if reading not in ("auto", "process", "thread"):
+        raise ParameterError(f"must be 'auto', 'process' or 'thread', not {quote(reading)}", "reading")
     reader = BagReader(bag)
     names = namespaces_in(reader)
     if namespace is None:
@@ -220,15 +226,20 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     args = (str(bag), inputs, sorted(replaced), sorted(copy_ids), outputs_only, block_messages,
             pipe.checker.labels, pipe.checker.sizes)
     found = ReadResult()
+    source = None
     if _in_process(reading, reader):  # it starts now: it imports and reads while the writer is set up
-        # the bytes gathered there, decoded here: the reading process is the slower side
-        source = read_in_process(read_inputs, args + (False,), READ_AHEAD, None if outputs_only else on_chunk,
-                                 found, where=str(bag))
+        try:  # the bytes gathered there, decoded here: the reading process is the slower side
+            source = read_in_process(read_inputs, args + (False,), READ_AHEAD, None if outputs_only else on_chunk,
+                                     found, where=str(bag))
+        except BagError:
+            if reading == "process":
+                writer.abort()
+                raise
         import scipy.linalg  # noqa: F401 - meanwhile, what the estimator's first block would import
-    else:
+    if source is None:
         source = read_ahead(lambda cb: _keep_return(read_inputs(*args, True, cb), found), READ_AHEAD,
                             None if outputs_only else on_chunk)
-    with writer:
+    with writer, closing(source):
         for ch in cr.channels:
             if outputs_only or ch.topic in replaced:
                 continue
