@@ -81,8 +81,8 @@ class GatheredInputs:
 
 
 def gather_inputs(block, topic_index: np.ndarray) -> GatheredInputs:
-    """The first half of ``input_block``: the u, y, θ messages' bytes as one (R, L) array per
-    topic and message size. ``topic_index`` (len(block),): each message's index in TOPICS, -1
+    """The u, y, θ messages of a read block, their bytes as one (R, L) array per topic and
+    message size (``decode_inputs`` then decodes them). ``topic_index`` (len(block),): each message's index in TOPICS, -1
     for other topics."""
     sel = np.flatnonzero(topic_index >= 0)  # the block's input messages, in log-time order
     topic = topic_index[sel].astype(np.int64)
@@ -98,8 +98,8 @@ def gather_inputs(block, topic_index: np.ndarray) -> GatheredInputs:
 
 
 def decode_inputs(gathered: GatheredInputs, checker) -> InputBlock:
-    """The second half of ``input_block``: decoded as arrays where a topic's messages share one
-    layout (``decode_joint_states``), checked as arrays by the pipeline's checker; anything else
+    """``gather_inputs``' messages as the pipeline's ``InputBlock``: decoded as arrays where a
+    topic's messages share one layout (``decode_joint_states``), checked as arrays by the pipeline's checker; anything else
     decoded one by one and left to the per-message rules."""
     K = len(gathered.topic)
     row = np.full(K, -1, np.int64)
@@ -137,13 +137,6 @@ def decode_inputs(gathered: GatheredInputs, checker) -> InputBlock:
                     raw[int(where[k])] = exc
         values.append(np.concatenate(vecs) if vecs else np.zeros((0, checker.sizes[name])))
     return InputBlock(gathered.topic, gathered.log_ns, stamp, row, tuple(values), raw)
-
-
-def input_block(block, topic_index: np.ndarray, checker) -> InputBlock:
-    """The u, y, θ messages of a read block as the pipeline's ``InputBlock`` (``gather_inputs``
-    then ``decode_inputs``). ``topic_index`` (len(block),): each message's index in TOPICS, -1
-    for other topics."""
-    return decode_inputs(gather_inputs(block, topic_index), checker)
 
 
 def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namespace: str | None = None,
@@ -289,8 +282,8 @@ class ReadFindings:
 
 def read_inputs(bag: str, inputs: list[str], replaced: list[str], copy_ids: list[int], outputs_only: bool,
                 block_messages: int, labels: dict, sizes: dict, decode: bool, chunk_seen):
-    """The bag's blocks in log-time order, each as (its u, y, θ decoded: ``input_block``, or with
-    ``decode`` False only gathered, ``gather_inputs``, for the caller to decode; its
+    """The bag's blocks in log-time order, each as (its u, y, θ gathered, ``gather_inputs``, and
+    decoded, ``decode_inputs`` - with ``decode`` False only gathered, for the caller to decode; its
     messages to copy one by one - those of chunks not copied whole, usually none - as
     (block, rows) or None; the topic of each channel; input messages read so far), the chunks
     to copy whole (nothing but channels in ``copy_ids``) passed to ``chunk_seen`` in their
