@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from apo_ros.core.decoupling import compute_decoupling
 from apo_ros.core.design import ApoOptions, design_apo
 from apo_ros.errors import GainsError, ModelError, ScenarioError
 from apo_ros.io.gains import load_gains, model_mismatch, require_model_match
@@ -16,7 +17,7 @@ from apo_ros.core.observer import ObserverCore
 from apo_ros.sim.scenario import run_plant, scenario_from_dict
 from apo_ros.sim.simulation import simulate
 from apo_ros.sim.synthetic import draw_plant, fault_scenario
-from apo_ros.core.tuning import fault_loops, noise_gains
+from apo_ros.core.tuning import bandwidths, fault_loops, noise_gains
 from conftest import CIRCUIT, ROOT
 
 CIRCUIT3 = ROOT / "config" / "circuit3.yaml"
@@ -92,13 +93,17 @@ def test_a_fault_on_an_unmonitored_actuator_is_refused_by_the_scenario():
 
 
 def test_a_blind_fault_channel_is_refused(tmp_path):
-    """e3 driving the L1 branch: T1 F != F and the estimate of e3 converges to 0 x f."""
+    """e3 driving the L1 branch: no T1 of (27) keeps T1 F = F, and the observer's fault direction T1 F
+    for e3 lies where S C sees nothing (relative degree above one): refused before the LMI, naming e3,
+    with every check printed."""
     doc = yaml.safe_load(CIRCUIT3.read_text())
     doc["B"] = [[0.0, 0.0, "1/L1"], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
     bad = tmp_path / "blind.yaml"
     bad.write_text(yaml.safe_dump(doc))
     p = run("design", bad, "-o", tmp_path / "g.yaml")
-    assert p.returncode == 4 and "cannot estimate faults on e3" in p.stderr and not (tmp_path / "g.yaml").exists()
+    assert p.returncode == 3 and not (tmp_path / "g.yaml").exists(), p.stderr
+    assert "rank(S C F) = p_f" in p.stderr and "e3" in p.stderr and "Traceback" not in p.stderr
+    assert "A2 (8)" in p.stdout and "FAIL" in p.stdout  # the whole table, also on failure
 
 
 # ---------------------------------------------------------------------------------------------
@@ -136,8 +141,11 @@ def test_noise_limit_holds_in_a_simulated_fault_free_run(circuit):
 
 def test_raw_knobs_give_the_papers_law(circuit):
     res = design_apo(circuit, ApoOptions(sigma=50.0, gain_scale=10.0))
-    assert res.tuning.mode == "raw" and np.allclose(res.gains.Gamma, 10 * np.eye(2))
-    assert np.allclose(res.gains.sigma, 50.0) and 30 < res.tuning.bandwidth.min() < 40
+    # the raw Gamma is stated in balanced units (core.scaling): Gamma = Df (gain_scale I) Df in the model's
+    df = compute_decoupling(circuit).scaling.df
+    assert res.tuning.mode == "raw" and np.allclose(res.gains.Gamma, 10 * np.diag(df ** 2))
+    assert np.allclose(res.gains.sigma, 50.0) and np.allclose(res.tuning.bandwidth, bandwidths(res.gains).min(axis=0))
+    assert res.verification.ok and 10 < res.tuning.bandwidth.min() < 100
     assert res.tuning.noise_gain.shape == (2,) and np.allclose(
         res.tuning.noise_gain, noise_gains(res.gains, 1000.0).max(axis=0))
 

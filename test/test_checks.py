@@ -51,13 +51,23 @@ def test_pinv_T1_is_refused_as_fault_blind(circuit):
     assert exc.value.where.startswith("fault-blindness")
 
 
-def test_fault_preserving_T1_is_the_notes_choice(circuit):
+def test_fault_preserving_T1_is_the_notes_choice_up_to_the_scale_of_the_algebraic_rows(circuit):
+    """NOTES erratum 2: T1 = [[1,0,0,0],[0,1,0,0],[1,-1,1,0],[1,0,0,1]] has T1 F = F in the model's own
+    units. T1 is now chosen in balanced units (core.scaling), where T1 F = F; back in the model's units
+    that is the NOTES' T1 with its columns on the algebraic rows (3, 4: E zeroes them) scaled - the same
+    T1 E, a multiple of the same algebraic equations in T1 A, fault directions T1 F of full rank."""
     import numpy as np
 
     dec = compute_decoupling(circuit)
-    expect = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [1, -1, 1, 0], [1, 0, 0, 1]], float)
-    assert np.allclose(dec.T1, expect, atol=1e-12)
-    assert dec.t1f_residual < 1e-12
+    notes = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [1, -1, 1, 0], [1, 0, 0, 1]], float)
+    scale = dec.T1[[2, 3], [2, 3]]
+    assert np.all(scale > 0)
+    assert np.allclose(dec.T1, notes @ np.diag([1.0, 1.0, *scale]), atol=1e-12)
+    assert np.allclose(dec.T1 @ circuit.E, notes @ circuit.E, atol=1e-12)
+    assert dec.t1f_residual < 1e-12  # T1 F = F in balanced units
+    bal = dec.balanced
+    assert np.allclose(bal.T1 @ bal.T1 @ dec.scaling.model(circuit).polytope().F[0],
+                       bal.T1 @ dec.scaling.model(circuit).polytope().F[0], atol=1e-12)
 
 
 @pytest.mark.parametrize("E, A, what", [
@@ -85,10 +95,23 @@ def test_pencil_singular_inside_the_box_but_not_at_its_corners_is_refused():
     assert check_pencil_inside_box(ok).passed
 
 
-def test_infeasible_lmi_is_a_clear_design_error():
-    # x2 is unstable and seen only through y2, which S removes with the disturbance: no observer
+def test_an_unobservable_error_mode_is_named_before_the_lmi():
+    # x2 is unstable and seen only through y2, which S removes with the disturbance: no observer.
+    # The LMI used to fail on it ("infeasible"); the invariant-zero check names the mode and the state.
     m = small_model(A=[[-1.0, 0.0], [0.0, 1.0]], C=[[1.0, 0.0], [0.0, 1.0]], H=[[0.0], [1.0]], R=[[0.0], [0.0]])
-    assert run_checks(m, compute_decoupling(m)).ok
-    with pytest.raises(DesignError, match="infeasible|failed") as exc:
+    rep = run_checks(m, compute_decoupling(m))
+    assert [c.label() for c in rep.failed] == ["invariant zeros (vertex 1)"]
+    assert "unobservable mode at s = 1" in rep.failed[0].detail and "measure x2" in rep.failed[0].detail
+    with pytest.raises(AssumptionError, match="x2") as exc:
         design_apo(m, ApoOptions())
-    assert exc.value.where == "LMI"
+    assert exc.value.where.startswith("invariant zeros")
+    assert exc.value.checks is not None and len(exc.value.checks.checks) > 10  # every check, for printing
+
+
+def test_an_infeasible_lmi_says_where_and_what_to_try(circuit):
+    """Raw knobs the LMI cannot meet: a DesignError naming the LMI, the checks that passed and a
+    diagnosis per vertex."""
+    with pytest.raises(DesignError) as exc:
+        design_apo(circuit, ApoOptions(sigma=1e-6, gain_scale=1.0))
+    assert exc.value.where == "LMI" and exc.value.checks.ok
+    assert "infeasible at vertex 1" in exc.value.details and "try --sigma" in exc.value.details

@@ -20,17 +20,20 @@ Formulation (see NOTES.md for why each choice):
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+import warnings
+from dataclasses import asdict, dataclass, field, replace
 
 from ._lazy import cvxpy as cp  # imported on first use: a bad model is refused without it (~2-3 s)
 import numpy as np
 import scipy.linalg as sla
 
 from .checks import CheckReport, run_checks
+from .dae import intersample_model
+from .discrete import STABLE, discrete_figures, discrete_stability, lowest_stable_rate, spectral_radius
 from .decoupling import RANK_RTOL, Decoupling, compute_decoupling
-from ..errors import AssumptionError, DesignError
-from .model import PlantModel
-from .observer_gains import ObserverGains
+from ..errors import ApoError, AssumptionError, DesignError
+from .model import AffineMatrix, PlantModel
+from .observer_gains import ObserverGains, error_dynamics
 from .tuning import (TuningReport, analyse, bandwidths, crosstalk, dc_gain, fault_loops, loop_tracking_bandwidth,
                      noise_gains, tune_gamma)
 
@@ -59,9 +62,10 @@ class ApoOptions:
     # tuning
     bandwidth: tuple[float, ...] | None = None  # -3 dB bandwidth of f̂/f per fault channel [rad/s]
     max_bandwidth: float = 50.0  # [rad/s] the fastest a channel gets when bandwidth is None
-    noise_limit: float = 0.048  # fault-free f̂ RMS per channel (input units) at sensor_noise
-    sensor_noise: float = 0.01  # std of the white noise on every output (output units)
-    rate: float = 1000.0  # [Hz] the sample rate the noise is stated at (the observer's)
+    noise_limit: float | tuple[float, ...] = 0.048  # fault-free f̂ RMS (input units) at sensor_noise: 1 or p_f values
+    sensor_noise: float | tuple[float, ...] = 0.01  # std of the white noise on the outputs (output units): 1 or m values
+    rate: float = 1000.0  # [Hz] the sample rate the observer runs at: noise, stability and figures are stated there
+    discretization: str = "vertex"  # the scheme the observer runs ("vertex" or "exact"): verified at ``rate``
     damping: float = 0.85  # ζ of the fault loop
     proportional: float | tuple[float, ...] | None = None  # κ = c / ω_n per channel (< 2 ζ); None: chosen per channel
     structure: str = "auto"  # "decoupled", "classic" or "auto"
@@ -71,6 +75,7 @@ class ApoOptions:
     gain_scale: float | None = None  # Γ = gain_scale * Γ0 (raw default 10)
     # the LMI
     mu: float = 0.5  # μ of Lemma 1
+    decay: float = 0.0  # [1/s] the state error decays at least this fast: Re eig(N_i) < -decay (2 decay Q in (33))
     margin: float = 1e-3  # Ξ_i (balanced) <= -margin I
     p_min: float = 1e-3  # P1 = P2 = P3 = p_min I
     w_reg: float = 1e-3
@@ -84,12 +89,31 @@ class ApoOptions:
         """The raw knobs are in use (no tuning)."""
         return self.sigma is not None or self.gain_scale is not None or self.gamma is not None
 
-    def validate(self, pf: int) -> None:
-        pos = ["mu", "margin", "p_min", "max_bandwidth", "noise_limit", "sensor_noise", "rate", "damping"]
+    def limits(self, pf: int) -> np.ndarray:
+        """(p_f,) the noise limit per fault channel."""
+        return np.broadcast_to(np.asarray(self.noise_limit, dtype=float), (pf,)).copy()
+
+    def noise_std(self, m: int) -> np.ndarray:
+        """(m,) the sensor noise std per output."""
+        return np.broadcast_to(np.asarray(self.sensor_noise, dtype=float), (m,)).copy()
+
+    def validate(self, pf: int, m: int | None = None) -> None:
+        for name, count in (("noise_limit", (1, pf)), ("sensor_noise", (1, m) if m else None)):
+            v = getattr(self, name)
+            vals = list(v) if isinstance(v, (list, tuple, np.ndarray)) else [v]
+            ok = all(not isinstance(x, bool) and isinstance(x, (int, float, np.floating)) and np.isfinite(x) and x > 0
+                     for x in vals) and (count is None or len(vals) in count)
+            if not ok:
+                what = "fault channel" if name == "noise_limit" else "output"
+                want = f"1 or {count[1]} positive values (one per {what})" if count else "positive values"
+                raise DesignError(f"needs {want}, got {v!r}", f"option {name}")
+        pos = ["mu", "margin", "p_min", "max_bandwidth", "rate", "damping"]
         for name in pos + [n for n in ("sigma", "gain_scale") if getattr(self, n) is not None]:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v > 0):
                 raise DesignError(f"must be a positive number, got {v!r}", f"option {name}")
+        if not (np.isfinite(self.decay) and self.decay >= 0):
+            raise DesignError(f"must be >= 0, got {self.decay}", "option decay")
         if not (np.isfinite(self.w_reg) and self.w_reg >= 0):
             raise DesignError(f"must be >= 0, got {self.w_reg}", "option w_reg")
         if self.proportional is not None:
@@ -120,6 +144,8 @@ class ApoOptions:
         if self.structure == "decoupled" and (self.formulation != "joint" or self.equalities != "exact" or self.raw):
             raise DesignError("the decoupled structure needs the joint formulation, exact equalities and the tuning "
                               "(no raw knobs)", "option structure")
+        if self.discretization not in ("vertex", "exact"):
+            raise DesignError(f"must be 'vertex' or 'exact', got {self.discretization!r}", "option discretization")
         if self.t1_method not in ("fault-preserving", "pinv"):
             raise DesignError(f"must be 'fault-preserving' or 'pinv', got {self.t1_method!r}", "option t1_method")
         if self.solver.upper() not in cp.installed_solvers():
@@ -174,27 +200,10 @@ class DesignResult:
 # shared pieces
 
 
-def intersample_model(model: PlantModel, T1: np.ndarray) -> dict:
-    """Pieces of C Π(θ), the output motion between samples when u, d, f and θ are held:
-    with E = U diag(Σ1, 0) V^T, x = V1 ξ1 + V2 ξ2, the algebraic part ξ2 = -A22^-1 A21 ξ1 and
-    z = T1 E x = T1 U1 Σ1 ξ1, so Δy = C Δx = (C V1 - C V2 A22^-1 A21) (T1 U1 Σ1)^+ Δz."""
-    Uu, s, Vt = np.linalg.svd(model.E)
-    r = int(np.sum(s > RANK_RTOL * max(1.0, s[0])))
-    U1, U2 = Uu[:, :r], Uu[:, r:]
-    V1, V2 = Vt[:r].T, Vt[r:].T
-    Zp = np.linalg.pinv(T1 @ U1 * s[:r])
-    A = model.polytope().A
-    return dict(
-        Zp=Zp,
-        CV1=model.C @ V1,
-        CV2=model.C @ V2,
-        A21=np.einsum("ij,hjk,kl->hil", U2.T, A, V1),
-        A22=np.einsum("ij,hjk,kl->hil", U2.T, A, V2),
-    )
-
-
 def base_gains(model: PlantModel, dec: Decoupling, K: np.ndarray, kind: str) -> ObserverGains:
-    """N_i, L_i, G_i from K_i (25), (26), (16), plus everything the run time needs."""
+    """N_i, L_i, G_i from K_i (25), (26), (16), plus everything the run time needs. The observer's
+    fault directions are T1 F_i: the fault enters the z equation as T1 F f, so the error
+    dynamics are e' = N e + T1 F e_f with no bias term (F itself when T1 F = F, as in the paper)."""
     poly = model.polytope()
     T1, T2 = dec.T1, dec.T2
     N = np.einsum("ij,hjk->hik", T1, poly.A) + K @ model.C
@@ -202,7 +211,8 @@ def base_gains(model: PlantModel, dec: Decoupling, K: np.ndarray, kind: str) -> 
     G = np.einsum("ij,hjk->hik", T1, poly.B)
     lab = model.labels
     return ObserverGains(
-        kind=kind, T1=T1, T2=T2, S=dec.S, C=model.C.copy(), K=K, N=N, L=L, G=G, F=poly.F.copy(),
+        kind=kind, T1=T1, T2=T2, S=dec.S, C=model.C.copy(), K=K, N=N, L=L, G=G,
+        F=np.einsum("ij,hjk->hik", T1, poly.F),
         theta_lo=model.theta_lo, theta_hi=model.theta_hi,
         labels=dict(states=list(lab.states), inputs=list(lab.inputs), outputs=list(lab.outputs),
                     parameters=[p.name for p in model.parameters], faults=list(lab.faults)),
@@ -242,8 +252,9 @@ def verify_structure(model: PlantModel, g: ObserverGains, ver: Verification) -> 
                 f"max Re eig(N_{i + 1}) = {worst:+.4g}" + ("" if worst < 0 else f": N_{i + 1} is unstable"))
     for name, val in decoupling_residuals(model, g).items():
         ver.add(f"decoupling {name}", val <= EQ_RTOL, f"relative residual {val:.2e} (tol {EQ_RTOL:.0e})")
-    for i in range(g.h):
-        rk = np.linalg.matrix_rank(g.T1 @ g.F[i], tol=RANK_RTOL * max(1.0, np.linalg.norm(g.F[i], 2)))
+    poly = model.polytope()
+    for i in range(g.h):  # the observer's fault directions T1 F_i
+        rk = np.linalg.matrix_rank(g.F[i], tol=RANK_RTOL * max(1.0, np.linalg.norm(poly.F[i], 2)))
         ver.add(f"T1 F_{i + 1} full column rank", rk == g.pf, f"rank {rk}, need {g.pf}")
 
 
@@ -257,8 +268,17 @@ SOLVER_SETTINGS = {"CLARABEL": dict(tol_feas=1e-7, tol_gap_abs=1e-7, tol_gap_rel
 
 def _solve(prob: cp.Problem, solver: str) -> tuple[str, float]:
     t0 = time.perf_counter()
+    settings = SOLVER_SETTINGS.get(solver.upper(), {})
     try:
-        prob.solve(solver=solver.upper(), **SOLVER_SETTINGS.get(solver.upper(), {}))
+        with warnings.catch_warnings():  # "Solution may be inaccurate": every result is verified independently
+            warnings.simplefilter("ignore")
+            try:
+                prob.solve(solver=solver.upper(), **settings)
+            except cp.error.SolverError:
+                if not settings:
+                    raise
+                prob.solve(solver=solver.upper())  # once more with the solver's own settings (seen: the PIPO
+                # LMI of the circuit in balanced units fails at 1e-7 with faer and solves with the defaults)
     except cp.error.SolverError as exc:
         raise DesignError(
             f"solver {solver.upper()} stopped without a solution ({' '.join(str(exc).split()[:3])} ...); Clarabel "
@@ -317,6 +337,7 @@ class _Structure:
     V: np.ndarray  # orthonormal basis of null(H^T)
     Z: np.ndarray  # basis of null(S C)
     groups: list  # (F, [vertex indices]) per distinct F_i: (35) is stated once per group
+    F: np.ndarray  # (h, n, p_f) the observer's fault directions T1 F_i
 
 
 def _structure(model: PlantModel, dec: Decoupling) -> _Structure:
@@ -325,7 +346,8 @@ def _structure(model: PlantModel, dec: Decoupling) -> _Structure:
     SC = dec.S @ model.C
     Hp = np.linalg.pinv(H) if model.q else np.zeros((0, m))
     groups: list[tuple[np.ndarray, list[int]]] = []
-    for i, F in enumerate(poly.F):
+    Fobs = np.einsum("ij,hjk->hik", T1, poly.F)
+    for i, F in enumerate(Fobs):
         for Fg, idx in groups:
             if np.allclose(F, Fg, rtol=0, atol=1e-12 * max(1.0, np.abs(F).max())):
                 idx.append(i)
@@ -340,7 +362,7 @@ def _structure(model: PlantModel, dec: Decoupling) -> _Structure:
                 raise AssumptionError(f"W_i H = -Q T1 R_{i + 1} has no solution (residual {res:.3g})", "(34)")
     return _Structure(poly, T1, SC, np.linalg.pinv(SC, rcond=RANK_RTOL), Hp,
                       sla.null_space(H.T, rcond=RANK_RTOL) if model.q else np.eye(m),
-                      sla.null_space(SC, rcond=RANK_RTOL), groups)
+                      sla.null_space(SC, rcond=RANK_RTOL), groups, Fobs)
 
 
 @dataclass
@@ -374,7 +396,7 @@ def _theorem1(model: PlantModel, st: _Structure, o: ApoOptions, sigma: np.ndarra
         eta = cp.Variable(nonneg=True)
         for i in range(h):
             X1 = W[i] @ H + Q @ (T1 @ poly.R[i]) if model.q else None
-            X2 = poly.F[i].T @ Q - Uv[i] @ SC
+            X2 = st.F[i].T @ Q - Uv[i] @ SC
             for X in (X1, X2):
                 if X is None:
                     continue
@@ -392,7 +414,7 @@ def _theorem1(model: PlantModel, st: _Structure, o: ApoOptions, sigma: np.ndarra
                 cons.append(cp.multiply(off, Fg.T @ Q @ Fg) == 0)
 
     def xi(i, Wi):
-        return _xi_balanced(T1 @ poly.A[i], poly.F[i], C, Q, Wi, sigma, o)
+        return _xi_balanced(T1 @ poly.A[i], st.F[i], C, Q, Wi, sigma, o)
 
     if eliminated:
         # Ξ~_i = Ξ~_i(Q, W~=0) + sym(G_i W~_i P) with G_i = [I; -Σ^-1/2 F_i^T], P = [V^T C, 0]:
@@ -402,7 +424,7 @@ def _theorem1(model: PlantModel, st: _Structure, o: ApoOptions, sigma: np.ndarra
         NP = sla.null_space(Pm, rcond=RANK_RTOL)
         objective = cp.trace(Q)
         for i in range(h):
-            G = np.vstack([np.eye(n), -poly.F[i].T / np.sqrt(np.broadcast_to(sigma, (p,)))[:, None]])
+            G = np.vstack([np.eye(n), -st.F[i].T / np.sqrt(np.broadcast_to(sigma, (p,)))[:, None]])
             NG = sla.null_space(G.T, rcond=RANK_RTOL)
             X0 = xi(i, _w_fixed(model, T1, Hp, Q, i))
             for N_ in (NG, NP):
@@ -417,7 +439,7 @@ def _theorem1(model: PlantModel, st: _Structure, o: ApoOptions, sigma: np.ndarra
         for i in range(h):
             cons.append(xi(i, W[i]) << -o.margin * np.eye(n + p))
             if alpha is not None:
-                Fi = poly.F[i]
+                Fi = st.F[i]
                 cons.append(Q @ (T1 @ poly.A[i] @ Fi) + W[i] @ (C @ Fi) + (Q @ Fi) @ np.diag(alpha) == 0)
     prob = cp.Problem(cp.Minimize(objective), cons)
     status, seconds = _solve(prob, o.solver)
@@ -448,13 +470,13 @@ def _theorem1(model: PlantModel, st: _Structure, o: ApoOptions, sigma: np.ndarra
     K = np.linalg.solve(Qv, Wv)  # K_i = Q^-1 W_i
     if alpha is not None:  # make N_i F = -F diag(α) and K_i H = -T1 R_i hold to rounding
         for i in range(h):
-            Fi = poly.F[i]
+            Fi = st.F[i]
             lhs = np.hstack([C @ Fi, H])
             rhs = np.hstack([-Fi @ np.diag(alpha) - T1 @ poly.A[i] @ Fi - K[i] @ C @ Fi,
                              -T1 @ poly.R[i] - K[i] @ H])
             K[i] = K[i] + rhs @ np.linalg.pinv(lhs, rcond=RANK_RTOL)
         Wv = Qv @ K
-    Uvals = np.array([poly.F[i].T @ Qv @ st.SCp for i in range(h)])  # (35), U_i in row space of SC
+    Uvals = np.array([st.F[i].T @ Qv @ st.SCp for i in range(h)])  # (35), U_i in row space of SC
     return _Solution(Qv, Wv, K, Uvals, status, seconds, 0.0)
 
 
@@ -463,12 +485,31 @@ def _fmt(v) -> str:
     return f"{v[0]:.4g}" if np.ptp(v) == 0 else "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
 
 
-def _apo_gains(model: PlantModel, dec: Decoupling, sol: _Solution, Gamma: np.ndarray, sigma) -> ObserverGains:
-    g = base_gains(model, dec, sol.K, "apo")
+@dataclass
+class _Work:
+    """One design's model in the user's and in balanced units (core.scaling): the LMIs are
+    stated on ``bal`` with ``decb``, the gains handed out in the user's units."""
+
+    model: PlantModel
+    bal: PlantModel
+    dec: Decoupling  # T1, T2, S in the user's units
+    decb: Decoupling  # ... in balanced units
+    sc: object  # core.scaling.Scaling
+    st: "_Structure"  # of bal, decb
+
+    @staticmethod
+    def of(model: PlantModel, dec: Decoupling) -> "_Work":
+        bal = dec.scaling.model(model)
+        return _Work(model, bal, dec, dec.balanced, dec.scaling, _structure(bal, dec.balanced))
+
+
+def _apo_gains(w: _Work, sol: _Solution, Gamma: np.ndarray, sigma) -> ObserverGains:
+    """The APO of a solution in balanced units, with Γ in balanced units, handed out in the user's."""
+    g = base_gains(w.bal, w.decb, sol.K, "apo")
     g.U = sol.U
     g.Gamma = (Gamma + Gamma.T) / 2
-    g.sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (model.pf,)).copy()
-    return g
+    g.sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (w.model.pf,)).copy()
+    return w.sc.gains_to_user(g, w.model)
 
 
 def _decouplable(model: PlantModel, dec: Decoupling, o: ApoOptions) -> str:
@@ -481,8 +522,6 @@ def _decouplable(model: PlantModel, dec: Decoupling, o: ApoOptions) -> str:
         return "the decoupled structure needs the joint formulation and exact equalities"
     if not model.F.is_constant:
         return "F depends on theta (N(rho) F(rho) = -F alpha cannot hold between the vertices)"
-    if dec.t1f_residual > 1e-9:
-        return f"T1 F != F (relative {dec.t1f_residual:.2g}): the fault enters the error dynamics through M = (T1 - I) F too"
     return ""
 
 
@@ -513,7 +552,7 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
         The LMIs are infeasible or the solver failed.
     """
     o = options
-    o.validate(model.pf)
+    o.validate(model.pf, model.m)
     try:
         dec = compute_decoupling(model, o.t1_method)
     except AssumptionError:
@@ -522,29 +561,67 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
         raise
     rep = run_checks(model, dec)
     rep.raise_if_failed()
-    st = _structure(model, dec)
+    try:
+        w = _Work.of(model, dec)
+        return _design(w, o, rep)
+    except ApoError as exc:  # the checks passed; say which LMI failed where, and keep the checks for printing
+        exc.checks = rep
+        if isinstance(exc, DesignError) and exc.where == "LMI" and not getattr(exc, "details", ""):
+            exc.details = _diagnose_lmi(w, o)
+        raise
+
+
+def _diagnose_lmi(w: "_Work", o: ApoOptions) -> str:
+    """Why Theorem 1's LMI has no solution, in words: the LMI of each vertex alone (infeasible:
+    no gain makes that vertex's error dynamics positive real at this sigma - and which sigma
+    would; all feasible alone: no common Q over the box, which is too wide) and what to try."""
+    top = float(np.max(o.bandwidth)) if o.bandwidth else o.max_bandwidth
+    sigma0 = o.raw_sigma if o.raw else 2.0 * top
+    poly = w.bal.polytope()
+    oo = replace(o, equalities="exact", formulation="joint")
+
+    def feasible(i: int, sigma: float) -> bool:
+        one = replace(w.bal, A=AffineMatrix(poly.A[i][None]), B=AffineMatrix(poly.B[i][None]),
+                      F=AffineMatrix(poly.F[i][None]), R=AffineMatrix(poly.R[i][None]), parameters=(), _cache={})
+        try:
+            _theorem1(one, _structure(one, w.decb), oo, np.full(w.model.pf, sigma))
+            return True
+        except (ApoError, np.linalg.LinAlgError):
+            return False
+
+    theta = [", ".join(f"{p.name} = {v:.4g}" for p, v in zip(w.model.parameters, poly.theta[i])) for i in range(w.bal.h)]
+    bad = [i for i in range(w.bal.h) if not feasible(i, sigma0)]
+    if bad:
+        where = "; ".join(f"vertex {i + 1} ({theta[i]})" if theta[i] else f"vertex {i + 1}" for i in bad)
+        other = next((f for f in (10.0, 0.1, 100.0, 0.01) if feasible(bad[0], sigma0 * f)), None)
+        hint = (f"at sigma = {sigma0 * other:.4g} vertex {bad[0] + 1} alone is feasible: try "
+                + ("--sigma " + f"{sigma0 * other:.4g}" if o.raw else f"--max-bandwidth {top * other:.4g}")
+                if other else "no sigma from 0.01x to 100x helps: check the model (the fault directions must be seen "
+                "with relative degree one and the zeros must be well in the left half-plane)")
+        return (f"LMI diagnosis: (33)-(35) at sigma = {sigma0:.4g} are infeasible at {where} alone: no gain K_i makes "
+                f"that vertex's error dynamics strictly positive real with U_i S C = F_i^T Q; {hint}")
+    return (f"LMI diagnosis: each of the {w.bal.h} vertices alone is feasible at sigma = {sigma0:.4g}, but no common "
+            "Q serves them all: the theta box is too wide for one quadratic Lyapunov function - narrow the box of "
+            + ", ".join(p.name for p in w.model.parameters) + " (or split it into several models), or try --structure "
+            "classic / another sigma")
+
+
+def _design(w: "_Work", o: ApoOptions, rep: CheckReport) -> DesignResult:
+    model, dec = w.model, w.dec
     pf = model.pf
     if o.raw:
         sigma = np.full(pf, o.raw_sigma)
-        sol = _theorem1(model, st, o, sigma)
-        g = _apo_gains(model, dec, sol, o.raw_gamma(pf), sigma)
-        report = analyse(g, o.rate, "raw")
+        sol = _theorem1(w.bal, w.st, o, sigma)
+        g = _apo_gains(w, sol, o.raw_gamma(pf), sigma)
+        report = analyse(g, o.rate, "raw", o.noise_std(model.m))
     else:
-        why_not = _decouplable(model, dec, o)
-        report = None
-        if not why_not:
-            try:
-                g, sol, report = _tune_decoupled(model, dec, st, o)
-            except DesignError as exc:
-                if o.structure == "decoupled":
-                    raise
-                why_not = f"the decoupled structure is infeasible here ({exc.message[:120]})"
-        if report is None:
-            g, sol, report = _tune_classic(model, dec, st, o)
-            report.note = why_not
+        g, sol, report = _tune(w, o, screen=True)
+        if not _certified(w, g, o):
+            g, sol, report, o = _faster_errors(w, o, (g, sol, report))
     sigma = report.sigma
     seconds = sol.seconds
-    ver = verify_apo(model, g, sol.Q, sol.W, o, sigma)
+    gb = w.sc.gains_to_balanced(g, w.bal)  # the LMI is verified as it was stated, in balanced units
+    ver = verify_apo(w.bal, gb, sol.Q, sol.W, o, sigma, user=(model, g))
     if np.ptp(g.sigma) > 0:  # the Lyapunov function e^T Q e + e_f^T (Γ diag(σ))^-1 e_f needs it
         GS = g.Gamma * g.sigma[None, :]
         asym = float(np.abs(GS - GS.T).max() / max(1e-300, np.abs(GS).max()))
@@ -558,17 +635,42 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
         res = max(float(np.abs(g.N[i] @ g.F[i] + g.F[i] @ np.diag(report.loops.alpha)).max()
                         / max(1.0, np.abs(g.N[i]).max() * np.abs(g.F[i]).max())) for i in range(g.h))
         ver.add("N_i F = -F diag(alpha)", res <= EQ_RTOL, f"relative residual {res:.2e} (tol {EQ_RTOL:.0e})")
+    verify_at_rate(model, g, o.rate, o.discretization, o.solver, ver, report, gb)
     margins = dict(
-        xi_max_eig=max(float(np.max(np.linalg.eigvalsh(_xi(model, g, sol.Q, sol.W, i, o, sigma)))) for i in range(g.h)),
+        xi_max_eig=max(float(np.max(np.linalg.eigvalsh(_xi(w.bal, gb, sol.Q, sol.W, i, o, sigma)))) for i in range(g.h)),
         n_max_real_eig=max(float(np.max(np.linalg.eigvals(g.N[i]).real)) for i in range(g.h)),
         q_min_eig=float(np.min(np.linalg.eigvalsh(sol.Q))),
         eta=sol.eta,
     )
-    g.record = dict(Q=sol.Q, margins=margins, tuning=report)
+    g.record = dict(Q=w.sc.q_to_user(sol.Q), margins=margins, tuning=report)
     solver = dict(name=o.solver.upper(), status=sol.status, seconds=seconds, cvxpy=cp.__version__,
                   solves=report.lmi_solves)
     return DesignResult(gains=g, checks=rep, verification=ver, solver=solver, options=asdict(o), decoupling=dec,
                         tuning=report)
+
+
+def verify_at_rate(model: PlantModel, g: ObserverGains, rate: float, scheme: str, solver: str, ver: Verification,
+                   report: TuningReport, balanced: ObserverGains | None = None) -> None:
+    """What runs is what is verified: the discrete error dynamics at ``rate`` for ``scheme``
+    (core.discrete), the lowest rate that holds from, and the fault figures at the rate, into
+    ``ver`` and ``report``. A design unstable at its rate fails here, saying the rate it needs.
+    The certificate is sought for ``balanced`` (the same observer in balanced units, so that the
+    verdict does not depend on the model's units) when given."""
+    cert = balanced if balanced is not None else g
+    stab = discrete_stability(cert, rate, scheme, solver)
+    low = lowest_stable_rate(cert, rate, scheme, solver)
+    report.stability, report.lowest_rate = stab, low
+    if stab.certified:
+        detail = stab.text() + (f"; certified down to {low:.4g} Hz" if low is not None else "")
+    else:
+        fast = max(float(np.max(np.abs(np.linalg.eigvals(error_dynamics(g, i))))) for i in range(g.h))
+        need = (f"needs >= {low:.4g} Hz" if low is not None else
+                f"no rate up to {rate * 1024:.4g} Hz is stable (the fastest error pole is {fast:.3g} rad/s in "
+                "continuous time: the design is too fast for any practical rate)")
+        detail = f"{need}; {stab.text()} (design for a higher --rate, or a slower observer: --bandwidth / --max-bandwidth)"
+    ver.add(f"stable at {rate:g} Hz", stab.certified, detail)
+    if stab.certified:
+        report.discrete = discrete_figures(model, g, rate, scheme)
 
 
 NOISE_RTOL = 0.03  # the noise-limited bandwidth search stops within 3 % of the limit
@@ -582,12 +684,14 @@ def _targets_policy(o: ApoOptions, start: np.ndarray):
     it; the power is estimated per channel from the last two rounds."""
     B = np.minimum(np.asarray(start, dtype=float).copy(), o.max_bandwidth)
     pf = B.size
+    lim = o.limits(pf)
     hist: list[tuple[np.ndarray, np.ndarray]] = []
+    stuck = 0
     for _ in range(12):
         noise = yield B.copy()
         hist.append((B.copy(), noise.copy()))
-        over = noise > o.noise_limit * (1 + NOISE_RTOL)
-        room = (noise < o.noise_limit * (1 - NOISE_RTOL)) & (B < o.max_bandwidth * (1 - 1e-9))
+        over = noise > lim * (1 + NOISE_RTOL)
+        room = (noise < lim * (1 - NOISE_RTOL)) & (B < o.max_bandwidth * (1 - 1e-9))
         if not (over | room).any():
             return
         power = np.ones(pf)
@@ -597,7 +701,12 @@ def _targets_policy(o: ApoOptions, start: np.ndarray):
                 est = np.log(n1 / n0) / np.log(B1 / B0)
             ok = np.isfinite(est) & (np.abs(np.log(B1 / B0)) > 1e-3)
             power = np.where(ok, np.clip(est, 0.3, 3.0), 1.0)
-        step = (o.noise_limit / noise) ** (1.0 / power)
+        unstable = np.isinf(noise)  # screened out: unstable at the rate (a noise figure would be meaningless)
+        stuck = stuck + 1 if unstable.all() else 0
+        if stuck >= 4:  # halving four times in a row did not help: the rate is the limit, not the bandwidth
+            return
+        with np.errstate(divide="ignore"):
+            step = np.where(unstable, 0.5, (lim / noise) ** (1.0 / power))
         B = np.where(over | room, np.minimum(o.max_bandwidth, B * np.clip(step, 0.05, 4.0)), B)
 
 
@@ -615,7 +724,7 @@ def _run_policy(o: ApoOptions, evaluate, start: np.ndarray):
     while True:
         state, noise = evaluate(B)
         last = (state, B.copy(), noise.copy())
-        if np.all(noise <= o.noise_limit * (1 + NOISE_RTOL)) and (best is None or B.sum() > best[1].sum()):
+        if np.all(noise <= o.limits(pf) * (1 + NOISE_RTOL)) and (best is None or B.sum() > best[1].sum()):
             best = last
         try:
             B = gen.send(noise)
@@ -626,14 +735,76 @@ def _run_policy(o: ApoOptions, evaluate, start: np.ndarray):
     return state, B, noise, limited
 
 
-def _tune_decoupled(model, dec, st, o: ApoOptions):
+def _certified(w: _Work, g: ObserverGains, o: ApoOptions) -> bool:
+    """Stable at ``o.rate`` (certified in balanced units, as ``verify_at_rate`` does)."""
+    return discrete_stability(w.sc.gains_to_balanced(g, w.bal), o.rate, o.discretization, o.solver).certified
+
+
+DECAY_STEPS = (0.02, 0.05, 0.1, 0.2, 0.4)  # x the fastest bandwidth asked: state-error decay rates tried
+
+
+def _faster_errors(w: _Work, o: ApoOptions, first):
+    """When the tuned design is not stable at the rate: the LMI's state error modes can be slow
+    (Re eig(N_i) near 0) and then the sampling pushes them out of the unit circle (seen: a
+    vehicle model, -0.075 1/s continuous, x1.00006 per sample at 100 Hz). Raise the decay rate
+    the LMI imposes on them, step by step (``DECAY_STEPS`` of the fastest bandwidth asked), and
+    keep the first design certified at the rate; when none is, the plain tuning (not screened
+    by the rate), whose verification then says the rate it needs. Returns (g, sol, report, o)."""
+    top = float(np.max(o.bandwidth)) if o.bandwidth is not None else o.max_bandwidth
+    for k in DECAY_STEPS:
+        d = max(o.decay, k * top)
+        od = replace(o, decay=d)
+        try:
+            g, sol, report = _tune(w, od, screen=True)
+        except DesignError:
+            continue
+        if _certified(w, g, od):
+            report.note = "; ".join(x for x in (report.note, f"state error decay raised to {d:.3g} 1/s (Re eig(N_i) "
+                                                f"< -{d:.3g}) for stability at {o.rate:g} Hz") if x)
+            return g, sol, report, od
+    g, sol, report = _tune(w, o, screen=False)
+    return g, sol, report, o
+
+
+def _tune(w: "_Work", o: ApoOptions, screen: bool):
+    """The tuning: the decoupled structure where it applies (and, with ``structure`` "auto", is
+    stable at the rate), else the classic one. ``screen``: candidates whose maps are unstable at
+    ``o.rate`` count as over the noise limit in the bandwidth search."""
+    why_not = _decouplable(w.model, w.dec, o)
+    decoupled = None
+    if not why_not:
+        try:
+            decoupled = _tune_decoupled(w, o, screen)
+        except DesignError as exc:
+            if o.structure == "decoupled":
+                raise
+            why_not = f"the decoupled structure is infeasible here ({exc.message[:120]})"
+        else:
+            if o.structure == "decoupled" or _certified(w, decoupled[0], o):
+                return decoupled
+            # N_i F = -F diag(alpha) fixes the fault poles, which can take a large K to hold: the
+            # classic LMI may be stable at the rate where the decoupled one is not
+            why_not = f"the decoupled design is not stable at {o.rate:g} Hz ({o.discretization} scheme)"
+    try:
+        g, sol, report = _tune_classic(w, o, screen)
+    except DesignError:
+        if decoupled is not None:
+            return decoupled
+        raise
+    if decoupled is not None and not _certified(w, g, o):
+        return decoupled  # neither is stable at the rate: the default structure is reported
+    report.note = why_not
+    return g, sol, report
+
+
+def _tune_decoupled(w: "_Work", o: ApoOptions, screen: bool = True):
     """Per-channel second-order loops (``tuning.fault_loops``) under the decoupling constraints.
     Each channel gets the loop shape κ (of KAPPA_GRID, unless ``proportional`` is given) that
     lets f̂ follow f within 10 % up to the highest frequency at its noise limit (a plant whose
     fault is seen weakly wants little proportional action, whose white noise passes straight
     into f̂; a well-seen fault wants more, for tracking), and the bandwidth by ``_run_policy``
     (one LMI solve per round)."""
-    pf = model.pf
+    pf = w.model.pf
     solves = 0
 
     def evaluate_with(kappa):
@@ -641,11 +812,11 @@ def _tune_decoupled(model, dec, st, o: ApoOptions):
             nonlocal solves
             loops = fault_loops(B, o.damping, kappa)
             solves += 1
-            sol = _theorem1(model, st, o, loops.sigma, loops.alpha)
-            M = np.diag(fault_metric_from(st, sol.Q))
-            g = _apo_gains(model, dec, sol, np.diag(loops.c / M), loops.sigma)
-            ng = noise_gains(g, o.rate).max(axis=0)
-            return (g, sol, loops, ng), ng * o.sensor_noise
+            sol = _theorem1(w.bal, w.st, o, loops.sigma, loops.alpha)
+            M = np.diag(fault_metric_from(w.st, sol.Q))
+            g = _apo_gains(w, sol, np.diag(loops.c / M), loops.sigma)
+            noise = _noise_if_stable(g, o, screen)
+            return (g, sol, loops, noise), noise
         return evaluate
 
     if o.proportional is not None:
@@ -662,14 +833,14 @@ def _tune_decoupled(model, dec, st, o: ApoOptions):
             errors.append(exc)
     if not tried:
         raise errors[0]
-    tol = o.noise_limit * (1 + NOISE_RTOL)
+    tol = o.limits(pf) * (1 + NOISE_RTOL)
 
     def kap(k, j):
         return k[j] if isinstance(k, tuple) else k
 
     def merit(k, j):  # meets the noise limit first, then tracks to the highest frequency
         _, B, noise, _ = tried[k]
-        return (bool(noise[j] <= tol), B[j] * loop_tracking_bandwidth(o.damping, kap(k, j)), -noise[j])
+        return (bool(noise[j] <= tol[j]), B[j] * loop_tracking_bandwidth(o.damping, kap(k, j)), -noise[j])
 
     choice = [max(tried, key=lambda k: merit(k, j)) for j in range(pf)]
     if len(set(choice)) == 1:
@@ -678,32 +849,44 @@ def _tune_decoupled(model, dec, st, o: ApoOptions):
         kappa = np.array([kap(k, j) for j, k in enumerate(choice)])
         start = np.array([tried[k][1][j] for j, k in enumerate(choice)])
         state, B, noise, limited = _run_policy(o, evaluate_with(kappa), start)
-    g, sol, loops, ng = state
+    g, sol, loops, _ = state
     tracking = np.array([b * loop_tracking_bandwidth(o.damping, k) for b, k in zip(B, loops.proportional)])
-    report = TuningReport("decoupled", loops.sigma, bandwidths(g).min(axis=0), ng, crosstalk(g), o.rate,
-                          target=B, limited_by=limited, lmi_solves=solves, loops=loops, tracking=tracking)
+    report = TuningReport("decoupled", loops.sigma, bandwidths(g).min(axis=0), noise_gains(g, o.rate).max(axis=0),
+                          crosstalk(g), o.rate, target=B, limited_by=limited, lmi_solves=solves, loops=loops,
+                          tracking=tracking, noise_rms=noise)
     return g, sol, report
 
 
-def _tune_classic(model, dec, st, o: ApoOptions):
+def _tune_classic(w: "_Work", o: ApoOptions, screen: bool = True):
     """The paper's LMI at σ = 2 x the fastest target, then Γ = D (Fᵀ Q F)⁻¹ D fitted to the
     bandwidths (``tuning.tune_gamma``); the noise-limited search needs no new LMI solve."""
-    pf = model.pf
+    pf = w.model.pf
     top = float(np.max(o.bandwidth)) if o.bandwidth is not None else o.max_bandwidth
     sigma = np.full(pf, 2.0 * top)
-    sol = _theorem1(model, st, o, sigma)
-    g = _apo_gains(model, dec, sol, np.eye(pf), sigma)
+    sol = _theorem1(w.bal, w.st, o, sigma)
+    g = _apo_gains(w, sol, np.eye(pf), sigma)
+    Qu = w.sc.q_to_user(sol.Q)
 
     def evaluate(B):
-        tune_gamma(g, sol.Q, B)
-        ng = noise_gains(g, o.rate).max(axis=0)
-        return (g.Gamma.copy(), ng), ng * o.sensor_noise
+        tune_gamma(g, Qu, B)
+        noise = _noise_if_stable(g, o, screen)
+        return (g.Gamma.copy(), noise), noise
 
-    (Gamma, ng), B, _, limited = _run_policy(o, evaluate, np.full(pf, top))
+    (Gamma, noise), B, _, limited = _run_policy(o, evaluate, np.full(pf, top))
     g.Gamma = Gamma
-    report = TuningReport("classic", sigma, bandwidths(g).min(axis=0), ng, crosstalk(g), o.rate,
-                          target=B, limited_by=limited, lmi_solves=1)
+    report = TuningReport("classic", sigma, bandwidths(g).min(axis=0), noise_gains(g, o.rate).max(axis=0),
+                          crosstalk(g), o.rate, target=B, limited_by=limited, lmi_solves=1, noise_rms=noise)
     return g, sol, report
+
+
+def _noise_if_stable(g: ObserverGains, o: ApoOptions, screen: bool = True) -> np.ndarray:
+    """The tuning's noise figure of a candidate: the fault-free f̂ RMS per channel (worst vertex,
+    input units) at the stated sensor noise; infinite when its discrete maps at ``o.rate`` are
+    unstable at a vertex, so the search treats it as over the noise limit (a cheap test: the
+    full certificate is made once, for the design chosen)."""
+    if screen and spectral_radius(g, o.rate) >= STABLE:
+        return np.full(g.pf, np.inf)
+    return noise_gains(g, o.rate, std=o.noise_std(g.m)).max(axis=0)
 
 
 def fault_metric_from(st: _Structure, Q: np.ndarray) -> np.ndarray:
@@ -724,7 +907,7 @@ def _xi_balanced(TA, F, C, Q, W, sigma: float, o: ApoOptions):
     unbalanced Ξ_i from numbers on its own, for the verification."""
     n, p = TA.shape[0], F.shape[1]
     sig = np.broadcast_to(np.asarray(sigma, dtype=float), (p,))
-    Psi = TA.T @ Q + Q @ TA + o.p_min * np.eye(n) / o.mu + C.T @ W.T + W @ C
+    Psi = TA.T @ Q + Q @ TA + o.p_min * np.eye(n) / o.mu + C.T @ W.T + W @ C + 2 * o.decay * Q
     # congruence diag(I, Σ^1/2): X21 -> Σ^-1/2 Fᵀ(...), X22 -> Σ^1/2 sym(Σ^-1 FᵀQF) Σ^1/2
     Di, Dh = np.diag(1 / np.sqrt(sig)), np.diag(np.sqrt(sig))
     X21 = -Di @ F.T @ (Q @ TA + W @ C)
@@ -739,7 +922,7 @@ def _recover_wt(model: PlantModel, o: ApoOptions, sigma: float, T1, Q, V, Hp, i:
     with the solver's seconds."""
     poly = model.polytope()
     Wt = cp.Variable((model.n, V.shape[1]))
-    Xi = _xi_balanced(T1 @ poly.A[i], poly.F[i], model.C, Q, _w_fixed(model, T1, Hp, Q, i) + Wt @ V.T, sigma, o)
+    Xi = _xi_balanced(T1 @ poly.A[i], T1 @ poly.F[i], model.C, Q, _w_fixed(model, T1, Hp, Q, i) + Wt @ V.T, sigma, o)
     prob = cp.Problem(cp.Minimize(cp.sum_squares(Wt)), [Xi << -0.5 * o.margin * np.eye(model.n + model.pf)])
     status, secs = _solve(prob, o.solver)
     if status not in ("optimal", "optimal_inaccurate") or Wt.value is None:
@@ -753,7 +936,7 @@ def _xi(model: PlantModel, g: ObserverGains, Q, W, i, o: ApoOptions, sigma: floa
     F, C = g.F[i], model.C
     n, p = g.n, g.pf
     Si = np.diag(1 / np.broadcast_to(np.asarray(sigma, dtype=float), (p,)))
-    Psi = TA.T @ Q + Q @ TA + o.p_min * np.eye(n) / o.mu + C.T @ W[i].T + W[i] @ C
+    Psi = TA.T @ Q + Q @ TA + o.p_min * np.eye(n) / o.mu + C.T @ W[i].T + W[i] @ C + 2 * o.decay * Q
     X21 = -Si @ F.T @ (Q @ TA + W[i] @ C)
     X22 = -2 * Si @ F.T @ Q @ F + 2 * o.p_min * Si / o.mu
     Xi = np.block([[Psi, X21.T], [X21, (X22 + X22.T) / 2]])
@@ -761,8 +944,10 @@ def _xi(model: PlantModel, g: ObserverGains, Q, W, i, o: ApoOptions, sigma: floa
 
 
 def verify_apo(model: PlantModel, g: ObserverGains, Q: np.ndarray, W: np.ndarray, o: ApoOptions,
-               sigma: float) -> Verification:
-    """Independent check of a solution: Ξ_i < 0, Q > 0, (34), (35), N_i Hurwitz, (15)-(20)."""
+               sigma: float, user: tuple | None = None) -> Verification:
+    """Independent check of a solution: Ξ_i < 0, Q > 0, (34), (35) for (model, g, Q, W) as the
+    LMI was stated (balanced units); N_i Hurwitz, (15)-(20) and T1 F_i of full rank for ``user``
+    = (model, gains) in the user's units when given, else for (model, g)."""
     ver = Verification()
     qmin = float(np.min(np.linalg.eigvalsh(Q)))
     ver.add("Q positive definite", qmin > 0, f"min eig(Q) = {qmin:.4g}")
@@ -779,7 +964,7 @@ def verify_apo(model: PlantModel, g: ObserverGains, Q: np.ndarray, W: np.ndarray
             ver.add(f"(34) vertex {i + 1}", r34 <= EQ_RTOL, f"relative residual {r34:.2e}")
         r35 = np.linalg.norm(g.F[i].T @ Q - g.U[i] @ SC, 2) / max(1.0, qn * np.linalg.norm(g.F[i], 2))
         ver.add(f"(35) vertex {i + 1}", r35 <= EQ_RTOL, f"relative residual {r35:.2e}")
-    verify_structure(model, g, ver)
+    verify_structure(*(user or (model, g)), ver)
     return ver
 
 

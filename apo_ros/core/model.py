@@ -66,6 +66,7 @@ class Labels:
     outputs: tuple[str, ...]
     disturbances: tuple[str, ...]
     faults: tuple[str, ...] = ()  # the fault channels: one input label per column of F
+    units: dict = field(default_factory=dict, compare=False, hash=False)  # label -> unit text (labels.units)
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,7 @@ class PlantModel:
     source: str = ""
     sha256: str = ""
     description: str = ""
+    nominal: dict = field(default_factory=dict, compare=False)  # input label -> typical amplitude (``nominal``)
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     # dimensions, named as in the paper
@@ -358,7 +360,8 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
     fmt = doc.get("format", MODEL_FORMAT)
     if fmt != MODEL_FORMAT:
         raise ModelError(f"unsupported format {quote(fmt)}, expected {MODEL_FORMAT!r}", "format")
-    known = {"format", "name", "description", "constants", "parameters", "labels", "E", "C", "H", "A", "B", "F", "R"}
+    known = {"format", "name", "description", "constants", "parameters", "labels", "E", "C", "H", "A", "B", "F", "R",
+             "nominal"}
     unknown = sorted(set(map(str, doc)) - known)
     if unknown:
         raise ModelError(f"unknown field (known fields: {sorted(known)})", quote(unknown[0]).strip("'"))
@@ -448,9 +451,9 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
         R = _affine(doc["R"], (n, q), names, constants, "R")
 
     if raw_labels is not None:
-        extra = sorted(set(map(str, raw_labels)) - {"states", "inputs", "outputs", "disturbances", "faults"})
+        extra = sorted(set(map(str, raw_labels)) - {"states", "inputs", "outputs", "disturbances", "faults", "units"})
         if extra:
-            raise ModelError("unknown field (labels are states, inputs, outputs, disturbances, faults)",
+            raise ModelError("unknown field (labels are states, inputs, outputs, disturbances, faults, units)",
                              f"labels.{extra[0]}")
     labels = Labels(
         states=_labels(raw_labels, "states", n, "x"),
@@ -459,6 +462,26 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
         disturbances=_labels(raw_labels, "disturbances", q, "d"),
         faults=tuple(faults),
     )
+    named = set(labels.states) | set(labels.inputs) | set(labels.outputs) | set(labels.disturbances)
+    units = (raw_labels or {}).get("units") or {}
+    if not isinstance(units, dict) or not all(isinstance(k, str) and isinstance(v, str) and len(v) <= 32
+                                              for k, v in units.items()):
+        raise ModelError("expected a mapping label: unit text (at most 32 characters), e.g. {i: A, w_m: rad/s}",
+                         "labels.units")
+    unknown = sorted(set(units) - named)
+    if unknown:
+        raise ModelError(f"{quote(unknown[0])} is not a state, input, output or disturbance label", "labels.units")
+    labels = Labels(labels.states, labels.inputs, labels.outputs, labels.disturbances, labels.faults, dict(units))
+    nominal = doc.get("nominal") or {}
+    if not isinstance(nominal, dict):
+        raise ModelError("expected a mapping input label: typical amplitude, e.g. {delta: 0.05}", "nominal")
+    for k, v in nominal.items():
+        if k not in labels.inputs:
+            raise ModelError(f"{quote(k)} is not an input label {list(labels.inputs)}", "nominal")
+        val = _scalar(v, constants, f"nominal.{k}")
+        if not val > 0:
+            raise ModelError(f"must be positive, got {val}", f"nominal.{k}")
+        nominal[k] = val
     name = doc.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise ModelError("expected a string", "name")
@@ -467,7 +490,7 @@ def model_from_dict(doc: Any, source: str = "<dict>", sha256: str = "") -> Plant
         raise ModelError("expected a string", "description")
     return PlantModel(
         name=name, E=E, C=C, H=H, A=A, B=B, F=F, R=R, parameters=tuple(params), labels=labels,
-        source=source, sha256=sha256, description=description,
+        source=source, sha256=sha256, description=description, nominal=dict(nominal),
     )
 
 

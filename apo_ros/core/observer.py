@@ -215,6 +215,22 @@ class ObserverCore:
         Abar[:, : self.n] += ByCP
         return Abar, ByCP
 
+    def _step_block(self, A, Bu, By, CPi, dt: float) -> np.ndarray:
+        """[Φ Γu Γy] (nx, nx + p + m) of one interval of length dt for one set of continuous
+        matrices: the interval ODE integrated exactly, the z_k input folded into Φ."""
+        nx, n, p, m = self.nx, self.n, self.p, self.m
+        Abar, ByCP = self._interval(A, Bu, By, CPi)
+        nb = p + m + n
+        big = np.zeros((nx + nb, nx + nb))
+        big[:nx, :nx] = Abar * dt
+        big[:nx, nx:nx + p] = Bu * dt
+        big[:nx, nx + p:nx + p + m] = By * dt
+        big[:nx, nx + p + m:] = -ByCP * dt
+        ex = sla.expm(big)
+        Phi = ex[:nx, :nx].copy()
+        Phi[:, :n] += ex[:nx, nx + p + m:]  # the z_k-input folds into Φ
+        return np.hstack([Phi, ex[:nx, nx:nx + p + m]])
+
     def _vertex_step_matrix(self, dt_ns: int) -> np.ndarray:
         """Stacked [Φ'_i Γu_i Γy_i] of every vertex for this dt, (h * nx, nx + p + m)."""
         M = self._cache.get(dt_ns)
@@ -222,28 +238,33 @@ class ObserverCore:
             self._cache.move_to_end(dt_ns)
             return M
         dt = dt_ns * 1e-9
-        nx, n, p, m = self.nx, self.n, self.p, self.m
         g = self.g
-        blocks = []
-        for i in range(self.h):
-            Abar, ByCP = self._interval(self.A_v[i], self.Bu_v[i], self.By_v[i], self._c_pi(g.A21[i], g.A22[i]))
-            nb = p + m + n
-            big = np.zeros((nx + nb, nx + nb))
-            big[:nx, :nx] = Abar * dt
-            big[:nx, nx:nx + p] = self.Bu_v[i] * dt
-            big[:nx, nx + p:nx + p + m] = self.By_v[i] * dt
-            big[:nx, nx + p + m:] = -ByCP * dt
-            ex = sla.expm(big)
-            Phi = ex[:nx, :nx].copy()
-            Phi[:, :n] += ex[:nx, nx + p + m:]  # the z_k-input folds into Φ
-            blocks.append(np.hstack([Phi, ex[:nx, nx:nx + p + m]]))
-        M = np.vstack(blocks)
+        M = np.vstack([self._step_block(self.A_v[i], self.Bu_v[i], self.By_v[i], self._c_pi(g.A21[i], g.A22[i]), dt)
+                       for i in range(self.h)])
         self._cache[dt_ns] = M
-        self._cache_band[dt_ns] = band_blocks(M.reshape(self.h, nx, -1)[:, :, :nx])
+        self._cache_band[dt_ns] = band_blocks(M.reshape(self.h, self.nx, -1)[:, :, :self.nx])
         if len(self._cache) > self._cache_size:
             old, _ = self._cache.popitem(last=False)
             del self._cache_band[old]
         return M
+
+    def transition(self, dt_ns: int, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The map this scheme steps over one interval of ``dt_ns`` held at ``theta``:
+        ξ_{k+1} = Φ ξ_k + Γu u_k + Γy y_k -> (Φ (nx, nx), Γu (nx, p), Γy (nx, m)). ``vertex``:
+        the ρ(θ)-blend of the vertex maps; ``exact``: the interval's own map at θ (what
+        ``step`` computes sample by sample), for analysis (core.discrete)."""
+        rho = blend_weights(np.asarray(theta, dtype=float), self.lo, self.hi)
+        nx, p = self.nx, self.p
+        if self.discretization == "vertex":
+            M = np.tensordot(rho, self._vertex_step_matrix(int(dt_ns)).reshape(self.h, nx, -1), 1)
+        else:
+            g = self.g
+            A, Bu, By, A21, A22 = (np.tensordot(rho, a, 1) for a in (self.A_v, self.Bu_v, self.By_v, g.A21, g.A22))
+            if not self.linear_in_rho:
+                N, L, G, F, U = (np.tensordot(rho, a, 1) for a in (g.N, g.L, g.G, g.F, g.U))
+                A, Bu, By, _, _ = self._continuous(N, L, G, F, U)
+            M = self._step_block(A, Bu, By, self._c_pi(A21, A22), dt_ns * 1e-9)
+        return M[:, :nx], M[:, nx:nx + p], M[:, nx + p:]
 
     # -- state --------------------------------------------------------------------------------
     def reset(self) -> None:

@@ -20,7 +20,7 @@ import scipy.linalg as sla
 
 from .checks import run_checks
 from .decoupling import RANK_RTOL, compute_decoupling
-from .design import DesignResult, Verification, _solve, base_gains, decoupling_residuals, EQ_RTOL
+from .design import DesignResult, Verification, _solve, base_gains, decoupling_residuals, verify_at_rate, EQ_RTOL
 from .observer_gains import error_dynamics
 from .tuning import analyse
 from ..errors import DesignError
@@ -34,7 +34,8 @@ class PipoOptions:
     w_reg: float = 1e-4
     t1_method: str = "fault-preserving"
     solver: str = "CLARABEL"
-    rate: float = 1000.0  # [Hz] the sample rate the reported noise figures are stated at
+    rate: float = 1000.0  # [Hz] the sample rate the observer runs at: verified there, figures stated there
+    discretization: str = "vertex"  # the scheme it runs ("vertex" or "exact")
 
     def validate(self) -> None:
         if not (np.isfinite(self.decay_rate) and self.decay_rate >= 0):
@@ -43,6 +44,10 @@ class PipoOptions:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise DesignError(f"must be a positive number, got {v}", f"option {name}")
+        if not (np.isfinite(self.rate) and self.rate > 0):
+            raise DesignError(f"must be a positive number, got {self.rate}", "option rate")
+        if self.discretization not in ("vertex", "exact"):
+            raise DesignError(f"must be 'vertex' or 'exact', got {self.discretization!r}", "option discretization")
         if self.solver.upper() not in cp.installed_solvers():
             raise DesignError(f"solver {self.solver!r} not installed", "option solver")
 
@@ -53,9 +58,12 @@ def design_pipo(model: PlantModel, options: PipoOptions = PipoOptions()) -> Desi
     Returns a DesignResult like ``design_apo`` (``.gains.KI`` (h, p_f, m) instead of U, Γ, σ);
     raises AssumptionError or DesignError."""
     options.validate()
-    dec = compute_decoupling(model, options.t1_method)
-    rep = run_checks(model, dec)
+    user = model
+    udec = compute_decoupling(model, options.t1_method)
+    rep = run_checks(model, udec)
     rep.raise_if_failed()
+    sc, dec = udec.scaling, udec.balanced  # the LMI is stated in balanced units (core.scaling)
+    model = sc.model(user)
     poly = model.polytope()
     n, m, p, h = model.n, model.m, model.pf, model.h  # p: fault channels here
     C, H, T1 = model.C, model.H, dec.T1
@@ -67,7 +75,7 @@ def design_pipo(model: PlantModel, options: PipoOptions = PipoOptions()) -> Desi
     Y = [cp.Variable((n + p, V.shape[1])) for _ in range(h)]
     cons = [Pv >> np.eye(n + p)]
     for i in range(h):
-        Ab = np.block([[T1 @ poly.A[i] + K0[i] @ C, poly.F[i]], [np.zeros((p, n + p))]])
+        Ab = np.block([[T1 @ poly.A[i] + K0[i] @ C, T1 @ poly.F[i]], [np.zeros((p, n + p))]])  # fault directions T1 F
         X = Pv @ Ab + Y[i] @ Cb
         cons.append(X + X.T + 2 * options.decay_rate * Pv << -options.margin * np.eye(n + p))
     prob = cp.Problem(cp.Minimize(cp.trace(Pv) + options.w_reg * sum(cp.sum_squares(y) for y in Y)), cons)
@@ -79,16 +87,19 @@ def design_pipo(model: PlantModel, options: PipoOptions = PipoOptions()) -> Desi
     Sp = np.linalg.pinv(dec.S)
     K = K0 + Kbar[:, :n, :] @ V.T
     KI = -Kbar[:, n:, :] @ V.T @ Sp
-    g = base_gains(model, dec, K, "pipo")
-    g.KI = KI
-    ver = verify_pipo(model, g, P, Y=[y.value for y in Y], options=options)
-    g.record = dict(P=P, margins=dict(
-        lmi_max_eig=max(float(np.max(np.linalg.eigvalsh(_lmi(model, g, P, i, options)))) for i in range(h)),
+    gb = base_gains(model, dec, K, "pipo")
+    gb.KI = KI
+    g = sc.gains_to_user(gb, user)
+    ver = verify_pipo(model, gb, P, Y=[y.value for y in Y], options=options, user=(user, g))
+    report = analyse(g, options.rate, "pipo")
+    verify_at_rate(user, g, options.rate, options.discretization, options.solver, ver, report, gb)
+    g.record = dict(P=sc.error_form_to_user(P), margins=dict(
+        lmi_max_eig=max(float(np.max(np.linalg.eigvalsh(_lmi(model, gb, P, i, options)))) for i in range(h)),
         error_max_real_eig=max(float(np.max(np.linalg.eigvals(error_dynamics(g, i)).real)) for i in range(h)),
     ))
     solver = dict(name=options.solver.upper(), status=status, seconds=seconds, cvxpy=cp.__version__, solves=1)
-    return DesignResult(gains=g, checks=rep, verification=ver, solver=solver, options=asdict(options), decoupling=dec,
-                        tuning=analyse(g, options.rate, "pipo"))
+    return DesignResult(gains=g, checks=rep, verification=ver, solver=solver, options=asdict(options), decoupling=udec,
+                        tuning=report)
 
 
 def _lmi(model, g, P, i, o: PipoOptions) -> np.ndarray:
@@ -97,15 +108,18 @@ def _lmi(model, g, P, i, o: PipoOptions) -> np.ndarray:
     return X + X.T + 2 * o.decay_rate * P
 
 
-def verify_pipo(model: PlantModel, g, P, Y, options: PipoOptions) -> Verification:
+def verify_pipo(model: PlantModel, g, P, Y, options: PipoOptions, user: tuple | None = None) -> Verification:
+    """The decay LMI and P > 0 for (model, g, P) as stated (balanced units); the error dynamics
+    and (15)-(20) for ``user`` = (model, gains) in the user's units when given."""
     ver = Verification()
     pmin = float(np.min(np.linalg.eigvalsh(P)))
     ver.add("P positive definite", pmin > 0, f"min eig(P) = {pmin:.4g}")
+    um, ug = user or (model, g)
     for i in range(g.h):
         lam = float(np.max(np.linalg.eigvalsh(_lmi(model, g, P, i, options))))
         ver.add(f"decay LMI vertex {i + 1}", lam < 0, f"max eig = {lam:.4g}")
-        ev = float(np.max(np.linalg.eigvals(error_dynamics(g, i)).real))
+        ev = float(np.max(np.linalg.eigvals(error_dynamics(ug, i)).real))
         ver.add(f"error dynamics {i + 1} Hurwitz", ev < 0, f"max Re eig = {ev:+.4g}")
-    for name, val in decoupling_residuals(model, g).items():
+    for name, val in decoupling_residuals(um, ug).items():
         ver.add(f"decoupling {name}", val <= EQ_RTOL, f"relative residual {val:.2e} (tol {EQ_RTOL:.0e})")
     return ver

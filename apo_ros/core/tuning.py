@@ -27,20 +27,15 @@ BANDWIDTH_GRID = np.logspace(-3, 5, 481)  # rad/s
 
 
 def _fault_responses(g: ObserverGains, i: int, omega: np.ndarray) -> np.ndarray:
-    """f̂/f at vertex i for every ω: (len(ω), p_f, p_f); entry [k, j, l] is f̂_j per unit f_l.
-    Includes M_i f = (T1 - I) F_i f of (21), which is zero when T1 F = F (else f̂ is biased)."""
+    """f̂/f at vertex i for every ω (continuous time, frozen vertex): (len(ω), p_f, p_f); entry
+    [k, j, l] is f̂_j per unit f_l. The observer's fault directions are T1 F (design.base_gains),
+    so the bias term M_i f of (21) is zero."""
     Ae = error_dynamics(g, i)
     n, p = g.n, g.pf
     s = 1j * np.asarray(omega, dtype=float)
-    Mi = (g.T1 - np.eye(n)) @ g.F[i]
-    if g.kind == "apo":
-        lower = -g.Gamma @ g.U[i] @ g.S @ g.C @ Mi  # e_f' gets -Γ U S C M f through e'
-    else:
-        lower = np.zeros((p, p))
-    Bm = np.vstack([Mi, lower])
     Bf = np.vstack([np.zeros((n, p)), np.eye(p)])
     lhs = s[:, None, None] * np.eye(n + p) - Ae  # (K, n+p, n+p)
-    Ef = np.linalg.solve(lhs, Bf[None] * s[:, None, None] + Bm[None])[:, n:]  # e_f per unit f
+    Ef = np.linalg.solve(lhs, Bf[None] * s[:, None, None])[:, n:]  # e_f per unit f
     return np.eye(p)[None] - Ef
 
 
@@ -95,9 +90,11 @@ def response_at(g: ObserverGains, omega: float) -> np.ndarray:
     return np.array([np.diag(_fault_responses(g, i, np.array([omega]))[0]) for i in range(g.h)])
 
 
-def noise_gains(g: ObserverGains, rate: float, discretization: str = "vertex", points: int = 1024) -> np.ndarray:
+def noise_gains(g: ObserverGains, rate: float, discretization: str = "vertex", points: int = 1024,
+                std=None) -> np.ndarray:
     """(h, p_f): RMS of the fault-free f̂_j per unit sensor-noise std (white, independent on every
-    output, one draw per sample at ``rate`` Hz), at each frozen vertex, through the discrete
+    output, one draw per sample at ``rate`` Hz) - or, with ``std`` (one value or one per output,
+    output units), the RMS at that noise - at each frozen vertex, through the discrete
     observer the run time steps: f̂_k = Cf ξ_k + Df y_k, ξ_{k+1} = Φ ξ_k + Γy y_k. Computed as
     (1/π) ∫_0^π |H(e^{jω})|² dω on ``points`` midpoints (H has marginal modes - the part of ∫ r
     that U does not see - that never reach f̂, so a Lyapunov equation would be singular)."""
@@ -110,12 +107,13 @@ def noise_gains(g: ObserverGains, rate: float, discretization: str = "vertex", p
     w = (np.arange(points) + 0.5) * np.pi / points
     z = np.exp(1j * w)
     out = np.empty((g.h, g.pf))
+    var = np.ones(g.m) if std is None else np.broadcast_to(np.asarray(std, dtype=float) ** 2, (g.m,))
     for i in range(g.h):
         Phi, Gy = M[i, :, :nx], M[i, :, nx + p:]
         Cf, Df = core.Cf_v[i], core.Df_v[i]
         X = np.linalg.solve(z[:, None, None] * np.eye(nx) - Phi, Gy[None].astype(complex))  # (K, nx, m)
         H = Df[None] + Cf[None] @ X  # (K, p_f, m)
-        out[i] = np.sqrt(np.mean(np.sum(np.abs(H) ** 2, axis=2), axis=0))
+        out[i] = np.sqrt(np.mean(np.sum(np.abs(H) ** 2 * var[None, None, :], axis=2), axis=0))
     return out
 
 
@@ -261,13 +259,26 @@ class TuningReport:
     lmi_solves: int = 1
     note: str = ""  # e.g. why the decoupled structure was not used
     loops: FaultLoops | None = None
-    tracking: np.ndarray | None = None  # (p_f,) [rad/s]: f̂ within 10 % of f up to here (decoupled)
+    tracking: np.ndarray | None = None  # (p_f,) [rad/s]: f̂ within 10 % of f up to here (decoupled loops)
+    # at the sample rate, for the scheme that runs (core.discrete): what the run shows
+    stability: object | None = None  # DiscreteStability at ``rate``
+    lowest_rate: float | None = None  # [Hz] the lowest rate it is certified stable from (None: not found)
+    discrete: object | None = None  # DiscreteFigures at ``rate``: bandwidth, tracking, DC and band-edge crosstalk
 
-    def noise(self, sensor_noise: float) -> np.ndarray:
-        return self.noise_gain * sensor_noise
+    noise_rms: np.ndarray | None = None  # (p_f,) fault-free f̂ RMS at the stated sensor noise (input units)
+
+    def noise(self, sensor_noise=None) -> np.ndarray:
+        """The fault-free f̂ RMS per channel: at the sensor noise the design stated (``noise_rms``),
+        or at ``sensor_noise`` (one std for every output)."""
+        if sensor_noise is None and self.noise_rms is not None:
+            return self.noise_rms
+        return self.noise_gain * (0.01 if sensor_noise is None else sensor_noise)
 
 
-def analyse(g: ObserverGains, rate: float, mode: str) -> TuningReport:
-    """The figures of a set of gains whose tuning was not ours (raw knobs, the PIPO)."""
+def analyse(g: ObserverGains, rate: float, mode: str, std=None) -> TuningReport:
+    """The figures of a set of gains whose tuning was not ours (raw knobs, the PIPO); ``std``:
+    the sensor noise (one value or one per output) the noise RMS is stated at."""
     sigma = np.asarray(g.sigma, dtype=float) if g.sigma is not None else np.zeros(g.pf)
-    return TuningReport(mode, sigma, bandwidths(g).min(axis=0), noise_gains(g, rate).max(axis=0), crosstalk(g), rate)
+    gain = noise_gains(g, rate).max(axis=0)
+    rms = None if std is None else noise_gains(g, rate, std=std).max(axis=0)
+    return TuningReport(mode, sigma, bandwidths(g).min(axis=0), gain, crosstalk(g), rate, noise_rms=rms)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from ..core.decoupling import RANK_RTOL
+from ..core.dae import split_e
 from ..errors import ModelError
 from ..core.model import PlantModel
 
@@ -60,12 +60,10 @@ def expm_many(X: np.ndarray) -> np.ndarray:
 class DescriptorPlant:
     def __init__(self, model: PlantModel, x0: np.ndarray | None = None):
         self.model = model
-        U, s, Vt = np.linalg.svd(model.E)
-        r = int(np.sum(s > RANK_RTOL * max(1.0, s[0])))
-        self.r = r
-        self.U1, self.U2 = U[:, :r], U[:, r:]
-        self.V1, self.V2 = Vt[:r].T, Vt[r:].T
-        self.inv_s1 = 1.0 / s[:r]
+        sp = split_e(model.E)
+        self.r = r = sp.r
+        self.U1, self.U2, self.V1, self.V2 = sp.U1, sp.U2, sp.V1, sp.V2
+        self.inv_s1 = 1.0 / sp.s1
         self.xi1 = np.zeros(r) if x0 is None else self.V1.T @ np.asarray(x0, float)
         # the blocks U^T [A W] V of every affine term, flattened: one product per θ
         W_terms = np.concatenate([model.B.terms, model.F.terms, model.R.terms], axis=2)
