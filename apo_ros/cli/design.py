@@ -7,11 +7,11 @@ import sys
 
 from ..core.design import ApoOptions, verify_printed_gains
 from ..core.decoupling import compute_decoupling
-from ..errors import DesignError
+from ..errors import ApoError, ParameterError
 from ..io.gains import RuntimeSettings
 from ..core.model import load_model
 from ..core.pipo import PipoOptions
-from ..jobs.design import Calibration, run_design, tradeoff_table, write_design
+from ..jobs.design import Calibration, run_checks_only, run_design, tradeoff_table, write_design
 from ..io.files import check_writable, write_failed
 from .common import run_main
 
@@ -21,6 +21,9 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="design", description=__doc__,
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("model", help="plant model file (YAML, docs/formats.md)")
+    ap.add_argument("--checks-only", action="store_true",
+                    help="run and print every check (pencil, A1-A5, ranks, invariant zeros) without the LMI; exit 0 "
+                         "when all pass, else the exit code of the first failure")
     ap.add_argument("-o", "--output", help="gains file to write (ROS 2 parameters YAML); without it nothing is "
                     "written, and nothing ever is on failure")
     ap.add_argument("--observer", choices=("apo", "pipo"), default="apo", help="APO or the PI baseline")
@@ -29,12 +32,16 @@ def parser() -> argparse.ArgumentParser:
                    help="-3 dB bandwidth of f_hat/f per fault channel (one value for all, or one each); "
                         "default: each channel as fast as --noise-limit allows, up to --max-bandwidth")
     g.add_argument("--max-bandwidth", type=float, default=d.max_bandwidth, help="[rad/s] the fastest a channel gets")
-    g.add_argument("--noise-limit", type=float, default=d.noise_limit,
-                   help="largest fault-free f_hat RMS per channel (input units) at sensor noise --noise-std")
-    g.add_argument("--noise-std", type=float, default=dc.noise_std,
-                   help="std of the white sensor noise on every output (output units): the noise the limit is "
-                        "stated at, and the noise of the --calibrate run")
-    g.add_argument("--rate", type=float, default=d.rate, help="[Hz] the sample rate the observer runs at (noise figures)")
+    g.add_argument("--noise-limit", type=float, nargs="+", default=[d.noise_limit], metavar="RMS",
+                   help="largest fault-free f_hat RMS (input units) at sensor noise --noise-std: one value for every "
+                        "fault channel, or one per channel")
+    g.add_argument("--noise-std", type=float, nargs="+", default=[dc.noise_std], metavar="STD",
+                   help="std of the white sensor noise (output units), one value for every output or one per output: "
+                        "the noise the limit is stated at, and the noise of the --calibrate run (unless its scenario "
+                        "states its own)")
+    g.add_argument("--rate", type=float, default=d.rate,
+                   help="[Hz] the sample rate the observer runs at: the discrete observer is verified there (stability, "
+                        "the lowest rate it holds from) and the noise, bandwidth and crosstalk figures are stated there")
     g.add_argument("--damping", type=float, default=d.damping, help="damping zeta of the per-channel fault loop")
     g.add_argument("--proportional", type=float,
                    help="kappa = share of the proportional term (0 < kappa < 2 zeta); default: chosen per channel "
@@ -52,6 +59,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--gamma", type=float, nargs="+", help="diagonal of Gamma0, one per fault channel (raw default ones)")
     lm = ap.add_argument_group("the LMI")
     lm.add_argument("--mu", type=float, default=d.mu, help="mu of Lemma 1")
+    lm.add_argument("--decay", type=float, default=d.decay,
+                    help="[1/s] the state error decays at least this fast (Re eig(N_i) < -decay); raised by itself "
+                         "when the design is not stable at --rate")
     lm.add_argument("--margin", type=float, default=d.margin, help="Xi_i (balanced by diag(I, sqrt(sigma))) <= -margin I")
     lm.add_argument("--p-min", type=float, default=d.p_min, help="P1 = P2 = P3 = p_min I")
     lm.add_argument("--equalities", choices=("exact", "relaxed"), default=d.equalities,
@@ -72,13 +82,31 @@ def parser() -> argparse.ArgumentParser:
     gc.add_argument("--calibration-scenario",
                     help="scenario file for it (default: the paper scenario for the circuit, else the generic one)")
     gc.add_argument("--calibration-duration", type=float, default=dc.duration, help="[s] length of that run")
+    gc.add_argument("--threshold-floor", type=float, default=dc.floor,
+                    help="[input units] no threshold below this: the smallest fault worth a flag")
     ap.add_argument("--discretization", choices=("vertex", "exact"), default="vertex",
                     help="observer discretisation written into the file")
     return ap
 
 
+def _positive(values, what: str) -> None:
+    if not all(v == v and 0 < v < float("inf") for v in values):
+        raise ParameterError(f"needs positive numbers, got {values}", what)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    _positive(args.noise_std, "--noise-std")
+    _positive(args.noise_limit, "--noise-limit")
+    _positive([args.rate], "--rate")
+    if not (args.threshold_floor == args.threshold_floor and args.threshold_floor >= 0):
+        raise ParameterError(f"must be >= 0, got {args.threshold_floor}", "--threshold-floor")
+    if args.checks_only:
+        _, text, rep = run_checks_only(args.model, args.t1)
+        print(text)
+        rep.raise_if_failed()
+        print("every check passed")
+        return 0
     if args.check_paper_gains:
         from ..sim import paper
 
@@ -89,14 +117,19 @@ def main(argv: list[str] | None = None) -> int:
         print(ver.text())
         ver.raise_if_failed("paper's printed gains")
         return 0
+    noise_std = args.noise_std[0] if len(args.noise_std) == 1 else tuple(args.noise_std)
     apo = ApoOptions(bandwidth=tuple(args.bandwidth) if args.bandwidth else None, max_bandwidth=args.max_bandwidth,
-                     noise_limit=args.noise_limit, sensor_noise=args.noise_std, rate=args.rate, damping=args.damping,
+                     noise_limit=args.noise_limit[0] if len(args.noise_limit) == 1 else tuple(args.noise_limit),
+                     sensor_noise=noise_std, rate=args.rate, damping=args.damping, discretization=args.discretization,
+                     decay=args.decay,
                      proportional=args.proportional, structure=args.structure,
                      sigma=args.sigma, gamma=tuple(args.gamma) if args.gamma else None, gain_scale=args.gain_scale,
                      mu=args.mu, margin=args.margin, p_min=args.p_min, equalities=args.equalities,
                      t1_method=args.t1, solver=args.solver, formulation=args.formulation)
-    pipo = PipoOptions(decay_rate=args.decay_rate, t1_method=args.t1, solver=args.solver, rate=args.rate)
-    cal = Calibration(args.calibration_scenario, args.noise_std, args.calibration_duration) if args.calibrate else None
+    pipo = PipoOptions(decay_rate=args.decay_rate, t1_method=args.t1, solver=args.solver, rate=args.rate,
+                       discretization=args.discretization)
+    cal = (Calibration(args.calibration_scenario, noise_std, args.calibration_duration, floor=args.threshold_floor)
+           if args.calibrate else None)
     command = "design " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     if args.output:  # before any work: a design can take minutes
         check_writable(args.output, "--output")
@@ -105,7 +138,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         run = run_design(args.model, args.observer, apo, pipo, cal, RuntimeSettings(args.discretization),
                          command=command, omega=args.omega, notify=lambda text: print(text, file=sys.stderr))
-    except DesignError:
+    except ApoError as exc:  # every check is printed every time: also those before the failure
+        checks, ver = getattr(exc, "checks", None), getattr(exc, "verification", None)
+        if checks is not None:
+            print("checks:\n" + checks.text())
+        if ver is not None and ver.items:
+            print("verification (independent of the solver):\n" + ver.text())
+        if getattr(exc, "details", ""):
+            print(exc.details)
         print("no gains file written", file=sys.stderr)
         raise
     print(run.report)

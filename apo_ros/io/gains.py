@@ -30,6 +30,8 @@ READ_FORMATS = ("apo_ros/gains/1", GAINS_FORMAT)  # 1: before fault channels (p_
 class RuntimeSettings:
     discretization: str = "vertex"  # or "exact"
     reset_after: float = 1.0  # s: a longer gap between samples restarts the observer
+    verified_rate: float = 0.0  # [Hz] the sample rate design verified the discrete observer at (0: not recorded)
+    min_rate: float = 0.0  # [Hz] the lowest rate it is certified stable from (0: not recorded)
 
 
 @dataclass(frozen=True)
@@ -147,6 +149,9 @@ def gains_to_params(gf: GainsFile) -> dict:
     P["intersample"] = {k: _mat(getattr(g, k)) for k in ("Zp", "CV1", "CV2", "A21", "A22")}
     P["observer"] = {"discretization": gf.runtime.discretization,
                      "reset_after": _FloatStr(_float(gf.runtime.reset_after))}
+    if gf.runtime.verified_rate > 0:
+        P["observer"]["verified_rate"] = _FloatStr(_float(gf.runtime.verified_rate))
+        P["observer"]["min_rate"] = _FloatStr(_float(gf.runtime.min_rate))
     if gf.detection is not None:
         d = gf.detection
         P["detection"] = {"threshold": _floats(d.threshold), "release_ratio": _FloatStr(_float(d.release_ratio)),
@@ -354,7 +359,8 @@ def gains_from_flat(flat: dict[str, Any], source: str = "") -> GainsFile:
     disc = P.string("observer.discretization", "vertex")
     if disc not in ("exact", "vertex"):
         raise P.err(f"must be 'exact' or 'vertex', got {quote(disc)}", "observer.discretization")
-    runtime = RuntimeSettings(disc, P.real("observer.reset_after", RuntimeSettings.reset_after, positive=True))
+    runtime = RuntimeSettings(disc, P.real("observer.reset_after", RuntimeSettings.reset_after, positive=True),
+                              P.real("observer.verified_rate", 0.0, nonneg=True), P.real("observer.min_rate", 0.0, nonneg=True))
     detection = _detection(P, pf, None)
     prov = {k[len("design."):]: v for k, v in flat.items() if k.startswith("design.")}
     return GainsFile(g, detection, runtime, prov, identity)

@@ -25,11 +25,15 @@ from ..sim.simulation import CALIBRATION_SEED_OFFSET, calibrate_thresholds
 
 @dataclass
 class Calibration:
+    """How ``design --calibrate`` derives the thresholds: a fault-free run of ``scenario`` (None:
+    the default scenario of the model) at the design's sample rate, with the scenario's own
+    sensor noise when it states one, else ``noise_std`` (one value or one per output)."""
+
     scenario: str | None = None  # None: scenario.default_scenario (the paper's for the circuit)
-    noise_std: float = 0.01
+    noise_std: float | tuple[float, ...] = 0.01
     duration: float = 40.0
     safety: float = 1.5
-    floor: float = 0.01
+    floor: float = 0.01  # [input units] no threshold below this (--threshold-floor)
 
 
 @dataclass
@@ -44,16 +48,22 @@ def _fmt_vec(v) -> str:
     return "[" + ", ".join(f"{x:.4g}" for x in np.ravel(v)) + "]"
 
 
-def tuning_summary(res: DesignResult, omega: float | None = None, sensor_noise: float = 0.01) -> str:
+def _noise_text(std) -> str:
+    v = np.atleast_1d(np.asarray(std, dtype=float))
+    return f"{v[0]:g}" if np.ptp(v) == 0 else _fmt_vec(v)
+
+
+def tuning_summary(res: DesignResult, omega: float | None = None, sensor_noise=None, model: PlantModel | None = None) -> str:
     """What the fault estimate does: per fault channel the -3 dB bandwidth, the band where f̂
     follows f within 10 %, the fault-free noise at the stated sensor noise, what limited the
-    speed; the crosstalk between channels; the (e, e_f) poles; the response at ω."""
+    speed; the crosstalk between channels; the (e, e_f) poles; the response at ω. Then the same
+    at the sample rate, for the discrete observer that runs (``rate_summary``)."""
     g, tu = res.gains, res.tuning
     faults = g.labels["faults"]
     lines = []
     if g.kind == "apo":
         if tu.mode == "raw":
-            lines.append(f"  fault law (50), raw knobs: Gamma = {_fmt_vec(np.diag(g.Gamma))} "
+            lines.append(f"  fault law (50), raw knobs (in balanced units): Gamma = {_fmt_vec(np.diag(g.Gamma))} "
                          f"(gain_scale {res.options['gain_scale'] or 10:g}), sigma = {_fmt_vec(g.sigma)}")
         else:
             lines.append(f"  {tu.mode} fault loops: f_hat_j/f_j = c_j (s + sigma_j) / (s^2 + 2 zeta w_j s + w_j^2), "
@@ -61,19 +71,18 @@ def tuning_summary(res: DesignResult, omega: float | None = None, sensor_noise: 
                          if tu.mode == "decoupled" else
                          f"  classic: the paper's LMI at sigma = {_fmt_vec(tu.sigma)}, Gamma = D (F^T Q F)^-1 D fitted to "
                          "the bandwidths")
-            if tu.note:
-                lines.append(f"  (not decoupled: {tu.note})")
     else:
         lines.append(f"  PI fault law: decay rate {res.options['decay_rate']:g} 1/s")
+    if tu.note:
+        lines.append(f"  ({'not decoupled: ' if 'decoupled' in tu.note and g.kind == 'apo' else ''}{tu.note})")
     w = max(len(f) for f in faults)
     for j, lab in enumerate(faults):
         parts = [f"bandwidth {tu.bandwidth[j]:7.3g} rad/s"]
         if tu.tracking is not None:
             parts.append(f"within 10 % up to {tu.tracking[j]:.3g} rad/s")
-        parts.append(f"fault-free noise {tu.noise_gain[j] * sensor_noise:.3g} RMS at sensor noise {sensor_noise:g} "
-                     f"(x {tu.noise_gain[j]:.3g})")
         if tu.limited_by:
-            why = {"noise_limit": f"limited by the noise limit {res.options['noise_limit']:g}",
+            lim = np.broadcast_to(np.asarray(res.options['noise_limit'], dtype=float), (g.pf,))[j]
+            why = {"noise_limit": f"limited by the noise limit {lim:g}",
                    "max_bandwidth": f"at the maximum {res.options['max_bandwidth']:g} rad/s",
                    "bandwidth": "as asked"}[tu.limited_by[j]]
             parts.append(why)
@@ -83,9 +92,9 @@ def tuning_summary(res: DesignResult, omega: float | None = None, sensor_noise: 
         lines.append(f"  {lab:<{w}}  " + ", ".join(parts))
     dc = dc_gain(g)
     for j in np.flatnonzero(np.abs(dc - 1) > 0.02):
-        lines.append(f"  WARNING {faults[j]}: a constant fault converges to f_hat = {dc[j]:.3g} x f (T1 F != F: "
-                     "M = (T1 - I) F biases the estimate; this channel cannot be estimated without bias)")
-    lines.append(f"  crosstalk max |f_hat_j / f_k| (j != k, any frequency): {tu.crosstalk:.2g}"
+        lines.append(f"  WARNING {faults[j]}: a constant fault converges to f_hat = {dc[j]:.3g} x f "
+                     "(this channel cannot be estimated without bias)")
+    lines.append(f"  crosstalk max |f_hat_j / f_k| (j != k, any frequency, continuous time): {tu.crosstalk:.2g}"
                  + ("" if g.pf > 1 else " (one channel)"))
     slow = max(float(np.max(np.linalg.eigvals(error_dynamics(g, i)).real)) for i in range(g.h))
     fast = min(float(np.min(np.linalg.eigvals(error_dynamics(g, i)).real)) for i in range(g.h))
@@ -94,36 +103,139 @@ def tuning_summary(res: DesignResult, omega: float | None = None, sensor_noise: 
         resp = response_at(g, omega)
         worst = np.argmax(np.abs(1 - resp), axis=0)
         parts = [f"{abs(resp[worst[j], j]):.3f} / {np.degrees(np.angle(resp[worst[j], j])):+.1f} deg" for j in range(g.pf)]
-        lines.append(f"  f_hat/f at {omega:g} rad/s (gain / phase, worst vertex): " + ", ".join(parts))
-    lines.append(f"  noise figures at {tu.rate:g} Hz, worst vertex (design --rate to state another sample rate)")
+        lines.append(f"  f_hat/f at {omega:g} rad/s (gain / phase, worst vertex, continuous time): " + ", ".join(parts))
     return "\n".join(lines)
+
+
+def rate_summary(res: DesignResult, blending: np.ndarray | None = None, model: PlantModel | None = None,
+                 thresholds=None, sensor_noise=None) -> str:
+    """The observer as it runs at the design's rate (core.discrete): stability, the lowest rate,
+    per channel the discrete bandwidth and 10 % band, the crosstalk at DC and at the band edges,
+    and the vertex scheme's blending error (``blending``: max |f_hat| per channel of a noise-free,
+    fault-free run), with a recommendation where it matters."""
+    tu, g = res.tuning, res.gains
+    faults = g.labels["faults"]
+    units = _units(model, faults)
+    scheme = res.options.get("discretization", "vertex")
+    noise = tu.noise() if sensor_noise is None else tu.noise(sensor_noise)
+    std_text = _noise_text(res.options.get("sensor_noise", 0.01) if sensor_noise is None else sensor_noise)
+    lines = [f"at the sample rate ({tu.rate:g} Hz, {scheme} scheme) - what the run shows:"]
+    if tu.stability is not None:
+        low = f"; certified down to {tu.lowest_rate:.4g} Hz" if tu.lowest_rate is not None else ""
+        lines.append(f"  {tu.stability.text()}{low}")
+    d = tu.discrete
+    if d is not None:
+        w = max(len(f) for f in faults)
+        nyq = np.pi * tu.rate
+        for j, lab in enumerate(faults):
+            bw = f"{d.bandwidth[j]:.3g} rad/s" if np.isfinite(d.bandwidth[j]) else f"above {nyq:.3g} rad/s (Nyquist)"
+            trk = f"{d.tracking[j]:.3g} rad/s" if np.isfinite(d.tracking[j]) else "Nyquist"
+            lines.append(f"  {lab:<{w}}  bandwidth {bw}, within 10 % up to {trk}, "
+                         f"fault-free noise {noise[j]:.3g}{units[j]} RMS at sensor noise {std_text}")
+        if g.pf > 1:
+            pairs = []
+            for j in range(g.pf):
+                for k in range(g.pf):
+                    if j != k:
+                        pairs.append(f"{faults[k]} -> {faults[j]}: DC {abs(d.dc[j, k]):.2g}, band edge "
+                                     f"{d.crosstalk_edge[j, k]:.2g}")
+            lines.append(f"  crosstalk |f_hat_j / f_k| (a fault on k seen on j): max {d.crosstalk:.2g}; " + "; ".join(pairs))
+    if blending is not None:
+        if scheme == "exact":
+            lines.append("  blending error: none (exact scheme)")
+        else:
+            big = [faults[j] for j in range(g.pf) if blending[j] > _matters(tu, thresholds, j)]
+            lines.append("  blending error of the vertex scheme (noise-free, fault-free run): max |f_hat| "
+                         + ", ".join(f"{b:.2g}{u}" for b, u in zip(blending, units))
+                         + (f" - WARNING: comparable with the noise{' and thresholds' if thresholds is not None else ''} "
+                            f"on {', '.join(big)}: use --discretization exact (no blending error, about 4x the cost "
+                            "per sample)" if big else ""))
+    return "\n".join(lines)
+
+
+def _matters(tu, thresholds, j: int) -> float:
+    """How large a blending error may be before it matters: a tenth of the threshold, or a third of
+    the fault-free noise RMS when there are no thresholds."""
+    if thresholds is not None:
+        return 0.1 * float(thresholds[j])
+    return max(1e-300, float(tu.noise()[j]) / 3)
+
+
+def _units(model: PlantModel | None, labels) -> list[str]:
+    units = model.labels.units if model is not None else {}
+    return [f" {units[lab]}" if lab in units else "" for lab in labels]
+
+
+def _with_checks(exc: ApoError, where: str, res: DesignResult | None = None) -> ApoError:
+    """``exc`` naming ``where`` too, carrying the report of what was checked (``.checks``,
+    ``.verification``) so that the command prints every check, also when one failed."""
+    new = type(exc)(exc.message, f"{where}: {exc.where}" if exc.where else where)
+    new.checks = getattr(exc, "checks", None) or (res.checks if res is not None else None)
+    new.verification = getattr(exc, "verification", None) or (res.verification if res is not None else None)
+    new.details = getattr(exc, "details", "")
+    return new
+
+
+def run_checks_only(model_path: str | Path, t1_method: str = "fault-preserving") -> tuple[PlantModel, str, bool]:
+    """Every check of ``design`` without the LMI: (model, the report, all passed)."""
+    from ..core.checks import run_checks
+    from ..core.decoupling import compute_decoupling
+    from ..errors import AssumptionError
+
+    model = load_model(model_path)
+    try:
+        dec = compute_decoupling(model, t1_method)
+    except AssumptionError:
+        dec = None
+    rep = run_checks(model, dec)
+    head = f"model {model_path}: {model.name}, n={model.n} m={model.m} p={model.p} q={model.q} l={model.l} h={model.h}"
+    return model, head + "\nchecks:\n" + rep.text(), rep
 
 
 def run_design(model_path: str | Path, kind: str = "apo", apo: ApoOptions = ApoOptions(),
                pipo: PipoOptions = PipoOptions(), calibration: Calibration | None = None,
                runtime: RuntimeSettings = RuntimeSettings(), command: str = "", omega: float | None = 2.5,
                notify=None) -> DesignRun:
-    """Design from a model file; raises ModelError / AssumptionError / DesignError. Writes nothing.
+    """Design from a model file; raises ModelError / AssumptionError / DesignError (carrying
+    ``.checks`` and ``.verification``, the reports of what was checked). Writes nothing.
     ``notify(text)`` gets the estimate of the design's time and memory once the model is loaded
     (``core.limits.design_estimate``; the model's size was checked against the limits then)."""
     model = load_model(model_path)
     if notify is not None:
         notify(f"model {model_path}: n={model.n}, h={model.h}; {design_estimate(model.n, model.h).text()}")
+    res = None
+    rate = apo.rate if kind == "apo" else pipo.rate
     try:
         res = design_apo(model, apo) if kind == "apo" else design_pipo(model, pipo)
         res.verification.raise_if_failed(f"{kind.upper()} design")
     except ApoError as exc:  # name the model file too
-        raise type(exc)(exc.message, f"{model_path}: {exc.where}" if exc.where else str(model_path)) from None
+        raise _with_checks(exc, str(model_path), res) from None
     detection = None
     cal_text = "  none (set detection.threshold, or design with --calibrate)"
     if calibration is not None:
-        sc = load_scenario(calibration.scenario, model).with_(noise_std=calibration.noise_std)
+        sc = load_scenario(calibration.scenario, model)
+        std = sc.noise_std if calibration.scenario is not None and np.any(np.asarray(sc.noise_std) > 0) \
+            else calibration.noise_std
+        sc = sc.with_(noise_std=std, rate=rate)
         th = calibrate_thresholds(model, res.gains, sc, runtime.discretization, safety=calibration.safety,
                                   floor=calibration.floor, duration=calibration.duration)
         detection = DetectionSettings(threshold=th)
+        floored = [lab for lab, t in zip(model.labels.faults, th) if t <= calibration.floor]
         cal_text = (f"  {_fmt_vec(th)} = max({calibration.safety:g} x peak |eps| of a {calibration.duration:g} s fault-free run, "
-                    f"{calibration.floor:g}); scenario {sc.name}, noise std {calibration.noise_std:g}, "
-                    f"seed {sc.seed + CALIBRATION_SEED_OFFSET}")
+                    f"{calibration.floor:g}) at {rate:g} Hz; scenario {sc.name}, noise std {_noise_text(std)}"
+                    f"{' (the scenario' + chr(39) + 's)' if std is sc.noise_std and calibration.scenario else ''}, "
+                    f"seed {sc.seed + CALIBRATION_SEED_OFFSET}"
+                    + (f"\n  ({', '.join(floored)}: at the floor {calibration.floor:g} - set --threshold-floor to "
+                       "the smallest fault worth a flag)" if floored else "")
+                    + ("" if calibration.scenario or sc.name != "generic" else
+                       "\n  (generic calibration inputs: " + ", ".join(
+                           f"{u} {a:g}" for u, a in zip(model.labels.inputs, sc.input_amplitudes()))
+                       + "; state typical amplitudes with nominal: in the model file, or give --calibration-scenario)"))
+    blending = None
+    if res.tuning.stability is not None and res.tuning.stability.certified:
+        from ..sim.simulation import blending_error
+
+        blending = blending_error(model, res.gains, rate, runtime.discretization)
     prov = {
         "tool": f"apo_ros {__version__}",
         "command": command,
@@ -139,22 +251,25 @@ def run_design(model_path: str | Path, kind: str = "apo", apo: ApoOptions = ApoO
         "tuning": _tuning_record(res),
     }
     if calibration is not None:
-        prov["calibration"] = {"scenario": calibration.scenario or sc.name, "noise_std": calibration.noise_std,
+        prov["calibration"] = {"scenario": calibration.scenario or sc.name, "noise_std": std, "rate": rate,
                                "duration": calibration.duration, "safety": calibration.safety, "floor": calibration.floor}
     rec = res.gains.record
     prov["Q" if kind == "apo" else "P"] = rec["Q" if kind == "apo" else "P"]
+    low = res.tuning.lowest_rate
+    runtime = replace(runtime, verified_rate=float(rate), min_rate=float(low) if low is not None else float(rate))
     gf = GainsFile(res.gains, detection, runtime, prov, ModelIdentity(model.name, model.digest))
     s = res.solver
     report = "\n".join([
         f"model {model_path}: {model.name}, n={model.n} m={model.m} p={model.p} q={model.q} l={model.l} h={model.h}",
         "checks:", res.checks.text(),
-        f"T1 ({res.decoupling.t1_method}): max_i |T1 F_i - F_i| / |F_i| = {res.decoupling.t1f_residual:.2e}",
-        f"LMI ({'Theorem 1' if kind == 'apo' else 'PIPO decay rate'}): {s['name']} {s['status']} in {s['seconds']:.3f} s"
-        + (f" ({s['solves']} solves for the tuning)" if s.get("solves", 1) > 1 else ""),
+        f"T1 ({res.decoupling.t1_method}): {res.decoupling.choice}",
+        f"LMI ({'Theorem 1' if kind == 'apo' else 'PIPO decay rate'}, in balanced units): {s['name']} {s['status']} in "
+        f"{s['seconds']:.3f} s" + (f" ({s['solves']} solves for the tuning)" if s.get("solves", 1) > 1 else ""),
         "verification (independent of the solver):", res.verification.text(),
         "margins: " + ", ".join(f"{k} = {v:.4g}" for k, v in rec["margins"].items()),
-        "tuning:", tuning_summary(res, omega, apo.sensor_noise if kind == "apo" else calibration.noise_std
-                                  if calibration is not None else 0.01),
+        "tuning (continuous time):", tuning_summary(res, omega, None if kind == "apo" else 0.01, model),
+        rate_summary(res, blending, model, detection.threshold if detection is not None else None,
+                     None if kind == "apo" else 0.01),
         "detection thresholds:", cal_text,
     ])
     return DesignRun(model, res, gf, report)
@@ -164,7 +279,15 @@ def _tuning_record(res: DesignResult) -> dict:
     """The tuning's figures as plain values for the gains file's provenance (design.tuning.*)."""
     tu = res.tuning
     out = {"mode": tu.mode, "bandwidth": tu.bandwidth.tolist(), "noise_gain": tu.noise_gain.tolist(),
-           "crosstalk": float(tu.crosstalk), "rate": float(tu.rate)}
+           "noise_rms": tu.noise().tolist(), "crosstalk": float(tu.crosstalk), "rate": float(tu.rate)}
+    if tu.discrete is not None:
+        d = tu.discrete
+        out["discrete"] = {"bandwidth": [float(x) if np.isfinite(x) else -1.0 for x in d.bandwidth],
+                           "tracking_10pct": [float(x) if np.isfinite(x) else -1.0 for x in d.tracking],
+                           "crosstalk": float(d.crosstalk)}
+    if tu.stability is not None:
+        out["stability"] = {"growth": float(tu.stability.growth) if np.isfinite(tu.stability.growth) else -1.0,
+                            "radius": float(np.max(tu.stability.radius)), "method": tu.stability.method}
     if tu.tracking is not None:
         out["tracking_10pct"] = tu.tracking.tolist()
     if tu.limited_by:
@@ -195,7 +318,7 @@ def tradeoff_table(run: DesignRun, apo: ApoOptions, plot: str | Path | None = No
     res, model = run.result, run.model
     g, tu = res.gains, res.tuning
     faults = g.labels["faults"]
-    noise_std = apo.sensor_noise
+    noise_std = None if g.kind == "apo" else 0.01
     rows = []  # (knob text, bandwidth (p_f,), noise (p_f,), chosen)
     if g.kind == "pipo":
         base = res.options["decay_rate"]
@@ -232,11 +355,11 @@ def tradeoff_table(run: DesignRun, apo: ApoOptions, plot: str | Path | None = No
             continue
         cells = [f"{b:.3g} rad/s / {x:.3g}" for b, x in zip(bw, nz)]
         lines.append(("* " if chosen else "  ") + text + " | " + " | ".join(cells))
-    lines.append(f"  (noise RMS of the fault-free f_hat at sensor noise std {noise_std:g}, {tu.rate:g} Hz)")
+    lines.append(f"  (noise RMS of the fault-free f_hat at sensor noise std {_noise_text(apo.sensor_noise)}, {tu.rate:g} Hz)")
     if plot:
         from ..sim.plots import tradeoff_figure
 
-        tradeoff_figure(plot, faults, [(r[1], r[2], r[3]) for r in rows if r[1] is not None], noise_std,
+        tradeoff_figure(plot, faults, [(r[1], r[2], r[3]) for r in rows if r[1] is not None], _noise_text(apo.sensor_noise),
                         title=f"{model.name}: bandwidth against fault-free noise")
         lines.append(f"  figure: {plot}")
     return "\n".join(lines)

@@ -82,7 +82,7 @@ def paper_figures(out_dir: str | Path, t: np.ndarray, runs: dict[str, dict], f_t
     return files
 
 
-def tradeoff_figure(path: str | Path, faults, points, noise_std: float, title: str = "") -> Path:
+def tradeoff_figure(path: str | Path, faults, points, noise_std, title: str = "") -> Path:
     """Bandwidth against fault-free f̂ noise, one line per fault channel; ``points`` are
     (bandwidth (p_f,), noise (p_f,), is_the_design)."""
     plt = _mpl()
@@ -94,7 +94,7 @@ def tradeoff_figure(path: str | Path, faults, points, noise_std: float, title: s
         for b, n, chosen in points:
             if chosen:
                 ax.loglog([n[j]], [b[j]], "*", ms=12, color=f"C{j}")
-    ax.set_xlabel(f"fault-free f_hat RMS at sensor noise std {noise_std:g}")
+    ax.set_xlabel(f"fault-free f_hat RMS at sensor noise std {noise_std}")
     ax.set_ylabel("f_hat/f bandwidth (-3 dB) [rad/s]")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8, title="fault channel (* = design)")

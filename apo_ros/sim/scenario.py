@@ -177,6 +177,17 @@ class Scenario:
                 setattr(s, k, v)
         return s
 
+    def input_amplitudes(self) -> list[float]:
+        """The largest |u_j| of each input over the run (sampled every 10 ms)."""
+        t = np.arange(0.0, self.duration, 0.01)
+        return [float(np.max(np.abs(sig(t)))) if t.size else 0.0 for sig in self.inputs]
+
+    @property
+    def noise_text(self) -> str:
+        """The sensor noise std as printed: one value, or one per output."""
+        v = np.atleast_1d(np.asarray(self.noise_std, dtype=float))
+        return f"{v[0]:g}" if v.size == 1 or np.ptp(v) == 0 else "[" + ", ".join(f"{x:g}" for x in v) + "]"
+
     def fault_windows(self, j: int) -> list[tuple[float, float]]:
         return [(w.start, w.end) for w in self.faults if w.channel == j]
 
@@ -257,8 +268,14 @@ def scenario_from_dict(doc: Any, model: PlantModel, source: str = "<scenario>") 
     d_amp = _num(dist.get("amplitude", 0.0), "disturbance.amplitude", nonneg=True)
     noise = doc.get("noise", {}) or {}
     if not isinstance(noise, dict) or set(noise) - {"std"}:
-        raise ScenarioError("expected {std: s}", "noise")
-    noise_std = _num(noise.get("std", 0.0), "noise.std", nonneg=True)
+        raise ScenarioError("expected {std: s} (one std for every output, or {output label: std})", "noise")
+    raw_std = noise.get("std", 0.0)
+    if isinstance(raw_std, dict):  # per output, by label; outputs not named get none
+        stds = _by_label(raw_std, model.labels.outputs, "noise.std", required=False)
+        noise_std = tuple(_num(stds[i], f"noise.std.{lab}", nonneg=True) if i in stds else 0.0
+                          for i, lab in enumerate(model.labels.outputs))
+    else:
+        noise_std = _num(raw_std, "noise.std", nonneg=True)
     x0 = doc.get("initial_state")
     if x0 is not None:
         if not isinstance(x0, list) or len(x0) != model.n:
@@ -279,20 +296,25 @@ def scenario_from_dict(doc: Any, model: PlantModel, source: str = "<scenario>") 
 
 
 def generic_document(inputs, faults, parameters, amplitude: float = 1.0, sine_omega: float = 1.0,
-                     noise_std: float = 0.0, duration: float = 40.0, rate: float = 1000.0, seed: int = 1) -> dict:
+                     noise_std: float = 0.0, duration: float = 40.0, rate: float = 1000.0, seed: int = 1,
+                     nominal: dict | None = None) -> dict:
     """A scenario document for any model (``inputs``, ``faults``: label lists; ``parameters``:
     [{name, min, max}]): every input a sine (amplitude 1.5, its own frequency), θ sweeping 95 %
     of its box; a step of ``amplitude`` on the first fault channel over [8, 15] s and a sine
     (``sine_omega`` rad/s, starting at its crest) on the second over [20, 30] s; d uniform on
-    [-1, 1]; white sensor noise of std ``noise_std``."""
-    doc_inputs = {u: [{"sine": {"amplitude": 1.5, "omega": 0.6 + 0.45 * k, "phase": 0.3 * k}}]
+    [-1, 1]; white sensor noise of std ``noise_std``. ``nominal`` (input label -> typical
+    amplitude, the model file's ``nominal``) scales each input's sine and fault to its own size:
+    the sine then has that amplitude and the fault ``amplitude / 1.5`` of it."""
+    nominal = nominal or {}
+    size = {u: float(nominal.get(u, 1.5)) / 1.5 for u in inputs}
+    doc_inputs = {u: [{"sine": {"amplitude": 1.5 * size[u], "omega": 0.6 + 0.45 * k, "phase": 0.3 * k}}]
                   for k, u in enumerate(inputs)}
     doc_faults = {}
     if faults:
-        doc_faults[faults[0]] = [{"start": 8.0, "end": 15.0, "signal": [{"constant": float(amplitude)}]}]
+        doc_faults[faults[0]] = [{"start": 8.0, "end": 15.0, "signal": [{"constant": float(amplitude) * size[faults[0]]}]}]
     if len(faults) > 1:
         doc_faults[faults[1]] = [{"start": 20.0, "end": 30.0, "signal": [
-            {"sine": {"amplitude": float(amplitude), "omega": float(sine_omega),
+            {"sine": {"amplitude": float(amplitude) * size[faults[1]], "omega": float(sine_omega),
                       "phase": math.pi / 2 - 20.0 * float(sine_omega)}}]}]
     theta = {}
     for k, prm in enumerate(parameters):
@@ -311,7 +333,8 @@ def default_scenario(model: PlantModel) -> Scenario:
     lab = model.labels
     if lab.inputs == ("e1", "e2") and tuple(q.name for q in model.parameters) == ("theta1", "theta2"):
         return scenario_from_dict(PAPER_SCENARIO, model, "paper")
-    doc = generic_document(lab.inputs, lab.faults, [{"name": q.name, "min": q.lo, "max": q.hi} for q in model.parameters])
+    doc = generic_document(lab.inputs, lab.faults, [{"name": q.name, "min": q.lo, "max": q.hi} for q in model.parameters],
+                           nominal=model.nominal)
     return scenario_from_dict(doc, model, "generic")
 
 

@@ -11,7 +11,7 @@ from ..core.evaluator import DetectionSettings, ResidualEvaluator, derive_thresh
 from .metrics import RunMetrics, compute_metrics
 from ..core.model import PlantModel
 from ..core.observer import ObserverCore
-from .scenario import PlantRecord, Scenario, run_plant
+from .scenario import PlantRecord, Scenario, default_scenario, run_plant
 
 CALIBRATION_SEED_OFFSET = 1000  # the fault-free calibration run never reuses the test noise
 VALIDATION_SEED_OFFSET = 2000  # nor does the fault-free run that counts false alarms
@@ -55,6 +55,19 @@ def calibrate_thresholds(model: PlantModel, gains: ObserverGains, sc: Scenario, 
     f_hat = ObserverCore(gains, discretization).run_batch(ff.t_ns, ff.u, ff.y, ff.theta).f_hat
     th = derive_thresholds(ff.t_ns, f_hat, settle=settle, safety=safety, filter_tau=filter_tau)
     return tuple(max(t, floor) for t in th)
+
+
+def blending_error(model: PlantModel, gains: ObserverGains, rate: float, discretization: str = "vertex",
+                   duration: float = 10.0, settle: float = 2.0) -> np.ndarray:
+    """(p_f,) max |f̂_j| of a noise-free, fault-free run of the model's default scenario at
+    ``rate`` Hz after ``settle`` s: the estimate's error from the discretisation alone (the
+    vertex scheme's blending between the vertex maps; rounding for the exact scheme), in input
+    units - what ``design`` reports at the sample rate."""
+    sc = default_scenario(model).without_faults().with_(rate=float(rate), duration=float(duration), noise_std=0.0)
+    rec = run_plant(model, sc)
+    f_hat = ObserverCore(gains, discretization).run_batch(rec.t_ns, rec.u, rec.y, rec.theta).f_hat
+    keep = rec.t_ns >= int(settle * 1e9)
+    return np.abs(f_hat[keep]).max(axis=0) if keep.any() else np.zeros(gains.pf)
 
 
 def channel_names(faults) -> list[str]:
