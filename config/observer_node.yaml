@@ -36,6 +36,8 @@
     # From the gains file:
     #   observer.discretization (string, default 'vertex'): 'vertex' (blended per-vertex ZOH, fast) or 'exact' (one matrix exponential per sample)
     #   observer.reset_after (double, default 1.0) [s]: a longer gap between samples restarts the observer
+    #   observer.verified_rate (double, default 0.0) [Hz]: the sample rate design verified the discrete observer at (0: not recorded); slower stamps are a WARN
+    #   observer.min_rate (double, default 0.0) [Hz]: the lowest sample rate the observer is certified stable from (0: not recorded)
     #   detection.threshold (double[], default []) [input units]: one per fault channel: a flag rises when the filtered f_hat exceeds it; none: no flags
     #   detection.release_ratio (double, default 0.5): a flag may fall once |eps| < release_ratio * threshold ...
     #   detection.hold_time (double, default 0.3) [s]: ... for this long without interruption

@@ -307,7 +307,7 @@ CASES = [
     Case("model-A2-7", "model", "A2 (7) violated (unobservable mode)", _model_case(_small(A=[[-1.0, 0.0], [0.0, -2.0]], C=[[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])), "A2 (7)"),
     Case("model-A4", "model", "A4 violated (p + q > m)", _model_case(_small(C=[[1.0, 0.0], [0.0, 1.0]], H=[[1.0, 0.0], [0.0, 1.0]], R=[[0.0, 0.0], [1.0, 0.0]])), "A4"),
     Case("model-A5", "model", "A5 violated", _model_case(_small(E=[[1.0, 0.0], [0.0, 0.0]], A=[[-1.0, 1.0], [0.0, -1.0]], C=[[0.0, 1.0], [0.0, 1.0], [1.0, 0.0]], H=[[1.0], [1.0], [0.0]])), "A5"),
-    Case("model-infeasible", "model", "an infeasible LMI (unstable mode seen only through the disturbance output)", _model_case(_small(A=[[-1.0, 0.0], [0.0, 1.0]], C=[[1.0, 0.0], [0.0, 1.0]], H=[[0.0], [1.0]], R=[[0.0], [0.0]])), "LMI"),
+    Case("model-unobservable-error", "model", "an unstable mode seen only through the disturbance output (the LMI would be infeasible: named before it)", _model_case(_small(A=[[-1.0, 0.0], [0.0, 1.0]], C=[[1.0, 0.0], [0.0, 1.0]], H=[[0.0], [1.0]], R=[[0.0], [0.0]])), "an error in x2 is seen by no output"),
     # gains files
     Case("gains-missing", "gains", "a matrix's data missing", _gains_case(lambda P: P["T2"].pop("data")), "parameter 'T2.data'"),
     Case("gains-shape", "gains", "a matrix with the wrong shape", _gains_case(lambda P: P["N"].__setitem__("shape", [4, 4])), "parameter 'N.shape'"),

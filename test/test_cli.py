@@ -51,8 +51,9 @@ BAD = {
     "A5": (lambda c: _small(E=[[1.0, 0.0], [0.0, 0.0]], A=[[-1.0, 1.0], [0.0, -1.0]],
                             C=[[0.0, 1.0], [0.0, 1.0], [1.0, 0.0]], H=[[1.0], [1.0], [0.0]]), 3, "A5"),
     "rank SCF": (lambda c: _small(C=[[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], H=[[1.0], [0.0], [1.0]]), 3, "rank(S C F)"),
-    "infeasible LMI": (lambda c: _small(A=[[-1.0, 0.0], [0.0, 1.0]], C=[[1.0, 0.0], [0.0, 1.0]], H=[[0.0], [1.0]],
-                                        R=[[0.0], [0.0]]), 4, "LMI"),
+    # used to fail only in the LMI ("infeasible"): the invariant-zero check names the mode and the state
+    "unobservable error mode": (lambda c: _small(A=[[-1.0, 0.0], [0.0, 1.0]], C=[[1.0, 0.0], [0.0, 1.0]],
+                                                 H=[[0.0], [1.0]], R=[[0.0], [0.0]]), 3, "an error in x2 is seen by no output"),
 }
 
 
@@ -76,8 +77,11 @@ def test_failed_design_keeps_a_good_gains_file(tmp_path, circuit_doc):
     assert run("design", "config/circuit.yaml", "-o", out).returncode == 0
     good = out.read_bytes()
     bad = tmp_path / "bad.yaml"
-    bad.write_text(yaml.safe_dump(BAD["infeasible LMI"][0](circuit_doc)))
-    assert run("design", bad, "-o", out).returncode == 4
+    bad.write_text(yaml.safe_dump(BAD["unobservable error mode"][0](circuit_doc)))
+    assert run("design", bad, "-o", out).returncode == 3
+    assert out.read_bytes() == good
+    p = run("design", "config/circuit.yaml", "--sigma", "1e-6", "--gain-scale", "1", "-o", out)  # an infeasible LMI
+    assert p.returncode == 4 and "no gains file written" in p.stderr and "LMI diagnosis" in p.stdout, p.stderr
     assert out.read_bytes() == good
 
 

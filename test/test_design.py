@@ -8,7 +8,7 @@ from apo_ros.sim import paper
 from apo_ros.core.decoupling import compute_decoupling
 from apo_ros.core.design import ApoOptions, design_apo, verify_apo, verify_printed_gains
 from apo_ros.core.observer_gains import bandwidth, error_dynamics, fault_response
-from apo_ros.errors import DesignError
+from apo_ros.errors import ParameterError, DesignError
 from apo_ros.core.model import AffineMatrix
 from apo_ros.core.observer import ObserverCore
 from apo_ros.sim.scenario import load_scenario, run_plant
@@ -124,7 +124,7 @@ def test_pipo_design_verifies(pipo_design):
 
 def test_bad_options_name_the_option(circuit):
     for kw, name in ((dict(sigma=-1.0), "sigma"), (dict(gamma=(1.0,)), "gamma"), (dict(solver="NOPE"), "solver")):
-        with pytest.raises(DesignError) as exc:
+        with pytest.raises(ParameterError) as exc:  # a bad argument (exit 2), not a failed design
             design_apo(circuit, ApoOptions(**kw))
         assert name in exc.value.where
 
@@ -139,5 +139,5 @@ def test_eliminated_formulation_verifies_and_keeps_the_margin(circuit):
     assert res.tuning.mode == "classic" and "joint formulation" in res.tuning.note
     sigma = float(np.max(res.gains.sigma))
     assert res.gains.record["margins"]["xi_max_eig"] <= -0.5 * opts.margin / sigma * (1 - 1e-6)
-    with pytest.raises(DesignError, match="formulation"):
+    with pytest.raises(ParameterError, match="formulation"):
         design_apo(circuit, ApoOptions(formulation="eliminated", equalities="relaxed"))

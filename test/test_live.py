@@ -449,3 +449,32 @@ def test_subset_of_actuators_end_to_end_over_topics(tmp_path):
     gf = load_gains(gains)
     _, _, fh = ObserverCore(gf.gains).run(got.t_ns, got.data["u"], got.data["y"], got.data["theta"])
     assert np.abs(fh - got.data["f_hat"]).max() <= 1e-9
+
+
+def test_a_diverging_observer_reports_error_and_restarts_live(tmp_path):
+    """Gains verified for 100 kHz (raw knobs far too fast) run on a 200 Hz plant: the observer node
+    never dies and never publishes an absurd estimate; /diagnostics says ERROR 'diverged' and that
+    the rate is below the verified one, the observer restarts each time, and it logs a summary."""
+    from apo_ros.core.design import ApoOptions
+    from apo_ros.jobs.design import run_design, write_design
+
+    model = ROOT / "examples" / "models" / "motor_flex.yaml"
+    gains = tmp_path / "fast.yaml"
+    write_design(run_design(model, apo=ApoOptions(sigma=50.0, gain_scale=1e4, rate=1e5)), gains)
+    with ros_test(tmp_path) as rt:
+        col = rt.add(Collector("/m", topics=("f_hat",), context=rt.context))
+        obs = rt.observer(gains, "/m")
+        rt.spin_until(lambda: col.matched(["f_hat"]), 30, "the observer's outputs")
+        plant = rt.plant("/m", {"model": str(model), "rate": 200.0, "duration": 3.0, "wait_for_subscribers": 1})
+        rt.spin_until(lambda: not plant.running(), 60, "the plant")
+        rt.spin_for(1.0)
+        assert obs.running(), "the observer died:\n" + obs.output()
+        msgs = " | ".join(f"{d.message} | {d.values.get('recent_events', '')}" for d in col.diagnostics)
+        assert "the observer diverged" in msgs and any(d.level == 2 for d in col.diagnostics), msgs[:3000]
+        assert "below the 1e+05 Hz the gains were verified for" in msgs, msgs[:3000]
+        last = col.diagnostics[-1].values
+        assert int(last["diverged"]) >= 1 and int(last["samples"]) >= 1
+        got = col.collected(("f_hat",))
+        assert np.all(np.isfinite(got.data["f_hat"])) and np.abs(got.data["f_hat"]).max() < 1e12
+        assert obs.stop() == 0, obs.output()[-4000:]
+        assert "observer summary:" in obs.output() and "diverged" in obs.output()

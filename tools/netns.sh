@@ -23,6 +23,9 @@ env_and_exec() {
 }
 
 case "${1:-}" in
+  -h|--help)
+    sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'
+    exit 0 ;;
   --delete)
     ip netns delete "$name" 2>/dev/null && echo "netns.sh: deleted network namespace $name" >&2 || true
     exit 0 ;;

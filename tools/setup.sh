@@ -3,6 +3,14 @@
 # constraints.txt), then apo_ros itself, editable (`import apo_ros` and the `apo_ros` command work
 # from any folder). ROS 2 Jazzy comes from the ros-jazzy-* wheels: nothing needs to be sourced.
 set -euo pipefail
+case "${1:-}" in
+  -h|--help)
+    sed -n '2,4p' "$0" | sed 's/^# \{0,1\}//'
+    echo "usage: tools/setup.sh        (PYTHON=python3.12 tools/setup.sh for another interpreter)"
+    exit 0 ;;
+  "") ;;
+  *) echo "tools/setup.sh: no arguments expected, got '$1' (see --help)" >&2; exit 2 ;;
+esac
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 stamp=.venv/.apo_installed

@@ -8,6 +8,7 @@ import sys
 from ..io.bag import recover
 from ..jobs.offline import run_offline
 from ..io.paths import config_file
+from ..errors import DesignError
 from .common import Progress, run_main
 
 
@@ -52,13 +53,16 @@ def offline_main(argv: list[str] | None = None) -> int:
     print(f"{res.samples} samples from {res.messages_in} messages in {res.seconds:.2f} s "
           f"({res.samples / max(res.seconds, 1e-9):,.0f} samples/s end to end; estimating {res.estimate_seconds:.2f} s, "
           f"{how}; {res.chunks_copied} input chunks copied as they were) -> {a.output}")
-    print(f"rejected {c.rejected}, missing {c.missing}, gaps {c.gaps}, resets {c.resets}, clipped {c.clipped}")
+    print(f"rejected {c.rejected}, missing {c.missing}, gaps {c.gaps}, resets {c.resets}, clipped {c.clipped}, "
+          f"diverged {c.diverged}")
     if res.reader_rss_mb is not None:
         print(f"read in a process of its own (peak memory {res.reader_rss_mb:.0f} MB, beside this one's)")
     if res.unsorted:
         print("note: the input's chunks are out of log-time order in the file; they were read in log-time order", file=sys.stderr)
     if res.damage:
         print(f"warning: {res.damage}; what was intact was used", file=sys.stderr)
+    if res.diverged:  # the output is kept (every sample before and after, the observer restarted), but it failed
+        raise DesignError(f"{c.diverged} sample(s) diverged, the first: {res.diverged}", f"offline {a.bag}")
     return 0
 
 

@@ -7,7 +7,7 @@ import sys
 
 from ..core.design import ApoOptions, verify_printed_gains
 from ..core.decoupling import compute_decoupling
-from ..errors import ApoError, ParameterError
+from ..errors import ApoError, DesignError, ParameterError
 from ..io.gains import RuntimeSettings
 from ..core.model import load_model
 from ..core.pipo import PipoOptions
@@ -146,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
             print("verification (independent of the solver):\n" + ver.text())
         if getattr(exc, "details", ""):
             print(exc.details)
-        print("no gains file written", file=sys.stderr)
+        if isinstance(exc, DesignError):  # a bad file or an unmet assumption: the error line says it all
+            print("no gains file written", file=sys.stderr)
         raise
     print(run.report)
     if args.tradeoff or args.tradeoff_plot:

@@ -89,6 +89,8 @@ def montecarlo_main(argv: list[str] | None = None) -> int:
         res = run_montecarlo(a.model, a.gains, a.runs, a.output, a.spec, a.target_false_alarms, a.gains_out,
                              a.engine, a.ray, a.workers, a.chunk, not a.no_plots, bar)
     print(summary_table(res))
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
     e = res.engine
     print(f"{len(res.runs)} runs in {res.seconds:.1f} s ({len(res.runs) / max(res.seconds, 1e-9):.1f} runs/s) on "
           f"{e.engine} ({e.address}, {e.workers} workers, up in {e.startup_seconds:.1f} s) -> {a.output}")

@@ -65,11 +65,17 @@ def main(argv: list[str] | None = None) -> int:
             observers[name] = (gf.gains, gf.detection)  # the file's thresholds, if it has them
             threshold_source[name] = f"from {path}" if gf.detection is not None else None
             print(f"{name}: gains from {path} (designed for model '{gf.model.name or '?'}')")
+            rt = gf.runtime
+            if rt.min_rate > 0 and sc.rate < rt.min_rate * (1 - 1e-9):
+                print(f"{name}: warning: these gains are certified stable from {rt.min_rate:.4g} Hz (verified at "
+                      f"{rt.verified_rate:.4g} Hz); this run is at {sc.rate:g} Hz", file=sys.stderr)
             continue
         opts = {k: v for k, v in dict(gain_scale=a.gain_scale, sigma=a.sigma, noise_limit=a.noise_limit,
                                       bandwidth=tuple(a.bandwidth) if a.bandwidth else None,
-                                      sensor_noise=sc.noise_std or None, rate=sc.rate).items() if v is not None}
-        pipo = PipoOptions(**({"decay_rate": a.decay_rate} if a.decay_rate is not None else {}), rate=sc.rate)
+                                      sensor_noise=sc.noise_std or None, rate=sc.rate,
+                                      discretization=a.discretization).items() if v is not None}
+        pipo = PipoOptions(**({"decay_rate": a.decay_rate} if a.decay_rate is not None else {}), rate=sc.rate,
+                           discretization=a.discretization)
         try:
             run = run_design(a.model, kind, ApoOptions(**opts), pipo)
         except ApoError as exc:
@@ -84,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     if not observers:
         print("error (design error): none of the observers asked for could be designed", file=sys.stderr)
         return 4
-    print(f"scenario {sc.name}: {sc.duration:g} s at {sc.rate:g} Hz, noise std {sc.noise_std:g}, "
+    print(f"scenario {sc.name}: {sc.duration:g} s at {sc.rate:g} Hz, noise std {sc.noise_text}, "
           f"d amplitude {sc.d_amplitude:g}, seed {sc.seed}, discretisation {a.discretization}")
     res = simulate(model, sc, observers, a.discretization)
     for name, run in res.runs.items():
@@ -94,8 +100,9 @@ def main(argv: list[str] | None = None) -> int:
     print(metrics_table({n: r.metrics for n, r in res.runs.items()}, {n: r.fault_free for n, r in res.runs.items()}))
     if not a.no_plots:
         files = paper_figures(Path(a.out), res.record.t, {n: dict(r=r.r, f_hat=r.f_hat, flags=r.flags) for n, r in res.runs.items()},
-                              res.record.f, sc.windows, title=f"{sc.name}, noise std {sc.noise_std:g}",
-                              channels=list(model.labels.faults))
+                              res.record.f, sc.windows, title=f"{sc.name}, noise std {sc.noise_text}",
+                              channels=list(model.labels.faults), outputs=list(model.labels.outputs),
+                              units=model.labels.units)
         print("figures: " + " ".join(str(f) for f in files))
     return 0
 

@@ -182,10 +182,28 @@ SEARCH_SCALES = (1.0, -1.0, 0.3, -0.3, 3.0, -3.0)
 SEARCH_BUDGET = 20000  # zero computations the structured search may spend before random directions
 
 
+def _abscissa(model: PlantModel, T1: np.ndarray) -> float:
+    """max over the vertices of Re eig(T1 A_i + K0_i C): how unstable the observer's z runs open
+    loop. Between two samples the observer runs that open loop (its correction is held), so a member
+    of (27) that adds an unstable mode there needs a faster rate (measured: the motor with its twist
+    known through the torque row, one sign of the same free direction put a +54 1/s mode into
+    T1 A and needed 15 kHz; the other sign none, and ran from 34 Hz)."""
+    poly = model.polytope()
+    Hp = np.linalg.pinv(model.H) if model.q else None
+    worst = -np.inf
+    for i in range(model.h):
+        A = T1 @ poly.A[i]
+        if model.q:
+            A = A - T1 @ poly.R[i] @ Hp @ model.C
+        worst = max(worst, float(np.max(np.linalg.eigvals(A).real)))
+    return worst
+
+
 def _search(model: PlantModel, X: np.ndarray, B: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, str]:
-    """A member X + Z B of the family without zeros on or right of the axis, as close to X as the
-    search finds: first one entry of Z at a time (row r of [T1 T2] moved along free direction
-    k), then, if none alone is enough, the best of those combined greedily; seeded random
+    """A member X + Z B of the family without zeros on or right of the axis: first one entry of Z
+    at a time (row r of [T1 T2] moved along free direction k, both signs, three sizes), of those
+    without such zeros the one whose open-loop z dynamics are the least unstable (``_abscissa``),
+    then the smallest change; if none alone is enough, the best combined greedily; seeded random
     directions for large models. Returns (X, what was done) - X itself when nothing helps."""
     n = model.n
     rE = rank(model.E)
@@ -213,15 +231,16 @@ def _search(model: PlantModel, X: np.ndarray, B: np.ndarray, S: np.ndarray) -> t
     scored = []
     for Z in cands:
         w = score(X + Z @ B)
-        scored.append((w, float(np.abs(Z).sum()), len(scored), Z))
-        if w == -np.inf:
-            break  # no zero at all: nothing better to find
-    scored.sort(key=lambda t: (t[0], t[1], t[2]))
-    if not scored or scored[0][0] >= best_w:
+        free = w < -ZERO_RTOL
+        # rounded: two models that differ only in units balance to the same matrices up to rounding,
+        # and must pick the same member (ties go to the smaller change, then the first)
+        ab = round(_abscissa(model, (X + Z @ B)[:, :n]) / max(1.0, scale), 6) if free else np.inf
+        scored.append((not free, ab if free else round(w, 9), float(np.abs(Z).sum()), len(scored), Z, w))
+    scored.sort(key=lambda t: t[:4])
+    if not scored or scored[0][5] >= best_w:
         return X, ""
-    Zbest = scored[0][3]
-    w = scored[0][0]
-    for cw, _, _, Z in scored[1:]:  # greedy combination while zeros remain on or right of the axis
+    Zbest, w = scored[0][4], scored[0][5]
+    for *_, Z, cw in scored[1:]:  # greedy combination while zeros remain on or right of the axis
         if w < -ZERO_RTOL:
             break
         trial = score(X + (Zbest + Z) @ B)
@@ -229,7 +248,8 @@ def _search(model: PlantModel, X: np.ndarray, B: np.ndarray, S: np.ndarray) -> t
             Zbest, w = Zbest + Z, trial
     Xn = X + Zbest @ B
     moved = np.abs(Zbest @ B).max()
-    return Xn, f"moved along {d} free direction(s) of (27) (largest change {moved:.3g}) to remove the zeros of the nearest member"
+    return Xn, (f"moved along {d} free direction(s) of (27) (largest change {moved:.3g}) to remove the zeros of the "
+                "nearest member, the open-loop z dynamics kept the least unstable")
 
 
 def _decouple(model: PlantModel, t1_method: str, Pi1: np.ndarray | None, search: bool) -> Decoupling:

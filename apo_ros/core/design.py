@@ -31,7 +31,7 @@ from .checks import CheckReport, run_checks
 from .dae import intersample_model
 from .discrete import STABLE, discrete_figures, discrete_stability, lowest_stable_rate, spectral_radius
 from .decoupling import RANK_RTOL, Decoupling, compute_decoupling
-from ..errors import ApoError, AssumptionError, DesignError
+from ..errors import ApoError, AssumptionError, DesignError, ParameterError
 from .model import AffineMatrix, PlantModel
 from .observer_gains import ObserverGains, error_dynamics
 from .tuning import (TuningReport, analyse, bandwidths, crosstalk, dc_gain, fault_loops, loop_tracking_bandwidth,
@@ -106,20 +106,20 @@ class ApoOptions:
             if not ok:
                 what = "fault channel" if name == "noise_limit" else "output"
                 want = f"1 or {count[1]} positive values (one per {what})" if count else "positive values"
-                raise DesignError(f"needs {want}, got {v!r}", f"option {name}")
+                raise ParameterError(f"needs {want}, got {v!r}", f"option {name}")
         pos = ["mu", "margin", "p_min", "max_bandwidth", "rate", "damping"]
         for name in pos + [n for n in ("sigma", "gain_scale") if getattr(self, n) is not None]:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v > 0):
-                raise DesignError(f"must be a positive number, got {v!r}", f"option {name}")
+                raise ParameterError(f"must be a positive number, got {v!r}", f"option {name}")
         if not (np.isfinite(self.decay) and self.decay >= 0):
-            raise DesignError(f"must be >= 0, got {self.decay}", "option decay")
+            raise ParameterError(f"must be >= 0, got {self.decay}", "option decay")
         if not (np.isfinite(self.w_reg) and self.w_reg >= 0):
-            raise DesignError(f"must be >= 0, got {self.w_reg}", "option w_reg")
+            raise ParameterError(f"must be >= 0, got {self.w_reg}", "option w_reg")
         if self.proportional is not None:
             ks = np.atleast_1d(np.asarray(self.proportional, dtype=float))
             if ks.ndim != 1 or ks.size not in (1, pf) or not np.all(np.isfinite(ks) & (ks > 0) & (ks < 2 * self.damping)):
-                raise DesignError(f"needs 1 or {pf} values in (0, 2 * damping = {2 * self.damping:g}) (the fault pole "
+                raise ParameterError(f"needs 1 or {pf} values in (0, 2 * damping = {2 * self.damping:g}) (the fault pole "
                                   f"alpha = (2 zeta - kappa) omega_n must be positive), got {self.proportional!r}",
                                   "option proportional")
         for name in ("gamma", "bandwidth"):
@@ -129,27 +129,27 @@ class ApoOptions:
             ok = isinstance(v, (list, tuple)) and len(v) in ((1, pf) if name == "bandwidth" else (pf,))
             if not ok or not all(isinstance(x, (int, float)) and np.isfinite(x) and x > 0 for x in v):
                 want = f"1 or {pf}" if name == "bandwidth" else f"{pf}"
-                raise DesignError(f"needs {want} positive entries (one per fault channel), got {v!r}", f"option {name}")
+                raise ParameterError(f"needs {want} positive entries (one per fault channel), got {v!r}", f"option {name}")
         if self.raw and self.bandwidth is not None:
-            raise DesignError("bandwidth is a tuning target; it cannot be combined with the raw knobs sigma, "
+            raise ParameterError("bandwidth is a tuning target; it cannot be combined with the raw knobs sigma, "
                               "gain_scale, gamma", "option bandwidth")
         if self.structure not in ("auto", "decoupled", "classic"):
-            raise DesignError(f"must be 'auto', 'decoupled' or 'classic', got {self.structure!r}", "option structure")
+            raise ParameterError(f"must be 'auto', 'decoupled' or 'classic', got {self.structure!r}", "option structure")
         if self.formulation not in ("joint", "eliminated"):
-            raise DesignError(f"must be 'joint' or 'eliminated', got {self.formulation!r}", "option formulation")
+            raise ParameterError(f"must be 'joint' or 'eliminated', got {self.formulation!r}", "option formulation")
         if self.formulation == "eliminated" and self.equalities != "exact":
-            raise DesignError("the eliminated formulation needs equalities='exact'", "option formulation")
+            raise ParameterError("the eliminated formulation needs equalities='exact'", "option formulation")
         if self.equalities not in ("exact", "relaxed"):
-            raise DesignError(f"must be 'exact' or 'relaxed', got {self.equalities!r}", "option equalities")
+            raise ParameterError(f"must be 'exact' or 'relaxed', got {self.equalities!r}", "option equalities")
         if self.structure == "decoupled" and (self.formulation != "joint" or self.equalities != "exact" or self.raw):
-            raise DesignError("the decoupled structure needs the joint formulation, exact equalities and the tuning "
+            raise ParameterError("the decoupled structure needs the joint formulation, exact equalities and the tuning "
                               "(no raw knobs)", "option structure")
         if self.discretization not in ("vertex", "exact"):
-            raise DesignError(f"must be 'vertex' or 'exact', got {self.discretization!r}", "option discretization")
+            raise ParameterError(f"must be 'vertex' or 'exact', got {self.discretization!r}", "option discretization")
         if self.t1_method not in ("fault-preserving", "pinv"):
-            raise DesignError(f"must be 'fault-preserving' or 'pinv', got {self.t1_method!r}", "option t1_method")
+            raise ParameterError(f"must be 'fault-preserving' or 'pinv', got {self.t1_method!r}", "option t1_method")
         if self.solver.upper() not in cp.installed_solvers():
-            raise DesignError(f"solver {self.solver!r} not installed ({cp.installed_solvers()})", "option solver")
+            raise ParameterError(f"solver {self.solver!r} not installed ({cp.installed_solvers()})", "option solver")
 
     def raw_gamma(self, pf: int) -> np.ndarray:
         base = np.ones(pf) if self.gamma is None else np.asarray(self.gamma, dtype=float)

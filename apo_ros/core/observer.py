@@ -426,17 +426,18 @@ class ObserverCore:
         else:
             b[gap, :n] = init[gap]
             xi = _banded_scan(band, b, self.xi)[1:]
-        z = xi[:, :n]
-        x_hat = z + y @ g.T2.T
-        r = y @ self.Dr.T - z @ self.SC.T
-        if self.common_out:
-            f_hat = xi @ self.Cf_v[0].T + y @ self.Df_v[0].T
-        elif self.linear_in_rho:
-            f_hat = _blend_apply(rho, self.Cf_v, xi) + _blend_apply(rho, self.Df_v, y)
-        else:
-            Ur = np.einsum("ki,iqm->kqm", rho, g.U)
-            inner = np.einsum("kqm,km->kq", Ur, r) + g.sigma * np.einsum("kqm,km->kq", Ur, xi[:, n:])
-            f_hat = inner @ g.Gamma.T
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged run is its caller's error to report
+            z = xi[:, :n]
+            x_hat = z + y @ g.T2.T
+            r = y @ self.Dr.T - z @ self.SC.T
+            if self.common_out:
+                f_hat = xi @ self.Cf_v[0].T + y @ self.Df_v[0].T
+            elif self.linear_in_rho:
+                f_hat = _blend_apply(rho, self.Cf_v, xi) + _blend_apply(rho, self.Df_v, y)
+            else:
+                Ur = np.einsum("ki,iqm->kqm", rho, g.U)
+                inner = np.einsum("kqm,km->kq", Ur, r) + g.sigma * np.einsum("kqm,km->kq", Ur, xi[:, n:])
+                f_hat = inner @ g.Gamma.T
         # leave the core as ``run`` would: at the last sample, ready to continue
         self.xi = xi[-1].copy()
         self.t_ns = int(t_ns[-1])

@@ -36,6 +36,31 @@ from .topics import (DIAGNOSTICS, DIAGNOSTICS_TYPE, FAULT_STATE, OUTPUT_TOPICS, 
                      VECTOR_TYPE, expected_type, in_namespace)
 
 THETA_TOL = 1e-9  # relative to the box width: beyond it a theta is clipped and reported
+DIVERGED_FACTOR = 1e3  # an |f_hat| beyond this many times both its threshold and its input's largest |u| so far
+DIVERGED_ABSOLUTE = 1e12  # ... or beyond this (input units) is no estimate: the observer diverged
+
+
+def divergence_limits(pf: int, threshold=None, u_peak=None) -> np.ndarray:
+    """(p_f,) the largest |f_hat_j| that is still an estimate: DIVERGED_FACTOR x the larger of the
+    channel's threshold and the largest |u| its input has had (a fault estimate a thousand times
+    any command and any threshold is none), at most DIVERGED_ABSOLUTE."""
+    scale = np.zeros(pf)
+    if threshold is not None:
+        scale = np.maximum(scale, np.asarray(threshold, dtype=float))
+    if u_peak is not None:
+        scale = np.maximum(scale, np.asarray(u_peak, dtype=float))
+    return np.where(scale > 0, np.minimum(DIVERGED_FACTOR * scale, DIVERGED_ABSOLUTE), DIVERGED_ABSOLUTE)
+
+
+def first_divergence(f_hat: np.ndarray, x_hat: np.ndarray | None, limit: np.ndarray) -> int | None:
+    """The first sample (row) whose estimate is not one - a non-finite x_hat or f_hat, or an
+    |f_hat_j| above ``limit[j]`` - or None. The one divergence rule of every path that produces
+    estimates (the pipeline live and offline, simulate, montecarlo, report)."""
+    bad = ~np.isfinite(f_hat).all(axis=1) | (np.abs(f_hat) > limit).any(axis=1)
+    if x_hat is not None:
+        bad |= ~np.isfinite(x_hat).all(axis=1)
+    k = np.flatnonzero(bad)
+    return int(k[0]) if k.size else None
 
 
 def output_labels(gains: ObserverGains) -> dict[str, list[str]]:
@@ -125,6 +150,19 @@ class OutputBlock:
         return OutputBlock(*(np.concatenate([getattr(p, f) for p in parts])
                              for f in ("stamp_ns", "log_ns", "x_hat", "r", "f_hat", "flags", "eps")),
                            all(p.batch for p in parts))
+
+
+def _output_block(g: ObserverGains, rows: list[tuple[int, Output]]) -> OutputBlock:
+    """(log time, Output) of samples processed one by one, as an OutputBlock."""
+    n = len(rows)
+    return OutputBlock(np.array([o.stamp_ns for _, o in rows], dtype=np.int64),
+                       np.array([lg for lg, _ in rows], dtype=np.int64),
+                       np.array([o.x_hat for _, o in rows]).reshape(n, g.n),
+                       np.array([o.r for _, o in rows]).reshape(n, g.m),
+                       np.array([o.f_hat for _, o in rows]).reshape(n, g.pf),
+                       np.array([o.flags for _, o in rows], dtype=bool).reshape(n, g.pf),
+                       np.array([o.eps if o.eps is not None else np.zeros(g.pf) for _, o in rows]).reshape(
+                           n, g.pf), False)
 
 
 @dataclass
@@ -243,6 +281,7 @@ class Counters:
     errors: int = 0
     unpaired: int = 0  # dropped stamps only one topic sent (among missing): a flood, or both others lost
     oversized: int = 0  # messages refused by size before decoding (``too_large``)
+    diverged: int = 0  # samples whose estimate was non-finite or absurd (``divergence_limit``): observer restarted
 
 
 def _insert(stamps: list[int], stamp: int) -> None:
@@ -346,7 +385,8 @@ class EstimatorPipeline:
     """
 
     def __init__(self, gains: ObserverGains, detection: DetectionSettings | None, discretization: str = "vertex",
-                 reset_after: float = 1.0, settings: PipelineSettings = PipelineSettings(), clock=time.monotonic):
+                 reset_after: float = 1.0, settings: PipelineSettings = PipelineSettings(), clock=time.monotonic,
+                 verified_rate: float = 0.0, min_rate: float = 0.0):
         self.g = gains
         self.core = ObserverCore(gains, discretization, reset_after)
         self.detection = detection
@@ -374,6 +414,12 @@ class EstimatorPipeline:
         self._no_flags = np.zeros(gains.pf, bool)
         self._flags = self._no_flags  # the evaluator's flags as last copied out
         self.last_output: Output | None = None
+        self.first_diverged: str | None = None  # the first divergence, in words (offline reports it at the end)
+        self.verified_rate, self.min_rate = float(verified_rate), float(min_rate)  # [Hz] of the gains (0: unknown)
+        self.flag_changes: list[str] = []  # flags raised or cleared sample by sample, in words (the node logs them)
+        self.raised = np.zeros(gains.pf, np.int64)  # how often each channel's flag rose
+        self._fault_in = np.array([lab["inputs"].index(f) for f in lab["faults"]], dtype=np.int64)
+        self.u_peak = np.zeros(gains.pf)  # the largest |u| of each fault channel's input so far
         self.last_sample_time: float | None = None
         self._dts: deque[int] = deque(maxlen=16)
         self._carry: InputBlock | None = None  # run_block: messages of samples not yet complete
@@ -449,7 +495,8 @@ class EstimatorPipeline:
                 del order[:k]
                 for old in older:
                     self._missing(old, self._drop_slot(old), "newer sample complete")
-        return [self._process(Sample(stamp_ns, slot["u"], slot["y"], slot["theta"]))]
+        out = self._process(Sample(stamp_ns, slot["u"], slot["y"], slot["theta"]))
+        return [] if out is None else [out]
 
     def _drop_slot(self, stamp_ns: int) -> dict:
         """Remove a sample from pending and from the sorted stamp lists."""
@@ -570,16 +617,7 @@ class EstimatorPipeline:
                     self.reject(topic, f"undecodable message ({msg})")
                     continue
             rows += [(int(block.log_ns[k]), o) for o in self.add(topic, *msg)]
-        g = self.g
-        n = len(rows)
-        return OutputBlock(np.array([o.stamp_ns for _, o in rows], dtype=np.int64),
-                           np.array([lg for lg, _ in rows], dtype=np.int64),
-                           np.array([o.x_hat for _, o in rows]).reshape(n, g.n),
-                           np.array([o.r for _, o in rows]).reshape(n, g.m),
-                           np.array([o.f_hat for _, o in rows]).reshape(n, g.pf),
-                           np.array([o.flags for _, o in rows], dtype=bool).reshape(n, g.pf),
-                           np.array([o.eps if o.eps is not None else np.zeros(g.pf) for _, o in rows]).reshape(
-                               n, g.pf), False)
+        return _output_block(self.g, rows)
 
     def _clean_block(self, block: "InputBlock") -> tuple | None:
         """(t_ns, u, y, theta, log_ns) when pushing these messages one by one, from the
@@ -614,6 +652,19 @@ class EstimatorPipeline:
 
     def _batch(self, t, u, y, th, log) -> OutputBlock:
         X, R, F = self.core.run_batch(t, u, y, th)
+        if len(t):
+            np.maximum(self.u_peak, np.abs(u[:, self._fault_in]).max(axis=0), out=self.u_peak)
+        k = first_divergence(F, X, self.divergence_limit())
+        if k is not None:  # the samples before it as a batch; sample k reported (as _process does), the rest
+            head = self._batch_done(t[:k], X[:k], R[:k], F[:k], log[:k]) if k else OutputBlock.empty(self.g)
+            self.last_stamp = int(t[k])
+            self._diverged(Sample(int(t[k]), u[k], y[k], th[k]), F[k])  # run_batch left the core diverged: reset
+            tail = [(int(lg), o) for i, lg in zip(range(k + 1, len(t)), log[k + 1:])
+                    if (o := self._process(Sample(int(t[i]), u[i], y[i], th[i]))) is not None]
+            return OutputBlock.concat([head, _output_block(self.g, tail)], self.g)
+        return self._batch_done(t, X, R, F, log)
+
+    def _batch_done(self, t, X, R, F, log) -> OutputBlock:
         if self.evaluator is not None:
             flags, eps = self.evaluator.run(t, F)
         else:
@@ -640,6 +691,7 @@ class EstimatorPipeline:
             if np.any(due):
                 last = int(np.flatnonzero(due)[-1]) + len(hist)  # in window
                 self.nominal_dt = int(np.median(window[max(0, last - 15):last + 1]))
+                self._rate_check()
             self._dts.clear()
             self._dts.extend(window[-16:].tolist())
         self.counters.samples += len(t)
@@ -649,7 +701,61 @@ class EstimatorPipeline:
         self.last_sample_time = self.clock()
 
     # -- processing -----------------------------------------------------------------------------
-    def _process(self, s: Sample) -> Output:
+    def _flag_changed(self, out: Output, old: np.ndarray, new: np.ndarray) -> None:
+        eps = self.evaluator.eps
+        for j in np.flatnonzero(old != new):
+            lab = self.g.labels["faults"][j]
+            self.raised[j] += bool(new[j])
+            what = "raised" if new[j] else "cleared"
+            self.flag_changes.append(f"fault flag {what} on {lab} at {out.stamp_ns * 1e-9:.6f} s (f_hat {out.f_hat[j]:.4g}, "
+                                     f"eps {eps[j]:.4g}, threshold {self.detection.threshold[j]:.4g})")
+        del self.flag_changes[:-64]
+
+    def _rate_check(self) -> None:
+        """A WARN while the samples come slower than the gains were verified for (``verified_rate``):
+        below ``min_rate`` the observer is not certified stable at all."""
+        if not self.verified_rate or not self.nominal_dt:
+            return
+        rate = 1e9 / self.nominal_dt
+        if rate >= 0.95 * self.verified_rate:
+            self.set_condition("rate", None)
+            return
+        sure = ("not certified stable at this rate" if rate < self.min_rate * 0.999 else
+                f"certified stable from {self.min_rate:.4g} Hz")
+        self.set_condition("rate", WARN, f"samples at {rate:.4g} Hz, below the {self.verified_rate:.4g} Hz the gains "
+                                         f"were verified for ({sure}; design --rate for this rate)")
+
+    def summary(self) -> str:
+        """The run in one line (the node logs it at exit)."""
+        c = self.counters
+        flags = ", ".join(f"{lab} {int(k)}x" for lab, k in zip(self.g.labels["faults"], self.raised) if k)
+        return (f"{c.samples} samples estimated; rejected {c.rejected}, missing {c.missing}, gaps {c.gaps}, resets "
+                f"{c.resets}, diverged {c.diverged}, clipped {c.clipped}; fault flags raised: {flags or 'none'}")
+
+    def divergence_limit(self) -> np.ndarray:
+        """(p_f,) the largest |f_hat_j| that is still an estimate (``divergence_limits``)."""
+        return divergence_limits(self.g.pf, self.detection.threshold if self.detection is not None else None,
+                                 self.u_peak)
+
+    def _diverged(self, s: Sample, f_hat: np.ndarray) -> None:
+        """A sample whose estimate is not one: counted, an ERROR naming the channel and the value,
+        the observer restarted from the next sample (as after a long gap)."""
+        self.counters.diverged += 1
+        lim = self.divergence_limit()
+        bad = ~np.isfinite(f_hat) | (np.abs(f_hat) > lim)
+        j = int(np.flatnonzero(bad)[0]) if bad.any() else 0
+        lab = self.g.labels["faults"][j]
+        text = (f"the observer diverged at {s.stamp_ns * 1e-9:.6f} s: f_hat[{lab}] = {f_hat[j]:.4g} (limit "
+                f"{lim[j]:.4g}; sample period {(self.nominal_dt or 0) * 1e-6:.4g} ms): restarted - gains unstable at "
+                "this rate? (design --rate states the rate they are verified for)")
+        if self.first_diverged is None:
+            self.first_diverged = text
+        self._event(ERROR, "diverged", text)
+        self.core.reset()
+        if self.evaluator is not None:
+            self.evaluator.reset()
+
+    def _process(self, s: Sample) -> Output | None:
         g = self.g
         th = s.theta
         if th.size and ((th < g.theta_lo).any() or (th > g.theta_hi).any()):
@@ -668,7 +774,13 @@ class EstimatorPipeline:
             self._dts.append(dt)
             if self.nominal_dt is None or len(self._dts) < 16 or self.counters.samples % 64 == 0:
                 self.nominal_dt = int(np.median(self._dts))
+                self._rate_check()
         res = self.core.step(s.stamp_ns, s.u, s.y, th)
+        np.maximum(self.u_peak, np.abs(s.u[self._fault_in]), out=self.u_peak)
+        if first_divergence(res.f_hat[None], res.x_hat[None], self.divergence_limit()) is not None:
+            self.last_stamp = s.stamp_ns
+            self._diverged(s, res.f_hat)
+            return None
         if res.event == "reset":
             self.counters.resets += 1
             self._event(WARN, "gap", f"gap longer than {self.core.reset_after_ns * 1e-9:g} s: observer restarted")
@@ -682,6 +794,7 @@ class EstimatorPipeline:
         if self.evaluator is not None:
             flags = self.evaluator.step(out.stamp_ns, out.f_hat)
             if not np.array_equal(flags, self._flags):
+                self._flag_changed(out, self._flags, flags)
                 self._flags = flags.copy()  # outputs share one flags array until the flags change
             out.flags = self._flags
             out.eps = self.evaluator.eps.copy()
@@ -702,10 +815,15 @@ class EstimatorPipeline:
         self._event(OK, "settings", "detection settings changed")
 
     def swap_gains(self, gains: ObserverGains, detection: DetectionSettings | None, discretization: str,
-                   reset_after: float) -> None:
+                   reset_after: float, verified_rate: float = 0.0, min_rate: float = 0.0) -> None:
         """Other gains for the same topics from the next sample on: the estimator restarts there
         (as after a long gap), the counters, pending messages and events carry over."""
         self.g = gains
+        self.verified_rate, self.min_rate = float(verified_rate), float(min_rate)
+        self.raised = np.zeros(gains.pf, np.int64)
+        self._fault_in = np.array([gains.labels["inputs"].index(f) for f in gains.labels["faults"]], dtype=np.int64)
+        self.u_peak = np.zeros(gains.pf)
+        self.set_condition("rate", None)
         self.core = ObserverCore(gains, discretization, reset_after)
         self.detection = detection
         self.evaluator = ResidualEvaluator(detection) if detection is not None else None
@@ -802,7 +920,7 @@ class EstimatorPipeline:
             kv.append((f"fault.{lab}", "true" if flags[j] else "false"))
         c = self.counters
         kv += [(k, str(getattr(c, k))) for k in ("samples", "rejected", "duplicates", "missing", "gaps", "resets", "clipped",
-                                                 "errors", "unpaired", "oversized")]
+                                                 "errors", "unpaired", "oversized", "diverged")]
         kv += [(f"unpaired.{t}", str(rec[0])) for t, rec in sorted(self._unpaired.items())]
         if out is not None:
             kv.append(("stamp", f"{out.stamp_ns * 1e-9:.9f}"))

@@ -23,7 +23,7 @@ from .decoupling import RANK_RTOL, compute_decoupling
 from .design import DesignResult, Verification, _solve, base_gains, decoupling_residuals, verify_at_rate, EQ_RTOL
 from .observer_gains import error_dynamics
 from .tuning import analyse
-from ..errors import DesignError
+from ..errors import DesignError, ParameterError
 from .model import PlantModel
 
 
@@ -39,17 +39,17 @@ class PipoOptions:
 
     def validate(self) -> None:
         if not (np.isfinite(self.decay_rate) and self.decay_rate >= 0):
-            raise DesignError(f"must be >= 0, got {self.decay_rate}", "option decay_rate")
+            raise ParameterError(f"must be >= 0, got {self.decay_rate}", "option decay_rate")
         for name in ("margin",):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
-                raise DesignError(f"must be a positive number, got {v}", f"option {name}")
+                raise ParameterError(f"must be a positive number, got {v}", f"option {name}")
         if not (np.isfinite(self.rate) and self.rate > 0):
-            raise DesignError(f"must be a positive number, got {self.rate}", "option rate")
+            raise ParameterError(f"must be a positive number, got {self.rate}", "option rate")
         if self.discretization not in ("vertex", "exact"):
-            raise DesignError(f"must be 'vertex' or 'exact', got {self.discretization!r}", "option discretization")
+            raise ParameterError(f"must be 'vertex' or 'exact', got {self.discretization!r}", "option discretization")
         if self.solver.upper() not in cp.installed_solvers():
-            raise DesignError(f"solver {self.solver!r} not installed", "option solver")
+            raise ParameterError(f"solver {self.solver!r} not installed", "option solver")
 
 
 def design_pipo(model: PlantModel, options: PipoOptions = PipoOptions()) -> DesignResult:

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import GainsError, ScenarioError
+from ..errors import DesignError, GainsError, ScenarioError
 from .engine import EngineInfo, TaskFailure, run_tasks
 
 SPEC_FORMAT = "apo_ros/montecarlo/1"
@@ -66,7 +66,7 @@ class Spec:
     shapes: list[str]
     onset: tuple[float, float]
     fault_duration: tuple[float, float]
-    amplitude: tuple[float, float]
+    amplitude: list  # per fault channel: (lo, hi) of |f| (one range for all, or faults.amplitude by label)
     fault_omega: tuple[float, float]
     noise_std: tuple[float, float]
     disturbance: tuple[float, float]
@@ -162,9 +162,21 @@ def parse_spec(doc: Any, model, source: str = "<spec>") -> Spec:
     digest = hashlib.sha256(json.dumps(full, sort_keys=True).encode()).hexdigest()
     return Spec(full, seed, duration, rate, float(fff), kinds, _range(th["omega"], w("theta.omega"), positive=True),
                 fill, [labels.index(a) for a in acts], _choices(fl["shapes"], {"step", "ramp", "sine"}, w("faults.shapes")),
-                onset, fdur, _range(fl["amplitude"], w("faults.amplitude"), positive=True),
+                onset, fdur, _amplitudes(fl["amplitude"], labels, w("faults.amplitude")),
                 _range(fl["omega"], w("faults.omega"), positive=True), _range(full["noise_std"], w("noise_std"), lo=0.0),
                 _range(full["disturbance"], w("disturbance"), lo=0.0), ratios, inputs, digest)
+
+
+def _amplitudes(v, labels: list[str], where: str) -> list[tuple[float, float]]:
+    """faults.amplitude: one [lo, hi] for every channel, or {label: [lo, hi]} (channels not named
+    keep the default range): each channel's faults in its own units."""
+    if not isinstance(v, dict):
+        return [_range(v, where, positive=True)] * len(labels)
+    unknown = [k for k in v if k not in labels]
+    if unknown:
+        raise ScenarioError(f"{unknown[0]!r} is not a fault channel {labels}", where)
+    default = _range(DEFAULT_SPEC["faults"]["amplitude"], where, positive=True)
+    return [_range(v[lab], f"{where}.{lab}", positive=True) if lab in v else default for lab in labels]
 
 
 def load_spec(path: str | Path | None, model) -> Spec:
@@ -227,7 +239,7 @@ def draw_run(spec: Spec, model, index: int) -> RunDraw:
     shape = spec.shapes[int(rng.integers(len(spec.shapes)))]
     onset = _uniform(rng, spec.onset)
     dur = min(_uniform(rng, spec.fault_duration), spec.duration - onset)
-    amp = _log_uniform(rng, spec.amplitude) * (1.0 if rng.uniform() < 0.5 else -1.0)
+    amp = _log_uniform(rng, spec.amplitude[max(channel, 0)]) * (1.0 if rng.uniform() < 0.5 else -1.0)
     omega = _log_uniform(rng, spec.fault_omega)
     noise = _uniform(rng, spec.noise_std)
     d_amp = _uniform(rng, spec.disturbance)
@@ -281,13 +293,14 @@ def _run_one(spec: Spec, model, gf, draw: RunDraw) -> dict:
     from ..core.observer import ObserverCore
     from ..sim.metrics import compute_metrics
     from ..sim.scenario import run_plant, scenario_from_dict
-    from ..sim.simulation import channel_names
+    from ..sim.simulation import channel_names, require_finite
 
     sc = scenario_from_dict(scenario_document(spec, model, draw), model, f"run {draw.index}")
     rec = run_plant(model, sc)
     g = gf.gains
-    f_hat = ObserverCore(g, gf.runtime.discretization, gf.runtime.reset_after).run_batch(
-        rec.t_ns, rec.u, rec.y, rec.theta).f_hat
+    x_hat, _, f_hat = ObserverCore(g, gf.runtime.discretization, gf.runtime.reset_after).run_batch(
+        rec.t_ns, rec.u, rec.y, rec.theta)
+    require_finite(f"run {draw.index}", g, rec, x_hat, f_hat, gf.detection, sc)
     base = np.asarray(gf.detection.threshold, float)
     t = rec.t
     labels = channel_names(g.labels["faults"])
@@ -320,7 +333,7 @@ def _run_one(spec: Spec, model, gf, draw: RunDraw) -> dict:
 def run_chunk(task: McTask) -> list[dict]:
     """The runs of one task (a worker's job); a run that fails gives ``{"index", "error"}``."""
     from ..core.model import model_from_dict
-    from ..errors import ApoError
+    from ..errors import ApoError, DesignError
     from ..io.gains import load_gains_text
 
     model = model_from_dict(task.model_doc, "<model>")
@@ -330,6 +343,8 @@ def run_chunk(task: McTask) -> list[dict]:
     for i in task.indices:
         try:
             out.append(_run_one(spec, model, gf, draw_run(spec, model, i)))
+        except DesignError as exc:  # diverged: no statistic may come of it
+            out.append({"index": i, "error": str(exc), "diverged": True})
         except ApoError as exc:
             out.append({"index": i, "error": str(exc)})
     return out
@@ -393,6 +408,7 @@ class MonteCarloResult:
     seconds: float
     chosen: dict | None = None
     failed: list[dict] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
 
 QUANTILES = (0.5, 0.9, 0.99)
@@ -635,6 +651,10 @@ def run_montecarlo(model_path: str | Path, gains_path: str | Path, runs: int, ou
                 results[r["index"]] = r
         if progress is not None:
             progress(len(results) + len(failed), runs)
+    diverged = [f for f in failed if f.get("diverged")]
+    if diverged:  # an estimate that diverged is an error, never a statistic: nothing is written
+        raise DesignError(f"the observer diverged in {len(diverged)} of {runs} runs, e.g. {diverged[0]['error']}",
+                          f"montecarlo {gains_path}")
     if not results:
         raise ParameterError(f"every run failed, e.g. run {failed[0]['index']}: {failed[0]['error']}", "--runs")
     labels = list(model.labels.faults)
@@ -657,6 +677,14 @@ def run_montecarlo(model_path: str | Path, gains_path: str | Path, runs: int, ou
         if hours <= 0:
             raise ParameterError("no fault-free run to count false alarms on: set fault_free_fraction > 0",
                                  "--target-false-alarms")
+        floor = poisson_ci(0, hours)[1]  # what zero false alarms in these hours still allows
+        if floor > target_false_alarms:
+            need = poisson_ci(0, 1.0)[1] / max(target_false_alarms, 1e-300)
+            res.warnings.append(
+                f"{hours:.3g} fault-free hours cannot show {target_false_alarms:g} false alarms per hour: with none "
+                f"at all the {int(CI_LEVEL * 100)} % interval is still [0, {floor:.3g}]/h - the thresholds chosen "
+                f"are not supported by the data; run at least {need:.3g} fault-free hours (more --runs, a longer "
+                "duration or a larger fault_free_fraction)")
         chosen = choose_thresholds(acts, target_false_alarms)
         res.chosen = {"target": target_false_alarms, "actuators": chosen}
         path = Path(gains_out) if gains_out else outdir / f"gains_{target_false_alarms:g}fa.yaml"
@@ -677,7 +705,7 @@ def run_montecarlo(model_path: str | Path, gains_path: str | Path, runs: int, ou
     if figures and ordered:
         res.files += _figures(outdir, acts, ordered, names, res.chosen["actuators"] if res.chosen else None)
     res.seconds = time.perf_counter() - t0
-    summary = {"runs": len(ordered), "failed": failed, "spec": spec.doc, "spec_sha256": spec.digest,
+    summary = {"runs": len(ordered), "failed": failed, "warnings": res.warnings, "spec": spec.doc, "spec_sha256": spec.digest,
                "fault_free_hours": hours, "chosen": res.chosen,
                "actuators": [{"label": a.label, "fault_runs": a.fault_runs, "delay_quantiles_s": a.delay_quantiles,
                               "isolation_rate": a.isolation_rate, "rmse_quantiles": a.rmse_quantiles,

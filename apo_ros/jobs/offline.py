@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, TOPICS, EstimatorPipeline, InputBlock, InputChecker
-from ..errors import BagError, ParameterError, quote
+from ..errors import BagError, GainsError, ParameterError, quote
 from ..io.bag import INFINITE_TIME, BagReader, BagWriter
 from ..io.cdr import (JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state, decode_joint_states,
                       header_stamps)
@@ -60,6 +60,7 @@ class OfflineResult:
     chunks_copied: int = 0
     unsorted: bool = False
     reader_rss_mb: float | None = None
+    diverged: str = ""  # the first divergence of the estimate, in words ('' if none): the command exits 4
 
 
 def namespaces_in(reader: BagReader) -> list[str]:
@@ -194,6 +195,7 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     gf = load_gains(gains_path)
     g = gf.gains
     pipe = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after)
+    check_labels(reader, inputs, pipe.checker.labels, gf, gains_path, bag)
     out_names = list(OUTPUT_TOPICS) + ([FAULT_STATE] if gf.detection is not None else [])
     out_topics = [f"{namespace}/{t}" for t in out_names]
     encoders = [JointStateEncoder(lab, len(lab)) for lab in pipe.output_labels.values()]
@@ -265,7 +267,32 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     f = found.finish
     return OfflineResult(pipe.counters.samples, f.read, time.perf_counter() - t0, pipe.counters, f.damage,
                          estimate, samples_batch and pipe.counters.samples > 0, f.lost, len(copied),
-                         f.unsorted, found.peak_rss_mb)
+                         f.unsorted, found.peak_rss_mb, pipe.first_diverged or "")
+
+
+def check_labels(reader: BagReader, inputs: list[str], labels: dict, gf, gains_path, bag) -> None:
+    """The first message of each input topic names its entries (JointState name[]): they must be
+    the gains' labels, in any order - else the gains are for another model, and every message
+    would be rejected: GainsError (exit 2) naming the labels on both sides, before any work."""
+    seen: dict[str, list[str]] = {}
+    for msg in reader.messages(topics=inputs):
+        if msg.topic in seen:
+            continue
+        try:
+            _, _, names = decode_joint_state(msg.data)
+        except CdrError:
+            continue  # the per-message rules report it
+        seen[msg.topic] = names
+        if len(seen) == len(inputs):
+            break
+    wrong = []
+    for topic, names in seen.items():
+        want = labels[topic.rsplit("/", 1)[1]]
+        if names and sorted(names) != sorted(want):
+            wrong.append(f"{topic}: the bag's {names}, the gains' {want}")
+    if wrong:
+        model = f" (designed for model '{gf.model.name}')" if gf.model.name else ""
+        raise GainsError(f"the gains{model} do not fit the bag {bag}: " + "; ".join(wrong), str(gains_path))
 
 
 @dataclass

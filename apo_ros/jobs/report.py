@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import BagError, ParameterError
+from ..core.pipeline import DIVERGED_ABSOLUTE, first_divergence
+from ..errors import BagError, DesignError, ParameterError
 from ..io.bag import BagReader
 from ..io.cdr import CdrError, decode_joint_state, decode_joint_states
 from ..sim.metrics import MetricsAccumulator, RunMetrics, WindowFinder, metrics_table
@@ -417,6 +418,10 @@ def make_report(bag: str | Path, out_dir: str | Path, namespaces: list[str] | No
         if n.labels is None:
             n.labels = [f"u{j + 1}" for j in range(p)]
         t = (keys - n.t0) / 1e9
+        k = first_divergence(f_hat, None, np.full(p, DIVERGED_ABSOLUTE))
+        if k is not None:  # a diverged estimate is never a metric
+            raise DesignError(f"{n.name}: f_hat at {t[k]:.6f} s is {f_hat[k].tolist()}: the estimate diverged in this "
+                              "run (non-finite, or beyond 1e12); no figures or metrics are made of it", str(bag))
         f = vals[n.topic["f"]][0] if n.with_f else None
         flags = flags_for(n, keys, vals, masks, p)
         xs = []

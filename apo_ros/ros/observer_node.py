@@ -116,7 +116,8 @@ class _Observer:
         g = gf.gains
         settings = PipelineSettings(max_pending=o["pairing.max_pending"], event_hold=o["diagnostics.hold"],
                                     stale_after=o["stale_after"])
-        self.pipeline = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, settings)
+        self.pipeline = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, settings,
+                                          verified_rate=gf.runtime.verified_rate, min_rate=gf.runtime.min_rate)
         self.gains_file = gf
         self.max_bytes = {t: o["messages.max_bytes"] or joint_state_max_bytes(self.pipeline.checker.labels[t])
                           for t in TOPICS}
@@ -153,6 +154,8 @@ class _Observer:
         self._timers = [self.diag_timer, self.graph_timer]
 
     def _teardown(self) -> None:
+        if self.pipeline is not None and self.pipeline.counters.samples:
+            self.get_logger().info(f"observer summary: {self.pipeline.summary()}")
         for t in self._timers:
             self.destroy_timer(t)
         for s in self._subs:
@@ -202,6 +205,10 @@ class _Observer:
                     if enc is not None:
                         self.pub_state.publish(enc.encode(out.stamp_ns, out.eps, out.flags))
                 if step.report:
+                    if pipeline.flag_changes:
+                        for text in pipeline.flag_changes:
+                            self.get_logger().info(text)
+                        pipeline.flag_changes.clear()
                     self.publish_diagnostics()
             except (KeyboardInterrupt, ExternalShutdownException):
                 return  # SIGINT raised in this callback after rclpy shut the context down
@@ -345,7 +352,8 @@ class _Observer:
             if self.pipeline is None:
                 return  # an unconfigured managed node loads it at configure
             g = new.gains
-            self.pipeline.swap_gains(g, new.detection, new.runtime.discretization, new.runtime.reset_after)
+            self.pipeline.swap_gains(g, new.detection, new.runtime.discretization, new.runtime.reset_after,
+                                     new.runtime.verified_rate, new.runtime.min_rate)
             self.gains_file = new
             self._set_state_encoder()
             self.get_logger().info(f"gains swapped: {path} (model '{new.model.name or '?'}')")
@@ -462,7 +470,17 @@ def main(argv: list[str] | None = None) -> int:
         print(help_text("observer"))
         return 0
     bounded_memory()
-    return run_node(argv, make_observer, _run)
+    return run_node(argv, make_observer, _run, finish=_summary)
+
+
+def _summary(node) -> None:
+    """At exit, the run in one line (cleanup logs it too: this one covers SIGINT/SIGTERM)."""
+    pipe = getattr(node, "pipeline", None)
+    if pipe is not None and pipe.counters.samples:
+        try:
+            node.get_logger().info(f"observer summary: {pipe.summary()}")
+        except Exception:  # the logger is gone with the context: say it on stderr
+            print(f"observer summary: {pipe.summary()}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -75,7 +75,7 @@ class PlantNode(Node):
         self.timer = self.create_timer(period, guarded(self.context, self._tick), clock=steady)
         self.get_logger().info(
             f"plant '{self.model.name}' (digest {self.model.digest[:12]}), scenario '{sc.name}': {sc.rate:g} Hz, "
-            f"{'forever' if self.forever else f'{sc.duration:g} s'}, noise std {sc.noise_std:g}, seed {sc.seed}"
+            f"{'forever' if self.forever else f'{sc.duration:g} s'}, noise std {sc.noise_text}, seed {sc.seed}"
             + (f", sim time x{self.factor:g}" if self.publish_clock else ""))
 
     def _ready(self) -> bool:

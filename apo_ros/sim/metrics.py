@@ -18,8 +18,9 @@ class FaultMetrics:
     f_rms: float  # RMS of f after settling
     rmse: float  # RMS of f_hat - f after settling
     max_err: float  # max |f_hat - f| after settling
-    detection_delay: float | None  # s from start to the first flag (None: missed)
+    detection_delay: float | None  # s from start to the first flag (None: missed, or the flag was already up)
     recovery: float | None  # s after the end until |f_hat| stays below 5 % of the amplitude (None: not within 5 s)
+    flag_up_at_onset: bool = False  # the channel's flag was up at the last sample before the window: no delay to tell
 
 
 @dataclass
@@ -121,6 +122,7 @@ class MetricsAccumulator:
         self.sum_f2 = np.zeros(W)
         self.max_err = np.full(W, -np.inf)
         self.first_flag = np.full(W, np.nan)  # [s] first flag of the window's channel in [a, b + grace]
+        self.up_before = np.zeros(W, bool)  # the channel's flag at the last sample before the window
         self.last_above = np.full(W, np.nan)  # [s] last time in (b, b + 5] with |f_hat| >= 5 % of amp
         self.last_after = np.full(W, np.nan)  # [s] last sample in (b, b + 5]
         self.n_free = 0
@@ -165,10 +167,18 @@ class MetricsAccumulator:
         own = np.zeros((len(t), self.p), bool)
         for k, (j, a, b) in enumerate(self.windows):
             if not self.seen[k]:  # no sample inside (yet: and none later can be before this block's)
+                if flags is not None:
+                    before = np.flatnonzero(t < a)
+                    if before.size:
+                        self.up_before[k] = bool(flags[before[-1], j])
                 continue
             near = (t >= a) & (t <= b + self.grace)
             any_fault |= near
             own[:, j] |= near
+            if flags is not None:
+                before = np.flatnonzero(t < a)
+                if before.size:
+                    self.up_before[k] = bool(flags[before[-1], j])
             if flags is not None and np.isnan(self.first_flag[k]):
                 hit = np.flatnonzero(flags[:, j] & near)
                 if hit.size:
@@ -213,7 +223,8 @@ class MetricsAccumulator:
             rmse = float(np.sqrt(self.sum_err2[k] / n)) if n else np.nan
             frms = float(np.sqrt(self.sum_f2[k] / n)) if n else np.nan
             delay = None
-            if self.with_flags:
+            up = bool(self.with_flags and self.up_before[k])
+            if self.with_flags and not up:
                 delay = None if np.isnan(self.first_flag[k]) else float(self.first_flag[k] - a)
             if np.isnan(self.last_above[k]):
                 recovery = 0.0
@@ -222,7 +233,7 @@ class MetricsAccumulator:
             else:
                 recovery = float(self.last_above[k] - b)
             faults.append(FaultMetrics(j, self.labels[j], a, b, float(self.amp[k]), frms, rmse,
-                                       float(self.max_err[k]) if n else np.nan, delay, recovery))
+                                       float(self.max_err[k]) if n else np.nan, delay, recovery, up))
         if self.n_free:
             ff_rms, ff_max = np.sqrt(self.sum_free2 / self.n_free), self.max_free.copy()
         else:
@@ -290,7 +301,9 @@ def metrics_table(runs: dict[str, RunMetrics], fault_free: dict[str, RunMetrics]
         rows.append((f"{tag}: RMSE / RMS(f)", [_fmt(runs[nm].faults[k].rmse / runs[nm].faults[k].f_rms, ".2%") for nm in names]))
         rows.append((f"{tag}: max |error| (after 1 s)", [_fmt(runs[nm].faults[k].max_err) for nm in names]))
         rows.append((f"{tag}: detection delay [ms]",
-                     [_fmt(None if runs[nm].faults[k].detection_delay is None else runs[nm].faults[k].detection_delay * 1e3, ".1f") for nm in names]))
+                     ["flag already up" if runs[nm].faults[k].flag_up_at_onset else
+                      _fmt(None if runs[nm].faults[k].detection_delay is None else runs[nm].faults[k].detection_delay * 1e3, ".1f")
+                      for nm in names]))
         rows.append((f"{tag}: back below 5 % after [s]",
                      [">5 s" if runs[nm].faults[k].recovery is None else _fmt(runs[nm].faults[k].recovery, ".3f") for nm in names]))
     for j, lab in enumerate(first.labels.get("channels", [])):

@@ -11,6 +11,8 @@ from ..core.evaluator import DetectionSettings, ResidualEvaluator, derive_thresh
 from .metrics import RunMetrics, compute_metrics
 from ..core.model import PlantModel
 from ..core.observer import ObserverCore
+from ..core.pipeline import divergence_limits, first_divergence
+from ..errors import DesignError
 from .scenario import PlantRecord, Scenario, default_scenario, run_plant
 
 CALIBRATION_SEED_OFFSET = 1000  # the fault-free calibration run never reuses the test noise
@@ -49,10 +51,11 @@ def calibration_record(model: PlantModel, sc: Scenario, duration: float | None =
 def calibrate_thresholds(model: PlantModel, gains: ObserverGains, sc: Scenario, discretization: str = "vertex",
                          safety: float = 1.5, floor: float = 0.01, filter_tau: float | None = None,
                          settle: float = 2.0, duration: float | None = None,
-                         record: PlantRecord | None = None) -> tuple[float, ...]:
+                         record: PlantRecord | None = None, name: str = "calibration") -> tuple[float, ...]:
     """Thresholds from a fault-free run of the scenario: max(safety * peak |eps|, floor)."""
     ff = record if record is not None else calibration_record(model, sc, duration)
-    f_hat = ObserverCore(gains, discretization).run_batch(ff.t_ns, ff.u, ff.y, ff.theta).f_hat
+    X, _, f_hat = ObserverCore(gains, discretization).run_batch(ff.t_ns, ff.u, ff.y, ff.theta)
+    require_finite(name, gains, ff, X, f_hat, None, sc.without_faults().with_(name=f"{sc.name} fault-free calibration"))
     th = derive_thresholds(ff.t_ns, f_hat, settle=settle, safety=safety, filter_tau=filter_tau)
     return tuple(max(t, floor) for t in th)
 
@@ -70,6 +73,24 @@ def blending_error(model: PlantModel, gains: ObserverGains, rate: float, discret
     return np.abs(f_hat[keep]).max(axis=0) if keep.any() else np.zeros(gains.pf)
 
 
+def require_finite(name: str, gains: ObserverGains, rec: PlantRecord, x_hat: np.ndarray, f_hat: np.ndarray,
+                   detection: DetectionSettings | None, sc: Scenario) -> None:
+    """A run whose estimate diverged is an error, never a metric: DesignError naming the
+    observer, the run, the time and the channel (``pipeline.first_divergence``: non-finite, or
+    beyond ``pipeline.divergence_limits`` of the thresholds and the run's largest |u|)."""
+    lab = gains.labels
+    u_peak = np.abs(rec.u[:, [lab["inputs"].index(f) for f in lab["faults"]]]).max(axis=0) if len(rec.u) else None
+    limit = divergence_limits(gains.pf, detection.threshold if detection is not None else None, u_peak)
+    k = first_divergence(f_hat, x_hat, limit)
+    if k is None:
+        return
+    j = int(np.argmax(~np.isfinite(f_hat[k]) | (np.abs(f_hat[k]) > limit))) if np.isfinite(x_hat[k]).all() else 0
+    lab = gains.labels["faults"][j]
+    raise DesignError(f"the observer diverged in the {sc.name} run at t = {rec.t_ns[k] * 1e-9:.4f} s (f_hat[{lab}] = "
+                      f"{f_hat[k, j]:.4g}, limit {limit[j]:.4g}) at {sc.rate:g} Hz: its gains are not stable at this "
+                      "rate - design them for it (design --rate) or use gains designed for it", name)
+
+
 def channel_names(faults) -> list[str]:
     """How tables and figures name the fault channels: 'f1 (e1)', 'f2 (e2)', ..."""
     return [f"f{j + 1} ({lab})" for j, lab in enumerate(faults)]
@@ -78,6 +99,7 @@ def channel_names(faults) -> list[str]:
 def run_observer(name: str, gains: ObserverGains, rec: PlantRecord, sc: Scenario, detection: DetectionSettings,
                  discretization: str = "vertex") -> ObserverRun:
     X, R, Fh = ObserverCore(gains, discretization).run_batch(rec.t_ns, rec.u, rec.y, rec.theta)
+    require_finite(name, gains, rec, X, Fh, detection, sc)
     flags, _ = ResidualEvaluator(detection).run(rec.t_ns, Fh)
     met = compute_metrics(rec.t, rec.f, Fh, sc.windows, flags, rec.x, X, R, channel_names(gains.labels["faults"]))
     return ObserverRun(name, X, R, Fh, flags, detection, met)
@@ -116,7 +138,7 @@ def simulate(model: PlantModel, sc: Scenario, observers: dict[str, tuple[Observe
         if det is None:
             if cal is None:
                 cal = calibration_record(model, sc)
-            det = DetectionSettings(threshold=calibrate_thresholds(model, g, sc, discretization, record=cal))
+            det = DetectionSettings(threshold=calibrate_thresholds(model, g, sc, discretization, record=cal, name=name))
         res.runs[name] = run_observer(name, g, rec, sc, det, discretization)
         if val is not None:
             res.runs[name].fault_free = run_observer(name, g, val, val_sc, det, discretization).metrics

@@ -2,13 +2,35 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 45499957658
+    nanoseconds: 44499311808
   starting_time:
-    nanoseconds_since_epoch: 1797364743688413508
-  message_count: 64097
+    nanoseconds_since_epoch: 1798157592198026071
+  message_count: 72091
   topics_with_message_count:
   - topic_metadata:
       name: /circuit/f_hat
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+    message_count: 8000
+  - topic_metadata:
+      name: /circuit/fault_state
       type: sensor_msgs/msg/JointState
       serialization_format: cdr
       offered_qos_profiles:
@@ -94,7 +116,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 97
+    message_count: 91
   - topic_metadata:
       name: /circuit/f
       type: sensor_msgs/msg/JointState
@@ -212,11 +234,11 @@ rosbag2_bagfile_information:
   files:
   - path: paper_circuit_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797364743688413508
+      nanoseconds_since_epoch: 1798157592198026071
     duration:
-      nanoseconds: 45499957658
-    message_count: 64097
+      nanoseconds: 44499311808
+    message_count: 72091
   custom_data:
-    writer: apo_ros 0.1.0
+    writer: apo_ros 0.2.0
     compression: zstd
   ros_distro: jazzy
