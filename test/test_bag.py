@@ -267,7 +267,7 @@ def test_offline_counts_gaps_as_the_live_pipeline_does(tmp_path):
 
 def test_report_from_the_reference_bag(tmp_path):
     rep = make_report(REFERENCE, tmp_path)
-    assert sorted(f.name for f in rep.files) == ["fig2_residual_r1.png", "fig3_residual_r2.png",
+    assert sorted(f.name for f in rep.files) == ["fig2_residual_r1.png", "fig3_residual_r2.png", "fig3_residual_r3.png",
                                                  "fig4_fault_f1.png", "fig5_fault_f2.png"]
     met = rep.metrics["/circuit"]
     f1, f2 = met.faults

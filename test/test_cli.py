@@ -120,7 +120,9 @@ def test_simulate_prints_the_table_and_writes_figures(tmp_path):
     assert "detection delay" in p.stdout and "APO" in p.stdout and "PIPO" in p.stdout
     assert "fault-free run (17 s): f_hat RMS" in p.stdout
     names = sorted(f.name for f in tmp_path.glob("*.png"))
-    assert names == ["fig2_residual_r1.png", "fig3_residual_r2.png", "fig4_fault_f1.png", "fig5_fault_f2.png"]
+    # every residual that is not zero throughout: the circuit's r3 too (S removes only the direction of H)
+    assert names == ["fig2_residual_r1.png", "fig3_residual_r2.png", "fig3_residual_r3.png", "fig4_fault_f1.png",
+                     "fig5_fault_f2.png"]
 
 
 def test_simulate_bad_scenario_names_the_field(tmp_path):

@@ -471,7 +471,8 @@ def test_a_diverging_observer_reports_error_and_restarts_live(tmp_path):
         assert obs.running(), "the observer died:\n" + obs.output()
         msgs = " | ".join(f"{d.message} | {d.values.get('recent_events', '')}" for d in col.diagnostics)
         assert "the observer diverged" in msgs and any(d.level == 2 for d in col.diagnostics), msgs[:3000]
-        assert "below the 1e+05 Hz the gains were verified for" in msgs, msgs[:3000]
+        assert "below the 1e+05 Hz the gains were verified for (NOT certified stable" in msgs, msgs[:3000]
+        assert any("rate_warning" in d.values for d in col.diagnostics)
         last = col.diagnostics[-1].values
         assert int(last["diverged"]) >= 1 and int(last["samples"]) >= 1
         got = col.collected(("f_hat",))

@@ -125,7 +125,7 @@ def test_report_streams_metrics_equal_to_an_in_memory_computation(offline_out, t
     for rep in (every, env):
         assert_metrics_close(rep.metrics["/circuit"], want)
         assert rep.table == every.table and not rep.late
-        assert [f.name for f in rep.files] == ["fig2_residual_r1.png", "fig3_residual_r2.png", "fig4_fault_f1.png",
+        assert [f.name for f in rep.files] == ["fig2_residual_r1.png", "fig3_residual_r2.png", "fig3_residual_r3.png", "fig4_fault_f1.png",
                                               "fig5_fault_f2.png"]
         assert all(f.stat().st_size > 20_000 for f in rep.files)
 

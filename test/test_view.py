@@ -403,11 +403,11 @@ def test_damaged_bags_a_clear_error_or_what_is_intact(tmp_path):
     data = mcap.read_bytes()
     mcap.write_bytes(data[: len(data) // 2])
     intact = sum(1 for _ in BagReader(cut).messages())
-    assert 0 < intact < 64097
+    assert 0 < intact < BagReader(BAG).message_count
     view, port = start_view([str(cut)], env, tmp_path / "cut.log")
     try:
         c = ViewClient(port, "--emit", ".*")
-        c.wait_for(lambda: len(c.of("advertise")) == 9, 30, "the channels")
+        c.wait_for(lambda: len(c.of("advertise")) == len(BagReader(BAG).topics), 30, "the channels")
         c.send(op="play", speed=50.0)
         c.wait_for(lambda: c.of("state", status="ended"), 60, "the end of what is intact")
         c.quiet(0.5)

@@ -229,3 +229,10 @@ def test_no_detection_delay_for_a_flag_already_up():
     late = ((t >= 5.01) & (t <= 8.0))[:, None]
     fm2 = compute_metrics(t, f, f, [(0, 5.0, 7.0)], late).faults[0]
     assert not fm2.flag_up_at_onset and abs(fm2.detection_delay - 0.01) < 2e-3
+
+
+def test_batch_with_another_models_gains_names_the_labels_and_exits_2(diverging, tmp_path):
+    p = run("batch", ROOT / "bags" / "paper_circuit", "-o", tmp_path / "res", "--gains", diverging,
+            "--engine", "processes", "--workers", "1")
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert "do not fit" in p.stderr and "['e1', 'e2']" in p.stderr and "['V', 'T_l']" in p.stderr

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..errors import GainsError
 from ..io.paths import config_file
 from ..jobs.engine import ENGINES, RAY_MIN_TASKS
 from .common import Progress, run_main
@@ -54,6 +55,11 @@ def batch_main(argv: list[str] | None = None) -> int:
     for r in res.new_rows:
         if r["status"] != "ok":
             print(f"  {r['status']}: {r['bag']}: {r['error']}", file=sys.stderr)
+    from ..jobs.offline import GAINS_MISFIT
+
+    misfit = [r for r in res.new_rows if r["status"] == "error" and GAINS_MISFIT in r["error"]]
+    if misfit:  # the table is written; but gains for another model are a bad argument, not a bag's fault
+        raise GainsError(f"the gains do not fit {len(misfit)} of the bags (e.g. {misfit[0]['error']})", a.gains)
     return 0
 
 

@@ -711,19 +711,30 @@ class EstimatorPipeline:
                                      f"eps {eps[j]:.4g}, threshold {self.detection.threshold[j]:.4g})")
         del self.flag_changes[:-64]
 
-    def _rate_check(self) -> None:
-        """A WARN while the samples come slower than the gains were verified for (``verified_rate``):
-        below ``min_rate`` the observer is not certified stable at all."""
+    def rate_note(self) -> str:
+        """'' while the samples come at least as fast as the gains were verified for
+        (``verified_rate``), else what that means: the figures design printed (bandwidth, noise,
+        thresholds) are not those of this rate, and below ``min_rate`` not even stability is."""
         if not self.verified_rate or not self.nominal_dt:
-            return
+            return ""
         rate = 1e9 / self.nominal_dt
         if rate >= 0.95 * self.verified_rate:
+            return ""
+        sure = ("NOT certified stable at this rate" if rate < self.min_rate * 0.999 else
+                f"certified stable from {self.min_rate:.4g} Hz, the figures differ")
+        return (f"samples at {rate:.4g} Hz, below the {self.verified_rate:.4g} Hz the gains were verified for ({sure}; "
+                "design --rate for this rate)")
+
+    def _rate_check(self) -> None:
+        """A WARN while the samples come slower than the gains are certified stable for
+        (``min_rate``); slower than ``verified_rate`` only, the note is a key of /diagnostics
+        (``rate_warning``) and the status stays as it is (a WARN that never clears would hold
+        back every other WARN - a fault flag - by the diagnostics limiter)."""
+        note = self.rate_note()
+        if note and self.min_rate and 1e9 / self.nominal_dt < self.min_rate * 0.999:
+            self.set_condition("rate", WARN, note)
+        else:
             self.set_condition("rate", None)
-            return
-        sure = ("not certified stable at this rate" if rate < self.min_rate * 0.999 else
-                f"certified stable from {self.min_rate:.4g} Hz")
-        self.set_condition("rate", WARN, f"samples at {rate:.4g} Hz, below the {self.verified_rate:.4g} Hz the gains "
-                                         f"were verified for ({sure}; design --rate for this rate)")
 
     def summary(self) -> str:
         """The run in one line (the node logs it at exit)."""
@@ -922,6 +933,9 @@ class EstimatorPipeline:
         kv += [(k, str(getattr(c, k))) for k in ("samples", "rejected", "duplicates", "missing", "gaps", "resets", "clipped",
                                                  "errors", "unpaired", "oversized", "diverged")]
         kv += [(f"unpaired.{t}", str(rec[0])) for t, rec in sorted(self._unpaired.items())]
+        note = self.rate_note()
+        if note:
+            kv.append(("rate_warning", note))
         if out is not None:
             kv.append(("stamp", f"{out.stamp_ns * 1e-9:.9f}"))
         if self.events:

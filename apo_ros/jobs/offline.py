@@ -270,6 +270,9 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
                          f.unsorted, found.peak_rss_mb, pipe.first_diverged or "")
 
 
+GAINS_MISFIT = "do not fit the bag"  # in the error of gains for another model (batch counts those rows)
+
+
 def check_labels(reader: BagReader, inputs: list[str], labels: dict, gf, gains_path, bag) -> None:
     """The first message of each input topic names its entries (JointState name[]): they must be
     the gains' labels, in any order - else the gains are for another model, and every message
@@ -292,7 +295,7 @@ def check_labels(reader: BagReader, inputs: list[str], labels: dict, gf, gains_p
             wrong.append(f"{topic}: the bag's {names}, the gains' {want}")
     if wrong:
         model = f" (designed for model '{gf.model.name}')" if gf.model.name else ""
-        raise GainsError(f"the gains{model} do not fit the bag {bag}: " + "; ".join(wrong), str(gains_path))
+        raise GainsError(f"the gains{model} {GAINS_MISFIT} {bag}: " + "; ".join(wrong), str(gains_path))
 
 
 @dataclass
