@@ -39,7 +39,7 @@ from mcap.writer import CompressionType, Writer
 from .. import __version__
 from ..core.topics import expected_type
 from ..errors import BagError
-from .chunks import ChunkReader, ChunkWriter, MessageBlock, interleaved_records, message_records
+from .chunks import ChunkDamage, ChunkReader, ChunkWriter, MessageBlock, interleaved_records, message_records
 from .files import atomic_write_text, load_yaml, load_yaml_text
 from .readahead import read_ahead as _read_ahead
 
@@ -289,10 +289,12 @@ class BagWriter:
             raise BagError(f"cannot write ({exc.strerror or exc})", str(self.path)) from None
 
     def add_topic(self, name: str, type_name: str, qos: list[dict] | None = None, channel_id: int | None = None,
-                  schema: tuple[str, str, bytes] | None = None, metadata: dict | None = None) -> int:
+                  schema: tuple[str, str, bytes] | None = None, metadata: dict | None = None,
+                  message_encoding: str = "cdr") -> int:
         """Register a topic (once; later calls return its channel id). ``channel_id``,
-        ``schema`` (name, encoding, data) and ``metadata`` copy a channel of another file as it
-        was (``copy_chunk`` needs the same ids)."""
+        ``schema`` (name, encoding, data; all three empty: a channel without a schema, schema id
+        0), ``metadata`` and ``message_encoding`` copy a channel of another file as it was
+        (``copy_chunk`` needs the same ids)."""
         if name in self._channels:
             return self._channels[name]
         sname, senc, sdata = schema or (type_name, "ros2msg", b"")
@@ -300,21 +302,22 @@ class BagWriter:
             sdata = message_definition(type_name).encode()
         key = f"{sname}\0{senc}\0{hash(sdata)}"
         info = TopicInfo(name, type_name, list(qos or []), type_hash(type_name) if schema is None else
-                         (metadata or {}).get("topic_type_hash", ""))
+                         (metadata or {}).get("topic_type_hash", ""), message_encoding)
         meta = metadata if metadata is not None else {
             "offered_qos_profiles": yaml.safe_dump(info.qos, sort_keys=False).strip() if info.qos else "",
             "topic_type_hash": info.type_hash}
+        schemaless = not (sname or senc or sdata)
         if self.crash_safe:
-            sid = self._schemas.get(key)
+            sid = 0 if schemaless else self._schemas.get(key)
             if sid is None:
                 sid = self._schemas[key] = self.writer.register_schema(sname, senc, sdata)
-            cid = self.writer.register_channel(name, "cdr", sid, meta)
+            cid = self.writer.register_channel(name, message_encoding, sid, meta)
             self.fh.flush()
         else:
-            sid = self._schemas.get(key)
+            sid = 0 if schemaless else self._schemas.get(key)
             if sid is None:
                 sid = self._schemas[key] = self.chunks.add_schema(sname, senc, sdata)
-            cid = self.chunks.add_channel(name, "cdr", sid, meta, channel_id)
+            cid = self.chunks.add_channel(name, message_encoding, sid, meta, channel_id)
         self.topics[name] = info
         self._channels[name] = cid
         return cid
@@ -512,30 +515,44 @@ class BagWriter:
 
 
 def _rewrite(src: Path, dst: Path, compression: str, tick=None) -> tuple[int, str]:
-    """Copy every readable message of ``src`` into a complete, chunked and indexed ``dst``
-    (streaming: bounded memory). Returns the number of messages and the damage found in
+    """Copy everything readable of ``src`` into a complete, chunked and indexed ``dst``
+    (streaming: bounded memory): every schema and channel with its id (a channel without a
+    schema keeps schema id 0, every channel its message encoding), every intact message (in
+    log-time order), every intact attachment and metadata record. ``src`` is walked whole (its
+    index, if any, is not trusted). Returns the number of messages and the damage found in
     ``src`` ('' if none). ``dst`` may be ``src``: the new file replaces it atomically."""
-    reader = ChunkReader([src])
+    reader = ChunkReader([src], scan=True)
     w = ChunkWriter(dst, compression, CHUNK_SIZE, library=f"apo_ros {__version__}", writeback=WRITEBACK_BYTES)
     n = 0
     try:
-        ids: dict[int, int] = {}  # reader channel -> channel id here
-        schema_ids: dict[tuple, int] = {}
+        for sid, (name, encoding, data) in sorted(reader.schemas(0).items()):
+            w.add_schema(name, encoding, data, sid)
+        ids = np.array([ch.id for ch in reader.channels] + [0], dtype=np.int64)  # reader channel -> channel id
+        for ch in reader.channels:
+            w.add_channel(ch.topic, ch.message_encoding, ch.schema_id if ch.schema_id in w.schemas else 0,
+                          ch.metadata, ch.id)
         for block in reader.blocks():
-            for c in np.unique(block.channel).tolist():
-                if c not in ids:
-                    ch = reader.channels[c]
-                    key = (ch.schema_name, ch.schema_encoding, ch.schema_data)
-                    if key not in schema_ids:
-                        schema_ids[key] = w.add_schema(*key)
-                    ids[c] = w.add_channel(ch.topic, ch.message_encoding, schema_ids[key], ch.metadata, ch.id)
-            cid = np.array([ids.get(c, 0) for c in range(len(reader.channels))], dtype=np.int64)[block.channel]
+            cid = ids[block.channel]
             recs, offs = message_records(cid, block.sequence, block.log_time, block.publish_time, src=block.buf,
                                          start=block.start, size=block.size)
             w.write_records(recs, offs, cid, block.log_time)
             n += len(block)
             if tick is not None:
                 tick(len(block))
+        for a in reader.attachments:
+            try:
+                rec = reader.attachment(a)
+            except ChunkDamage as exc:
+                reader.damage.append(f"{src.name}: attachment {a.name[:80]!r} at byte {a.offset}: {exc}; left out")
+                continue
+            w.add_attachment(rec.name, rec.media_type, rec.log_time, rec.create_time, rec.data)
+        for m in reader.metadata:
+            try:
+                rec = reader.metadata_record(m)
+            except ChunkDamage as exc:
+                reader.damage.append(f"{src.name}: metadata {m.name[:80]!r} at byte {m.offset}: {exc}; left out")
+                continue
+            w.add_metadata(rec.name, rec.metadata)
         w.close()
     except BaseException:
         w.abort()
@@ -783,7 +800,7 @@ def recover(folder: str | Path, progress=None) -> str:
                     except BagError:  # unreadable QoS (or an alias bomb): recovered without it
                         qos = []
                     topics[ch.topic] = TopicInfo(ch.topic, ch.schema_name, qos if isinstance(qos, list) else [],
-                                                 ch.metadata.get("topic_type_hash", ""))
+                                                 ch.metadata.get("topic_type_hash", ""), ch.message_encoding)
                 topics[ch.topic].count += int(n)
             n_file += len(block)
             tick(len(block))

@@ -42,11 +42,14 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 1, 2, 3, 4, 5, 6, 7
-OP_CHUNK_INDEX, OP_STATISTICS, OP_SUMMARY_OFFSET, OP_DATA_END = 8, 11, 14, 15
+OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX, OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX = 8, 9, 10, 11, 12, 13
+OP_SUMMARY_OFFSET, OP_DATA_END = 14, 15
 MAX_CHUNK_BYTES = 64 << 20  # uncompressed, per chunk
 MAX_RATIO = 100  # uncompressed <= MAX_RATIO * compressed + 1 MiB
 MAX_SUMMARY_BYTES = 64 << 20
-MAX_RECORD_BYTES = 64 << 20  # a top-level record of an unchunked file
+MAX_RECORD_BYTES = MAX_CHUNK_BYTES + (1 << 20)  # a top-level record (a chunk stored uncompressed, with its header)
+RUN_BYTES = 1 << 20  # a file's top-level messages are read in runs of about this many bytes (as a chunk)
+WINDOW = 4 << 20  # a file without a chunk index is walked this many bytes at a time
 MESSAGE_HEADER = 31  # opcode 1, length 8, channel 2, sequence 4, log time 8, publish time 8
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("channel", "<u2"), ("seq", "<u4"), ("log", "<u8"),
@@ -69,6 +72,7 @@ class ChannelInfo:
     schema_name: str
     schema_encoding: str
     schema_data: bytes
+    schema_id: int = 0  # 0: a channel without a schema
 
 
 @dataclass
@@ -185,9 +189,9 @@ def parse_chunk(body: bytes | memoryview) -> tuple[bytes, int, int]:
         raise ChunkDamage("chunk compression field runs past the record")
     comp = bytes(mv[32:32 + clen]).decode("utf-8", "replace")
     (rlen,) = struct.unpack_from("<Q", mv, 32 + clen)
-    data = mv[40 + clen:]
-    if rlen != len(data):
-        raise ChunkDamage(f"chunk records declare {rlen} bytes, the record holds {len(data)}")
+    if 40 + clen + rlen > len(mv):
+        raise ChunkDamage(f"chunk records declare {rlen} bytes, the record holds {len(mv) - 40 - clen}")
+    data = mv[40 + clen:40 + clen + rlen]  # what follows is padding (later fields): ignored
     check_chunk_size(usize, rlen)
     try:
         buf = _decompress(comp, data, usize)
@@ -243,17 +247,21 @@ def _message_columns(buf: np.ndarray, offs: np.ndarray):
 
 @dataclass
 class _ChunkRef:
+    """Where a file's messages are, one piece at a time: a Chunk record (from the summary's chunk
+    index, or found by the scan of a file without one), or a run of top-level Message records
+    (``run``: the records in [offset, offset + length), found by the scan)."""
     file: int
-    offset: int  # of the chunk record
-    length: int  # of the chunk record
+    offset: int  # of the chunk record (or the run's first record)
+    length: int  # of the chunk record (or the run)
     index_offsets: dict  # channel id -> MessageIndex record offset
     index_length: int
-    start: int
-    end: int
-    count: int | None  # messages, from the message indexes (None: unknown)
+    start: int  # earliest log time of its messages [ns]
+    end: int  # latest
+    count: int | None  # messages (None: unknown)
     compression: str = ""
     compressed_size: int = 0
     uncompressed_size: int = 0
+    run: bool = False
 
 
 @dataclass
@@ -274,12 +282,57 @@ class RawChunk:
 
 
 @dataclass
+class AttachmentRef:
+    """An Attachment record of file ``file`` (from the summary's attachment index or the scan);
+    ``ChunkReader.attachment`` reads it."""
+    file: int
+    offset: int  # of the record
+    length: int  # of the record
+    name: str
+    media_type: str
+    log_time: int
+    create_time: int
+    data_size: int
+
+
+@dataclass
+class MetadataRef:
+    """A Metadata record of file ``file``; ``ChunkReader.metadata_record`` reads it."""
+    file: int
+    offset: int
+    length: int
+    name: str
+
+
+@dataclass
 class _File:
     path: Path
     size: int
-    chunks: list = field(default_factory=list)
-    indexed: bool = False
-    note: str = ""  # why it is read linearly
+    chunks: list = field(default_factory=list)  # _ChunkRef, in file order
+    data_end: int | None = None  # where the data section ends (the summary's start), if a footer says so
+    footer: bool = False  # the file ends with a Footer record and the magic
+    scanned: bool = False  # its data section was walked (no usable chunk index, or a summary that lacks channels)
+    read: int = 0  # messages yielded from it so far
+
+
+class _Window:
+    """A file read ``WINDOW`` bytes at a time, for walking its records in order."""
+
+    def __init__(self, fh, size: int):
+        self.fh, self.size = fh, size
+        self.buf, self.base = b"", 0
+
+    def at(self, pos: int, n: int) -> tuple[bytes, int]:
+        """(buffer, index of ``pos`` in it) holding at least ``n`` bytes from ``pos`` (fewer only at the end)."""
+        i = pos - self.base
+        if i < 0 or i + n > len(self.buf):
+            self.fh.seek(pos)
+            self.buf, self.base, i = self.fh.read(max(WINDOW, n)), pos, 0
+        return self.buf, i
+
+    def read(self, pos: int, n: int) -> bytes:
+        buf, i = self.at(pos, n)
+        return bytes(buf[i:i + n])
 
 
 class ChunkReader:
@@ -291,26 +344,46 @@ class ChunkReader:
         The files, in the bag's order.
     topics : iterable of str, optional
         Only these topics (the others are skipped without being copied out).
+    scan : bool
+        Walk every file's data section even where its summary indexes it (``recover``: every
+        attachment and metadata record, indexed or not).
+
+    Any valid MCAP file is read whole (the official conformance suite guards it, test/
+    test_conformance.py): with a chunk index its chunks are read where the index says; a file
+    without one (unchunked, chunks not indexed, no summary, cut short) is walked once first, its
+    records' headers only (``_scan``), which indexes it as a chunked file is: its chunks and its
+    runs of top-level messages (``RUN_BYTES`` each) with their log-time ranges. Schemas and
+    channels that the summary does not repeat are found the same way (the walk stops when every
+    channel the chunk index names is known). Every file's pieces are then merged by log time in
+    one pass (``blocks``).
 
     After (or during) ``blocks()``: ``damage`` lists what could not be read (file, where, why)
     and ``lost`` counts the messages known to be lost with it (a damaged chunk's message count
-    comes from its message index); ``unsorted`` says whether the file order was far from the
-    log-time order (it was sorted).
+    comes from its message index); ``unsorted`` says whether the pieces of a file were out of
+    log-time order in it (they were read in log-time order). A file without a chunk index is not
+    damage; a file without a footer (cut short) is.
     """
 
-    def __init__(self, paths: Sequence[str | Path], topics=None):
+    def __init__(self, paths: Sequence[str | Path], topics=None, scan: bool = False):
         self.files = [_File(Path(p), Path(p).stat().st_size) for p in paths]
         self.want = set(topics) if topics is not None else None
         self.channels: list[ChannelInfo] = []
         self._channel_key: dict[tuple[int, int], int] = {}
         self._schemas: dict[tuple[int, int], tuple[str, str, bytes]] = {}
+        self.attachments: list[AttachmentRef] = []
+        self.metadata: list[MetadataRef] = []
         self.damage: list[str] = []
         self.lost = 0
         self.lost_unknown = False  # a damaged chunk whose message count is not known
         self.unsorted = False
         self.read = 0  # messages yielded so far
         for k, f in enumerate(self.files):
-            self._open_summary(k, f)
+            with open(f.path, "rb") as fh:
+                self._open(k, f, fh, scan)
+        for ch in self.channels:  # schemas found after their channels (not repeated in the summary)
+            if ch.schema_id and not ch.schema_name and not ch.schema_encoding:
+                ch.schema_name, ch.schema_encoding, ch.schema_data = \
+                    self._schemas.get((ch.file, ch.schema_id), ("", "", b""))
 
     # -- channels -------------------------------------------------------------------------------
     def _add_schema(self, k: int, body: bytes) -> None:
@@ -319,7 +392,10 @@ class ChunkReader:
         name, pos = _string(body, pos)
         enc, pos = _string(body, pos)
         (n,) = struct.unpack_from("<I", body, pos)
-        self._schemas[(k, sid)] = (name, enc, bytes(body[pos + 4:pos + 4 + n]))
+        if pos + 4 + n > len(body):
+            raise ChunkDamage("schema data runs past the record")
+        if sid:  # 0 is no schema
+            self._schemas.setdefault((k, sid), (name, enc, bytes(body[pos + 4:pos + 4 + n])))
 
     def _add_channel(self, k: int, body: bytes) -> None:
         cid, sid = struct.unpack_from("<HH", body, 0)
@@ -330,6 +406,8 @@ class ChunkReader:
         pos += 4
         meta = {}
         end = pos + mlen
+        if end > len(body):
+            raise ChunkDamage("channel metadata runs past the record")
         while pos < end:
             key, pos = _string(body, pos)
             val, pos = _string(body, pos)
@@ -341,7 +419,7 @@ class ChunkReader:
             return
         sname, senc, sdata = self._schemas.get((k, sid), ("", "", b""))
         self._channel_key[(k, cid)] = len(self.channels)
-        self.channels.append(ChannelInfo(k, cid, topic, enc, meta, sname, senc, sdata))
+        self.channels.append(ChannelInfo(k, cid, topic, enc, meta, sname, senc, sdata, sid))
 
     def channel_of(self, file: int, cid: int) -> int | None:
         return self._channel_key.get((file, cid))
@@ -349,76 +427,349 @@ class ChunkReader:
     def topic_ids(self, topic: str) -> list[int]:
         return [i for i, c in enumerate(self.channels) if c.topic == topic]
 
-    # -- the summary ----------------------------------------------------------------------------
-    def _open_summary(self, k: int, f: _File) -> None:
-        """Chunk indexes, schemas and channels from the summary; ``f.indexed`` False (read
-        linearly) when the file has none or it is unusable."""
-        from mcap.records import Channel, ChunkIndex, Schema
-        from mcap.stream_reader import StreamReader
+    def schemas(self, file: int) -> dict[int, tuple[str, str, bytes]]:
+        """The schemas of file ``file`` found so far: id -> (name, encoding, data)."""
+        return {sid: s for (k, sid), s in self._schemas.items() if k == file}
 
-        try:
-            with open(f.path, "rb") as fh:
-                if f.size < 2 * len(MAGIC) + 29:
-                    raise ChunkDamage("too short for a footer")
-                fh.seek(f.size - len(MAGIC) - 29)
-                tail = fh.read(29 + len(MAGIC))
-                if tail[-len(MAGIC):] != MAGIC or tail[0] != OP_FOOTER:
-                    raise ChunkDamage("no footer (cut short?)")
-                summary_start, _, _ = struct.unpack_from("<QQI", tail, 9)
-                if summary_start == 0:
-                    raise ChunkDamage("no summary")
-                size = f.size - len(MAGIC) - 29 - summary_start
-                if not 0 < size <= MAX_SUMMARY_BYTES:
-                    raise ChunkDamage(f"summary of {size} bytes (limit {MAX_SUMMARY_BYTES})")
-                fh.seek(summary_start)
-                data = fh.read(size)
-            chunks = []
-            for rec in _summary_records(StreamReader(io.BytesIO(data), skip_magic=True,
-                                                     record_size_limit=MAX_SUMMARY_BYTES)):
-                if isinstance(rec, Schema):
-                    self._schemas.setdefault((k, rec.id), (rec.name, rec.encoding, bytes(rec.data)))
-                elif isinstance(rec, Channel):
-                    self._register(k, rec.id, rec.schema_id, rec.topic, rec.message_encoding, dict(rec.metadata))
-                elif isinstance(rec, ChunkIndex):
-                    chunks.append(rec)
-        except Exception as exc:  # noqa: BLE001 - any failure here means: read the file linearly
-            f.note = str(exc)[:120] if isinstance(exc, ChunkDamage) else f"summary unreadable ({type(exc).__name__})"
+    def _unresolved(self, k: int, ids=None) -> bool:
+        """Whether a channel of file ``k`` (of ``ids``, or any) is unknown or lacks its schema."""
+        if ids is not None and any((k, c) not in self._channel_key for c in ids):
+            return True
+        return any(ch.file == k and ch.schema_id and (k, ch.schema_id) not in self._schemas
+                   and (ids is None or ch.id in ids) for ch in self.channels)
+
+    # -- opening: the summary, or a scan of the data section --------------------------------------
+    def _open(self, k: int, f: _File, fh, scan: bool) -> None:
+        index = self._open_summary(k, f, fh)
+        if index is None or scan:
+            self._scan(k, f, fh)
             return
-        if not chunks:
-            f.note = "no chunk index"
-            return
+        chunks, stats = index
         for ci in chunks:
             f.chunks.append(_ChunkRef(k, ci.chunk_start_offset, ci.chunk_length, dict(ci.message_index_offsets),
                                       ci.message_index_length, ci.message_start_time, ci.message_end_time, None,
                                       ci.compression, ci.compressed_size, ci.uncompressed_size))
-        f.indexed = True
+        f.chunks.sort(key=lambda c: c.offset)
+        ids = set()
+        for c in f.chunks:
+            ids.update(c.index_offsets)
+        no_index = any(not c.index_offsets and c.uncompressed_size for c in f.chunks)  # channels unknown
+        n_ch = sum(1 for kk, _ in self._channel_key if kk == k)
+        n_sc = sum(1 for kk, _ in self._schemas if kk == k)
+        short = stats is not None and (stats.channel_count > n_ch or stats.schema_count > n_sc)
+        if no_index or short or self._unresolved(k, ids):
+            # channels or schemas only in the data section (not repeated in the summary): found there
+            self._scan(k, f, fh, until_known=None if (no_index or short) else ids)
+
+    def _open_summary(self, k: int, f: _File, fh):
+        """(chunk indexes, statistics) from the summary, with its schemas, channels, attachment
+        and metadata indexes; None when there is no chunk index to read the file by (no summary,
+        none in it, or no footer: the file is scanned then). A summary that fails its CRC or
+        does not parse is damage."""
+        from mcap.records import AttachmentIndex, Channel, ChunkIndex, MetadataIndex, Schema, Statistics
+        from mcap.stream_reader import StreamReader
+
+        tail_len = 29 + len(MAGIC)
+        if f.size < len(MAGIC) + tail_len:
+            return None
+        fh.seek(f.size - tail_len)
+        tail = fh.read(tail_len)
+        op, ln = _REC.unpack_from(tail, 0)
+        if tail[-len(MAGIC):] != MAGIC or op != OP_FOOTER or ln != 20:
+            return None  # no footer: cut short (the scan says so)
+        summary_start, _, crc = struct.unpack_from("<QQI", tail, 9)
+        footer_at = f.size - tail_len
+        if summary_start == 0:  # no summary: valid
+            f.footer, f.data_end = True, footer_at
+            return None
+        where = f"{f.path.name}: summary at byte {summary_start}"
+        if not len(MAGIC) <= summary_start <= footer_at:
+            self.damage.append(f"{where}: outside the file; read without it")
+            return None
+        f.footer, f.data_end = True, summary_start
+        size = footer_at - summary_start
+        if size > MAX_SUMMARY_BYTES:
+            self.damage.append(f"{where}: {size} bytes (limit {MAX_SUMMARY_BYTES}); read without it")
+            return None
+        fh.seek(summary_start)
+        data = fh.read(size)
+        if crc and zlib.crc32(tail[:1 + 8 + 8 + 8], zlib.crc32(data)) != crc:
+            self.damage.append(f"{where}: its CRC does not match; read without it")
+            return None
+        chunks, stats, recs = [], None, []
+        try:
+            for rec in _summary_records(StreamReader(io.BytesIO(data), skip_magic=True,
+                                                     record_size_limit=MAX_SUMMARY_BYTES)):
+                recs.append(rec)
+        except Exception as exc:  # noqa: BLE001 - a summary that does not parse: damage, the file is scanned
+            self.damage.append(f"{where}: does not parse ({type(exc).__name__}); read without it")
+            return None
+        for rec in recs:
+            if isinstance(rec, Schema):
+                if rec.id:
+                    self._schemas.setdefault((k, rec.id), (rec.name, rec.encoding, bytes(rec.data)))
+            elif isinstance(rec, Channel):
+                self._register(k, rec.id, rec.schema_id, rec.topic, rec.message_encoding, dict(rec.metadata))
+            elif isinstance(rec, ChunkIndex):
+                chunks.append(rec)
+            elif isinstance(rec, Statistics):
+                stats = rec
+            elif isinstance(rec, AttachmentIndex):
+                self.attachments.append(AttachmentRef(k, rec.offset, rec.length, rec.name, rec.media_type,
+                                                      rec.log_time, rec.create_time, rec.data_size))
+            elif isinstance(rec, MetadataIndex):
+                self.metadata.append(MetadataRef(k, rec.offset, rec.length, rec.name))
+        if not chunks and not (stats is not None and stats.message_count == 0 and stats.attachment_count
+                               == len([a for a in self.attachments if a.file == k]) and stats.metadata_count
+                               == len([m for m in self.metadata if m.file == k])):
+            return None  # no chunk index: the data section is scanned (unless the statistics say it is empty)
+        return chunks, stats
+
+    def _scan(self, k: int, f: _File, fh, until_known: set | None = None) -> None:
+        """Walk file ``k``'s data section record by record (headers only; a window of ``WINDOW``
+        bytes at a time), in file order: schemas and channels registered, its chunks (with the
+        MessageIndex records after them) and its runs of top-level messages (with their log-time
+        range) indexed in ``f.chunks``, attachments and metadata records listed. A chunk is
+        decompressed here only when its channels are not known otherwise (no message index, or
+        channels not seen yet). With ``until_known`` (channel ids): only schemas and channels are
+        wanted (the summary indexes the chunks), the walk stops once those are all known.
+        Damage (a record past the end, garbage) is reported and the walk resynchronises on the
+        next valid record; a file that ends before a footer is reported cut short."""
+        name = f.path.name
+        discover = until_known is not None
+        fh.seek(0)
+        head = fh.read(len(MAGIC))
+        if head != MAGIC:
+            if not discover:
+                self.damage.append(f"{name}: cut short after 0 messages (empty)" if len(head) < len(MAGIC)
+                                   and MAGIC.startswith(head) else f"{name}: not an MCAP file (bad magic)")
+            return
+        if not discover:  # the scan lists them all, indexed or not
+            self.attachments = [a for a in self.attachments if a.file != k]
+            self.metadata = [m for m in self.metadata if m.file != k]
+        end = f.data_end if f.data_end is not None else f.size
+        win = _Window(fh, f.size)
+        unpack, unpack_log = _REC.unpack_from, struct.Struct("<Q").unpack_from
+        refs: list[_ChunkRef] = []
+        found = 0  # messages found (where counts are known)
+        finished = False  # a DataEnd record, or the data section's end as the footer gives it
+        run_at = run_end = -1  # the run of top-level messages being gathered: [run_at, run_end)
+        run_lo = run_hi = run_n = 0
+        chunk: _ChunkRef | None = None  # the last chunk, gathering the MessageIndex records after it
+        pos = len(MAGIC)
+        buf, base = win.buf, win.base
+        while True:
+            if pos >= end:
+                finished = f.data_end is not None and pos == end
+                break
+            i = pos - base
+            if i < 0 or i + 23 > len(buf):
+                buf, i = win.at(pos, 23)
+                base = pos - i
+                if len(buf) - i < 9:
+                    if not discover:
+                        self.damage.append(f"{name}: cut short at byte {pos} (a record header is cut)")
+                    break
+            op, ln = unpack(buf, i)
+            nxt = pos + 9 + ln
+            if op == OP_MESSAGE and nxt <= end and ln >= MESSAGE_HEADER - 9 and i + 23 <= len(buf):
+                if not discover:
+                    (log,) = unpack_log(buf, i + 15)
+                    if pos != run_end or pos - run_at >= RUN_BYTES:
+                        if run_n:
+                            refs.append(_ChunkRef(k, run_at, run_end - run_at, {}, 0, run_lo, run_hi, run_n, run=True))
+                            found += run_n
+                        run_at, run_lo, run_hi, run_n = pos, log, log, 0
+                    run_n += 1
+                    run_end = nxt
+                    if log < run_lo:
+                        run_lo = log
+                    elif log > run_hi:
+                        run_hi = log
+                pos = nxt
+                continue
+            cut = None  # a record cut by the end of the file whose known fields may all be there
+            if nxt > f.size and end == f.size and op in (OP_CHUNK, OP_SCHEMA, OP_CHANNEL, OP_ATTACHMENT, OP_METADATA) \
+                    and (op != OP_CHUNK or _chunk_ref(k, pos, f.size - pos - 9,
+                                                      win.read(pos + 9, min(f.size - pos - 9, 4096))) is not None):
+                cut, ln, nxt = ln, f.size - pos - 9, f.size  # read as far as it goes, as the official reader does
+            elif nxt > end or ln > MAX_RECORD_BYTES or op == OP_MESSAGE:
+                nxt2 = self._resync(k, fh, pos + 1, end)
+                if not discover:
+                    what = "cut short" if nxt > f.size and nxt2 is None else "damaged"
+                    self.damage.append(f"{name}: {what} at byte {pos} (a record declares {ln} bytes)"
+                                       + (f"; resumed at byte {nxt2}" if nxt2 is not None else ""))
+                buf, base = win.buf, win.base
+                if nxt2 is None:
+                    break
+                pos = nxt2
+                continue
+            if run_n and not discover:  # a record other than a message ends the run
+                refs.append(_ChunkRef(k, run_at, run_end - run_at, {}, 0, run_lo, run_hi, run_n, run=True))
+                found += run_n
+            run_n, run_end = 0, -1
+            if op != OP_MESSAGE_INDEX and chunk is not None:
+                found += self._settle_chunk(k, f, chunk, win, discover)
+                chunk = None
+                if discover and not self._unresolved(k, until_known):
+                    return
+            if op == OP_CHUNK:
+                chunk = _chunk_ref(k, pos, ln, win.read(pos + 9, min(ln, 4096)))
+                if chunk is None:
+                    if not discover and cut is None:
+                        self.damage.append(f"{name}: chunk at byte {pos}: its header does not parse; skipped")
+                else:
+                    refs.append(chunk)
+            elif op == OP_MESSAGE_INDEX:
+                if chunk is not None and ln >= 6:
+                    cid, nbytes = struct.unpack_from("<HI", win.read(pos + 9, 6))
+                    if not chunk.index_offsets:
+                        chunk.index_length = 0
+                    chunk.index_offsets[cid] = pos
+                    chunk.index_length = nxt - min(chunk.index_offsets.values())
+                    chunk.count = (chunk.count or 0) + nbytes // 16
+            elif op in (OP_SCHEMA, OP_CHANNEL):
+                try:
+                    (self._add_schema if op == OP_SCHEMA else self._add_channel)(k, win.read(pos + 9, ln))
+                except (ChunkDamage, struct.error):
+                    if not discover:
+                        self.damage.append(f"{name}: unreadable {'schema' if op == OP_SCHEMA else 'channel'} record "
+                                           f"at byte {pos}")
+                if discover and not self._unresolved(k, until_known):
+                    return
+            elif op == OP_ATTACHMENT and not discover:
+                a = _attachment_ref(k, pos, ln, win.read(pos + 9, min(ln, 1 << 20)))
+                if a is None:
+                    self.damage.append(f"{name}: unreadable attachment record at byte {pos}")
+                else:
+                    self.attachments.append(a)
+            elif op == OP_METADATA and not discover:
+                try:
+                    mname, _ = _string(win.read(pos + 9, min(ln, 1 << 20)), 0)
+                    self.metadata.append(MetadataRef(k, pos, 9 + ln, mname))
+                except (ChunkDamage, struct.error):
+                    self.damage.append(f"{name}: unreadable metadata record at byte {pos}")
+            elif op == OP_DATA_END or op == OP_FOOTER:
+                finished = True
+                if op == OP_FOOTER and nxt + len(MAGIC) == f.size and win.read(nxt, len(MAGIC)) == MAGIC:
+                    f.footer = True  # a footer with more fields than this reader knows (padding)
+                break
+            pos = nxt
+            if cut is not None:
+                if not discover:
+                    self.damage.append(f"{name}: cut short at byte {pos - 9 - ln} (a record declares {cut} bytes)")
+                break
+        if chunk is not None:
+            found += self._settle_chunk(k, f, chunk, win, discover)
+        if discover:
+            return
+        if run_n:
+            refs.append(_ChunkRef(k, run_at, run_end - run_at, {}, 0, run_lo, run_hi, run_n, run=True))
+            found += run_n
+        f.chunks, f.scanned = refs, True
+        if not finished or not f.footer:
+            self.damage.append(f"{name}: cut short after {found} messages (no footer)")
+
+    def _settle_chunk(self, k: int, f: _File, c: _ChunkRef, win: _Window, discover: bool) -> int:
+        """A chunk found by the scan, its MessageIndex records gathered: decompressed and walked
+        when its channels are not all known (schemas and channels registered from it); its
+        message count (0 where unknown)."""
+        if c.index_offsets and not self._unresolved(k, c.index_offsets):
+            return c.count or 0
+        try:
+            buf, _, _ = parse_chunk(win.read(c.offset + 9, c.length - 9))
+            offs, other = walk_messages(buf)
+            for op, body in other:
+                (self._add_schema if op == OP_SCHEMA else self._add_channel)(k, body)
+        except (ChunkDamage, struct.error):
+            return c.count or 0  # reported when the chunk is read
+        if not c.index_offsets:
+            c.count = len(offs)
+        return len(offs)
+
+    def attachment(self, ref: AttachmentRef):
+        """The Attachment record at ``ref`` (``mcap.records.Attachment``), CRC checked; raises
+        ChunkDamage."""
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Attachment
+
+        body = self._record_body(ref.file, ref.offset, ref.length, 9)
+        try:
+            rec = Attachment.read(ReadDataStream(io.BytesIO(body)))
+            used = 8 + 8 + 4 + len(rec.name.encode()) + 4 + len(rec.media_type.encode()) + 8 + len(rec.data)
+            (crc,) = struct.unpack_from("<I", body, used)  # then padding, if any (later fields)
+        except Exception as exc:  # noqa: BLE001 - a record that does not parse is damage
+            raise ChunkDamage(f"attachment does not parse ({type(exc).__name__})") from None
+        if crc and zlib.crc32(body[:used]) != crc:
+            raise ChunkDamage("attachment CRC does not match")
+        return rec
+
+    def metadata_record(self, ref: MetadataRef):
+        """The Metadata record at ``ref`` (``mcap.records.Metadata``); raises ChunkDamage."""
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Metadata
+
+        body = self._record_body(ref.file, ref.offset, ref.length, 12)
+        try:
+            return Metadata.read(ReadDataStream(io.BytesIO(body)))
+        except Exception as exc:  # noqa: BLE001
+            raise ChunkDamage(f"metadata record does not parse ({type(exc).__name__})") from None
+
+    def _record_body(self, k: int, offset: int, length: int, opcode: int) -> bytes:
+        f = self.files[k]
+        if offset < 0 or length < 9 or offset + length > f.size or length > MAX_RECORD_BYTES:
+            raise ChunkDamage("the record is outside the file")
+        with open(f.path, "rb") as fh:
+            fh.seek(offset)
+            raw = fh.read(length)
+        op, ln = _REC.unpack_from(raw, 0)
+        if op != opcode or (ln != length - 9 and not (ln > length - 9 and offset + length == f.size)):  # or cut short
+            raise ChunkDamage(f"not the record the index names (opcode {op})")
+        return raw[9:]
 
     # -- blocks ---------------------------------------------------------------------------------
     def blocks(self, max_messages: int = 200_000, start_ns: int | None = None,
-               on_chunk=None) -> Iterator[MessageBlock]:
-        """The messages of every file in log-time order, a block at a time (about
-        ``max_messages`` each; a block never splits equal log times). Memory: the chunks that
-        overlap in time, at most. ``start_ns``: only messages logged at or after it (chunks that
-        end before it are not read). ``on_chunk(RawChunk)`` sees each indexed chunk as read."""
-        sources = []
+               on_chunk=None, log_time_order: bool = True) -> Iterator[MessageBlock]:
+        """The messages of every file in log-time order (ties in file order: the bag's files in
+        turn), a block at a time (about ``max_messages`` each; a block never splits equal log
+        times). Every file's pieces (chunks; runs of top-level messages) are taken in order of
+        their earliest log time; a message is passed on once no piece still to be read can hold
+        an earlier one (its log time is below the next piece's start): exact, whatever the file
+        order, holding only the messages of pieces that overlap in time. ``start_ns``: only
+        messages logged at or after it (pieces that end before it are not read).
+        ``on_chunk(RawChunk)`` sees each indexed chunk as read. ``log_time_order`` False: the
+        messages in file order (a streamed read: file by file, piece by piece)."""
+        refs = [c for f in self.files for c in f.chunks if start_ns is None or c.end >= start_ns]
+        rank = {id(c): r for r, c in enumerate(refs)}  # file order (files in turn, each's pieces in order)
         for f in self.files:
-            if f.indexed:
-                refs = sorted(f.chunks, key=lambda c: (c.start, c.offset))
-                if any(b.offset < a.offset for a, b in zip(refs, refs[1:])):
-                    self.unsorted = True  # chunks out of log order in the file: read in log order here
-                sources += [c for c in refs if start_ns is None or c.end >= start_ns]
-        sources.sort(key=lambda c: (c.start, c.file, c.offset))
-        pending: list[tuple[tuple, MessageBlock]] = []  # (file-order key, block) not yet emitted
+            starts = [c.start for c in f.chunks if c.count != 0]
+            if any(b < a for a, b in zip(starts, starts[1:])):
+                self.unsorted = True  # pieces out of log order in the file: read in log order here
+        if not log_time_order:
+            for serial, c in enumerate(refs):
+                blk = self._load(c, serial, on_chunk)
+                if blk is not None and start_ns is not None:
+                    blk = blk.take(np.flatnonzero(blk.log_time >= start_ns))
+                if blk is not None and len(blk):
+                    self.read += len(blk)
+                    yield blk
+            return
+        sources = sorted(refs, key=lambda c: (c.start, rank[id(c)]))
+        pending: list[tuple[np.ndarray, MessageBlock]] = []  # (file-order key of each message, block) not emitted
         out: list[MessageBlock] = []
         out_n = 0
 
         def emit(before: int | None):
-            """Everything pending with log time < before (all if None), sorted."""
+            """Everything pending with log time < before (all if None), sorted by log time, ties
+            in file order."""
             nonlocal pending
             if not pending:
                 return None
-            pending.sort(key=lambda kb: kb[0])
+            keys = np.concatenate([k for k, _ in pending]) if len(pending) > 1 else pending[0][0]
             whole = concat_blocks([b for _, b in pending])
+            if len(keys) > 1 and np.any(keys[1:] < keys[:-1]):  # into file order first
+                o = np.argsort(keys, kind="stable")
+                whole, keys = whole.take(o), keys[o]
             order = np.argsort(whole.log_time, kind="stable")
             if before is not None:
                 cut = int(np.searchsorted(whole.log_time[order], before, side="left"))
@@ -426,23 +777,29 @@ class ChunkReader:
             else:
                 now, later = order, order[:0]
             if len(later):
-                rest = whole.take(np.sort(later))  # file order kept for the next sort
-                key = pending[0][0]
-                pending = [(key, _compact(rest))]
+                later = np.sort(later)  # file order kept
+                pending = [(keys[later], _compact(whole.take(later)))]
             else:
                 pending = []
             return whole.take(now) if len(now) else None
 
         for serial, c in enumerate(sources):
-            blk = self._load_chunk(c, serial, on_chunk)
+            blk = self._load(c, serial, on_chunk)
             if blk is not None and start_ns is not None:
                 blk = blk.take(np.flatnonzero(blk.log_time >= start_ns))
             if blk is not None and len(blk):
+                lo = int(blk.log_time.min())
+                if lo < c.start:  # a lying chunk index or chunk header: said, read as well as it goes
+                    f = self.files[c.file]
+                    self.damage.append(f"{f.path.name}: {'run' if c.run else 'chunk'} at byte {c.offset} declares "
+                                       f"its messages from {c.start} ns, holds one at {lo} ns: log-time order not "
+                                       "guaranteed around it")
                 ready = emit(c.start)
                 if ready is not None:
                     out.append(ready)
                     out_n += len(ready)
-                pending.append(((c.file, c.offset), blk))
+                pending.append((rank[id(c)] * _INNER + np.arange(len(blk)), blk))
+                self.files[c.file].read += len(blk)
                 if out_n >= max_messages:
                     merged = concat_blocks(out)
                     self.read += len(merged)
@@ -455,18 +812,36 @@ class ChunkReader:
             merged = concat_blocks(out)
             self.read += len(merged)
             yield _compact(merged)
-        for k, f in enumerate(self.files):
-            if not f.indexed:
-                for blk in self._linear(k, f, max_messages):
-                    if start_ns is not None:
-                        blk = blk.take(np.flatnonzero(blk.log_time >= start_ns))
-                    yield blk
 
     def _keep(self, channel: np.ndarray) -> np.ndarray:
         if self.want is None:
             return np.ones(len(channel), bool)
         keep = np.array([self.channels[c].topic in self.want for c in range(len(self.channels))] + [False])
         return keep[channel]
+
+    def _load(self, c: _ChunkRef, serial: int = -1, on_chunk=None) -> MessageBlock | None:
+        """The block of a piece, its messages in file order (None if it is damaged: reported)."""
+        blk = self._load_run(c, serial) if c.run else self._load_chunk(c, serial, on_chunk)
+        return _compact(blk) if blk is not None and self.want is not None else blk
+
+    def _load_run(self, c: _ChunkRef, serial: int) -> MessageBlock | None:
+        """A run of top-level message records (found by the scan)."""
+        f = self.files[c.file]
+        with open(f.path, "rb") as fh:
+            fh.seek(c.offset)
+            raw = fh.read(c.length)
+        try:
+            if len(raw) != c.length:
+                raise ChunkDamage("the file is shorter than when it was opened")
+            offs, _ = walk_messages(raw)
+            arr = np.frombuffer(raw, np.uint8)
+            cols = _message_columns(arr, offs)
+        except ChunkDamage as exc:
+            self.damage.append(f"{f.path.name}: messages at byte {c.offset}: {exc}; skipped ({c.count} messages lost)")
+            self.lost += c.count or 0
+            return None
+        blk, _ = self._columns_block(c.file, arr, offs, cols, serial, f"{f.path.name}: messages at byte {c.offset}")
+        return blk
 
     def _load_chunk(self, c: _ChunkRef, serial: int = -1, on_chunk=None) -> MessageBlock | None:
         f = self.files[c.file]
@@ -478,6 +853,7 @@ class ChunkReader:
                 fh.seek(c.offset)
                 raw = fh.read(c.length)
                 idx_raw = b""
+                lo = 0
                 if c.index_offsets:
                     lo = min(c.index_offsets.values())
                     hi = lo + c.index_length
@@ -485,7 +861,7 @@ class ChunkReader:
                         raise ChunkDamage("the chunk index's message index range is outside the file")
                     fh.seek(lo)
                     idx_raw = fh.read(c.index_length)
-            counts = None
+            counts = c.count
             offsets_by_channel = None
             if idx_raw:
                 try:
@@ -494,7 +870,7 @@ class ChunkReader:
                 except ChunkDamage:
                     offsets_by_channel = None
             op, ln = _REC.unpack_from(raw, 0)
-            if op != OP_CHUNK or ln != c.length - 9:
+            if op != OP_CHUNK or (ln != c.length - 9 and not (ln > c.length - 9 and c.offset + c.length == f.size)):
                 raise ChunkDamage(f"not a chunk record (opcode {op}, length {ln})")
             buf, _, _ = parse_chunk(memoryview(raw)[9:])
         except ChunkDamage as exc:
@@ -522,103 +898,7 @@ class ChunkReader:
             on_chunk(RawChunk(serial, c.file, raw, idx_raw, {k: v - lo for k, v in c.index_offsets.items()},
                               {k: len(v) for k, v in offsets_by_channel.items()}, c.start, c.end,
                               c.compression, c.compressed_size, c.uncompressed_size))
-        return _compact(blk) if self.want is not None else blk
-
-    def _linear(self, k: int, f: _File, max_messages: int) -> Iterator[MessageBlock]:
-        """A file without a usable summary, record by record: chunks decompressed and used
-        whole, top-level messages collected; on a damaged record, resynchronise on the next
-        valid chunk or message record and report what was skipped."""
-        pieces: list[MessageBlock] = []
-        n_piece = 0
-        total = 0  # messages found
-        footer = False
-        with open(f.path, "rb") as fh:
-            data = fh.read(len(MAGIC))
-            if data != MAGIC:
-                self.damage.append(f"{f.path.name}: cut short after 0 messages (empty)" if len(data) < len(MAGIC)
-                                   and MAGIC.startswith(data) else f"{f.path.name}: not an MCAP file (bad magic)")
-                return
-            pos = len(MAGIC)
-            top_offs: list[int] = []
-            top_buf = bytearray()
-            while pos < f.size:
-                fh.seek(pos)
-                head = fh.read(9)
-                if len(head) < 9:
-                    self.damage.append(f"{f.path.name}: cut short at byte {pos}")
-                    break
-                op, ln = _REC.unpack(head)
-                if op == OP_FOOTER or (op == OP_DATA_END and ln == 4):
-                    footer = True
-                    break
-                ok_len = 0 <= ln <= MAX_RECORD_BYTES and pos + 9 + ln <= f.size
-                if not ok_len:
-                    nxt = self._resync(k, fh, pos + 1, f.size)
-                    what = "cut short" if pos + 9 + ln > f.size and nxt is None else "damaged"
-                    self.damage.append(f"{f.path.name}: {what} at byte {pos} (a record declares {ln} bytes)"
-                                       + (f"; resumed at byte {nxt}" if nxt is not None else ""))
-                    if nxt is None:
-                        break
-                    pos = nxt
-                    continue
-                body = fh.read(ln)
-                if op == OP_SCHEMA:
-                    try:
-                        self._add_schema(k, body)
-                    except Exception:  # noqa: BLE001
-                        self.damage.append(f"{f.path.name}: unreadable schema record at byte {pos}")
-                elif op == OP_CHANNEL:
-                    try:
-                        self._add_channel(k, body)
-                    except Exception:  # noqa: BLE001
-                        self.damage.append(f"{f.path.name}: unreadable channel record at byte {pos}")
-                elif op == OP_MESSAGE:
-                    total += 1
-                    top_offs.append(len(top_buf))
-                    top_buf += head + body
-                    if len(top_offs) >= max_messages:
-                        pieces.append(self._top_block(k, top_offs, top_buf))
-                        n_piece += len(top_offs)
-                        top_offs, top_buf = [], bytearray()
-                elif op == OP_CHUNK:
-                    try:
-                        buf, _, _ = parse_chunk(body)
-                        offs, other = walk_messages(buf)
-                        for o, b in other:
-                            (self._add_schema if o == OP_SCHEMA else self._add_channel)(k, b)
-                        pieces.append(self._block_from(k, np.frombuffer(buf, np.uint8), offs))
-                        n_piece += len(offs)
-                        total += len(offs)
-                    except ChunkDamage as exc:
-                        self.damage.append(f"{f.path.name}: chunk at byte {pos}: {exc}; skipped")
-                pos += 9 + ln
-                if n_piece >= max_messages:
-                    yield from self._sorted_pieces(pieces)
-                    pieces, n_piece = [], 0
-            if top_offs:
-                pieces.append(self._top_block(k, top_offs, top_buf))
-        if not footer:
-            self.damage.append(f"{f.path.name}: cut short after {total} messages (no footer)")
-        elif f.note:
-            self.damage.append(f"{f.path.name}: index unusable ({f.note}): read linearly")
-        if pieces:
-            yield from self._sorted_pieces(pieces)
-
-    def _sorted_pieces(self, pieces) -> Iterator[MessageBlock]:
-        blk = concat_blocks(pieces)
-        order = np.argsort(blk.log_time, kind="stable")
-        if np.any(order != np.arange(len(order))):
-            self.unsorted = self.unsorted or bool(np.any(np.diff(blk.log_time) < 0))
-        out = _compact(blk.take(order))
-        self.read += len(out)
-        yield out
-
-    def _top_block(self, k: int, offs: list[int], buf: bytearray) -> MessageBlock:
-        return self._block_from(k, np.frombuffer(bytes(buf), np.uint8), np.array(offs, dtype=np.int64))
-
-    def _block_from(self, k: int, arr: np.ndarray, offs: np.ndarray) -> MessageBlock:
-        cols = _message_columns(arr, offs)
-        return _compact(self._columns_block(k, arr, offs, cols, -1, self.files[k].path.name)[0])
+        return blk
 
     def _columns_block(self, k: int, arr: np.ndarray, offs: np.ndarray, cols, serial: int, where: str):
         """The block of the message records at ``offs`` of file ``k`` (``cols``: their header
@@ -684,6 +964,37 @@ def _plausible_message(fh, at: int, ln: int, size: int) -> bool:
     op, ln2 = _REC.unpack(nxt)
     return op in (OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_SCHEMA, OP_CHANNEL, OP_DATA_END, OP_FOOTER) and \
         end + 9 + ln2 <= size
+
+
+_INNER = 1 << 26  # a piece holds fewer messages than this (MAX_CHUNK_BYTES / the smallest message record)
+
+
+def _chunk_ref(k: int, pos: int, ln: int, head: bytes) -> _ChunkRef | None:
+    """A Chunk record at ``pos`` (``ln`` bytes after its opcode and length), from the first
+    bytes of its body: its time range, sizes and compression; None if they do not parse."""
+    try:
+        start, end, usize, _, clen = struct.unpack_from("<QQQII", head, 0)
+        comp = bytes(head[32:32 + clen]).decode("utf-8", "replace")
+        (rlen,) = struct.unpack_from("<Q", head, 32 + clen)
+    except struct.error:
+        return None
+    if 40 + clen + rlen > ln:
+        return None
+    return _ChunkRef(k, pos, 9 + ln, {}, 0, start, end, None, comp, rlen, usize)
+
+
+def _attachment_ref(k: int, pos: int, ln: int, body: bytes) -> AttachmentRef | None:
+    """An Attachment record at ``pos`` from the first bytes of its body; None if they do not parse."""
+    try:
+        log, create = struct.unpack_from("<QQ", body, 0)
+        name, at = _string(body, 16)
+        media, at = _string(body, at)
+        (size,) = struct.unpack_from("<Q", body, at)
+    except (struct.error, ChunkDamage):
+        return None
+    if at + 8 + size + 4 > ln:
+        return None
+    return AttachmentRef(k, pos, 9 + ln, name, media, log, create, size)
 
 
 def _summary_records(reader):
@@ -888,6 +1199,8 @@ class ChunkWriter:
         self.schemas: dict[int, object] = {}
         self.channels: dict[int, object] = {}
         self.chunk_indexes: list = []
+        self.attachment_indexes: list = []
+        self.metadata_indexes: list = []
         self.stats = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
                                 metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
                                 channel_message_counts={})
@@ -978,6 +1291,29 @@ class ChunkWriter:
         self.channels[cid] = c
         self._write(_record(c))
         return cid
+
+    def add_attachment(self, name: str, media_type: str, log_time: int, create_time: int, data: bytes) -> None:
+        """An Attachment record (outside the chunks, indexed in the summary)."""
+        from mcap.records import Attachment, AttachmentIndex
+
+        self._flush(final=True)  # the messages before it stay before it
+        offset = self._pos
+        rec = _record(Attachment(create_time=create_time, log_time=log_time, name=name, media_type=media_type,
+                                 data=data))
+        self._write(rec)
+        self.attachment_indexes.append(AttachmentIndex(offset=offset, length=len(rec), log_time=log_time,
+                                                       create_time=create_time, data_size=len(data), name=name,
+                                                       media_type=media_type))
+
+    def add_metadata(self, name: str, metadata: dict) -> None:
+        """A Metadata record (outside the chunks, indexed in the summary)."""
+        from mcap.records import Metadata, MetadataIndex
+
+        self._flush(final=True)
+        offset = self._pos
+        rec = _record(Metadata(name=name, metadata=dict(metadata)))
+        self._write(rec)
+        self.metadata_indexes.append(MetadataIndex(offset=offset, length=len(rec), name=name))
 
     def write_records(self, records: np.ndarray, offsets: np.ndarray, channel: np.ndarray, log_time: np.ndarray,
                       sorted_by_log: bool = False) -> None:
@@ -1105,8 +1441,10 @@ class ChunkWriter:
         groups = []
         st = self.stats
         st.schema_count, st.channel_count = len(self.schemas), len(self.channels)
+        st.attachment_count, st.metadata_count = len(self.attachment_indexes), len(self.metadata_indexes)
         for opcode, recs in ((OP_SCHEMA, list(self.schemas.values())), (OP_CHANNEL, list(self.channels.values())),
-                             (OP_STATISTICS, [st]), (OP_CHUNK_INDEX, self.chunk_indexes)):
+                             (OP_STATISTICS, [st]), (OP_CHUNK_INDEX, self.chunk_indexes),
+                             (OP_ATTACHMENT_INDEX, self.attachment_indexes), (OP_METADATA_INDEX, self.metadata_indexes)):
             if not recs:
                 continue
             start = self._pos
