@@ -378,3 +378,74 @@ def test_writer_refuses_to_overwrite_a_recording(tmp_path):
     with pytest.raises(BagError, match="refusing to overwrite"):
         BagWriter(folder)
     assert {f.name: f.read_bytes() for f in folder.iterdir()} == before
+
+
+def f_hat_of(folder):
+    """{stamp: f_hat} of an offline output (BagReader and our CDR decoder: fast)."""
+    out = {}
+    for m in BagReader(folder).messages(["/circuit/f_hat"]):
+        stamp, values, _ = decode_joint_state(m.data)
+        out[stamp] = values
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference_offline(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reference_offline") / "out"
+    return run_offline(REFERENCE, out, GAINS), f_hat_of(out)
+
+
+@pytest.mark.parametrize("variant", ["channels not repeated", "schemas not repeated", "unchunked"])
+def test_a_bag_rewritten_by_the_official_writer_gives_offline_the_same_f_hat(tmp_path, variant, reference_offline):
+    """The reference bag's file written again by the official Python mcap Writer without
+    repeating its channels in the summary, without repeating its schemas, or unchunked (all
+    legal MCAP): offline gives the same f_hat (8000 samples) as on the original, finds no
+    damage, checks the input types, and its output keeps every copied topic's schema."""
+    from mcap.writer import Writer
+
+    def rewrite(folder, rename=""):
+        shutil.copytree(REFERENCE, folder)
+        (path,) = folder.glob("*.mcap")
+        with open(path, "wb") as fh, open(REFERENCE / path.name, "rb") as src:
+            w = Writer(fh, use_chunking=variant != "unchunked", repeat_channels=variant != "channels not repeated",
+                       repeat_schemas=variant != "schemas not repeated")
+            w.start(profile="ros2", library="mcap python")
+            reader = make_reader(src)
+            summary = reader.get_summary()
+            sids = {sid: w.register_schema(rename if rename and s.name == JS else s.name, s.encoding, s.data)
+                    for sid, s in summary.schemas.items()}
+            cids = {cid: w.register_channel(c.topic, c.message_encoding, sids[c.schema_id], c.metadata)
+                    for cid, c in summary.channels.items()}
+            for _, ch, m in reader.iter_messages(log_time_order=False):
+                w.add_message(cids[ch.id], m.log_time, m.data, m.publish_time, m.sequence)
+            w.finish()
+        return path
+
+    folder = tmp_path / "paper_circuit"
+    path = rewrite(folder)
+    assert path.read_bytes() != (REFERENCE / path.name).read_bytes()
+    with open(path, "rb") as fh:
+        s = make_reader(fh).get_summary()
+    assert {"channels not repeated": not s.channels, "schemas not repeated": not s.schemas,
+            "unchunked": not s.chunk_indexes}[variant]
+    res = run_offline(folder, tmp_path / "out", GAINS)
+    want, want_f = reference_offline
+    assert res.samples == want.samples == 8000 and not res.damage and res.counters == want.counters
+    got = f_hat_of(tmp_path / "out")
+    assert got.keys() == want_f.keys() and all(np.array_equal(got[s], want_f[s]) for s in want_f)
+    with open(REFERENCE / path.name, "rb") as fh:
+        s_in = make_reader(fh).get_summary()
+    schema_in = {c.topic: s_in.schemas[c.schema_id] for c in s_in.channels.values()}
+    with open(tmp_path / "out" / "out_0.mcap", "rb") as fh:
+        s_out = make_reader(fh).get_summary()
+    outputs = {f"/circuit/{t}" for t in ("x_hat", "residual", "f_hat", "fault_state")}
+    copied = [c for c in s_out.channels.values() if c.topic not in outputs]
+    assert len(copied) == len(schema_in) - len(outputs & set(schema_in)) > 5
+    for c in copied:
+        sc = s_out.schemas[c.schema_id]
+        want_sc = schema_in[c.topic]
+        assert (sc.name, sc.encoding, sc.data) == (want_sc.name, want_sc.encoding, want_sc.data) and sc.data, c.topic
+    # the type check sees the schemas: a contract topic whose schema is another type is refused
+    rewrite(tmp_path / "bad", rename="sensor_msgs/msg/JointStatX")
+    with pytest.raises(BagError, match="schema 'sensor_msgs/msg/JointStatX'"):
+        run_offline(tmp_path / "bad", tmp_path / "out_bad", GAINS)

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.exceptions import EndOfFile
-from mcap.records import Message
+from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import Reader as RosbagsReader
 
 from apo_ros.core.pipeline import EstimatorPipeline
-from apo_ros.io.bag import BagReader, BagWriter, recover
+from apo_ros.io.bag import BagReader, BagWriter, metadata_document, recover, write_metadata
 from apo_ros.io.cdr import JOINT_STATE, decode_joint_state
 from apo_ros.io.gains import load_gains
 from apo_ros.jobs.offline import run_offline
@@ -28,7 +28,7 @@ from conftest import ROOT
 from test_bag import TYPESTORE, assert_same, read_mcap, read_rosbags
 
 sys.path.insert(0, str(ROOT / "tools"))
-from make_long_bag import write_long_bag  # noqa: E402
+from make_long_bag import write_jittered_recording, write_long_bag  # noqa: E402
 
 GAINS = ROOT / "config" / "circuit_apo.yaml"
 INPUTS = ["/circuit/u", "/circuit/y", "/circuit/theta"]
@@ -151,6 +151,81 @@ def test_chunks_far_out_of_log_order_are_sorted_and_said_so(long_bag, tmp_path):
     want, _ = pipeline_message_by_message(long_bag)
     got = {s: v for _, s, v in read_rosbags(tmp_path / "out")["/circuit/f_hat"]}
     assert sorted(got) == sorted(want) and max(np.abs(got[s] - want[s]).max() for s in want) <= 1e-12
+
+
+def _file_order(path):
+    """(topic, log time, data) of every message of an MCAP file in file order, by the official
+    mcap stream reader (a crashed file: up to where it ends)."""
+    out, topics = [], {}
+    try:
+        for r in StreamReader(open(path, "rb")).records:
+            if isinstance(r, Channel):
+                topics[r.id] = r.topic
+            elif isinstance(r, Message):
+                out.append((topics[r.channel_id], r.log_time, bytes(r.data)))
+    except EndOfFile:  # no footer
+        pass
+    return out
+
+
+def _f_hat(folder):
+    return {s: v for s, v, _ in (decode_joint_state(m.data) for m in BagReader(folder).messages(["/circuit/f_hat"]))}
+
+
+def test_a_crashed_jittered_recording_and_a_mixed_bag_are_read_in_one_log_time_order(tmp_path):
+    """A crashed recording (no summary, no footer) of 300 000 messages whose arrival order jitters
+    by up to 3 ms against log time, and a two-file bag of an indexed file (u, y, x) and such an
+    unindexed one (theta, f) over the same time: messages() gives one log-time order, ties in
+    file order (the bag's files in turn), exactly the stable sort of what the official stream
+    reader reads in file order; offline on either gives the f_hat of the ordered bag (to 1e-12,
+    as in any block size: the batch core's blocks fall elsewhere)."""
+    src = tmp_path / "ordered"
+    write_long_bag(src, 1.0)  # 60 s at 1 kHz, five topics: 300 000 messages
+    crashed = tmp_path / "crashed"
+    assert write_jittered_recording(src, crashed, 3_000_000) == 300_000
+    (path,) = crashed.glob("*.mcap")
+    file_order = _file_order(path)
+    logs = [t for _, t, _ in file_order]
+    assert len(file_order) == 300_000 and path.read_bytes()[-8:] != b"\x89MCAP0\r\n"
+    late = np.maximum.accumulate(logs) - np.array(logs)  # how far each arrives after a later-logged one
+    assert 2_000_000 <= late.max() < 3_000_000 and (late > 0).sum() > 50_000  # jittered through and through
+    r = BagReader(crashed)
+    got = [(m.topic, m.log_time, m.data) for m in r.messages()]
+    assert got == sorted(file_order, key=lambda m: m[1])  # one log-time order, ties in file order
+    assert r.damage == "crashed_0.mcap: cut short after 300000 messages (no footer)"
+
+    short = tmp_path / "short"  # 20 s
+    write_long_bag(short, 1 / 3)
+    mixed = tmp_path / "mixed"  # an indexed file and an unindexed one, interleaved in time
+    write_jittered_recording(short, tmp_path / "a", 1, crash=False, topics=["/circuit/u", "/circuit/y", "/circuit/x"])
+    write_jittered_recording(short, tmp_path / "b", 3_000_000, topics=["/circuit/theta", "/circuit/f"])
+    mixed.mkdir()
+    (tmp_path / "a" / "a_0.mcap").rename(mixed / "mixed_0.mcap")
+    (tmp_path / "b" / "b_0.mcap").rename(mixed / "mixed_1.mcap")
+    info = BagReader(short)
+    files = [{"path": f"mixed_{i}.mcap", "starting_time": {"nanoseconds_since_epoch": info.start_ns},
+              "duration": {"nanoseconds": info.end_ns - info.start_ns}, "message_count": n}
+             for i, n in enumerate((60_000, 40_000))]
+    write_metadata(mixed, metadata_document(list(info.topics.values()), files, info.start_ns, info.end_ns, 100_000))
+    with open(mixed / "mixed_0.mcap", "rb") as fh:
+        assert make_reader(fh).get_summary().chunk_indexes  # indexed
+    both = _file_order(mixed / "mixed_0.mcap") + _file_order(mixed / "mixed_1.mcap")
+    r = BagReader(mixed)
+    got = [(m.topic, m.log_time, m.data) for m in r.messages()]
+    assert got == sorted(both, key=lambda m: m[1]) and len(got) == 100_000
+    assert r.damage == "mixed_1.mcap: cut short after 40000 messages (no footer)"
+
+    for bag, ordered, n in ((crashed, src, 60_000), (mixed, short, 20_000)):
+        want = _f_hat(_offline(ordered, tmp_path / f"o_{ordered.name}", n))
+        got = _f_hat(_offline(bag, tmp_path / f"o_{bag.name}", n))
+        assert sorted(got) == sorted(want) and len(want) == n
+        assert max(np.abs(got[s] - want[s]).max() for s in want) <= 1e-12, bag.name  # as for any block size
+
+
+def _offline(bag, out, samples):
+    res = run_offline(bag, out, GAINS, outputs_only=True)
+    assert res.samples == samples and res.batch, res
+    return out
 
 
 def _damage_middle_chunk(folder):

@@ -53,6 +53,49 @@ def write_long_bag(folder: str | Path, minutes: float, rate: float = 1000.0, mod
     return write_scenario_bag(folder, model, sc, namespace, compression=compression, block=block, progress=progress)
 
 
+def write_jittered_recording(src: str | Path, dst: str | Path, jitter_ns: int = 3_000_000, seed: int = 1,
+                             crash: bool = True, topics: list[str] | None = None) -> int:
+    """``src``'s messages written again by the recorder's crash-safe writer (unchunked, flushed
+    per message) in an arrival order that jitters against log time: each message arrives at its
+    log time plus a uniform draw of [0, ``jitter_ns``) (log times unchanged). With ``crash``
+    the writer is left as a SIGKILL leaves it: no summary, no footer (metadata.yaml as last
+    refreshed). ``topics``: only these. Memory: the messages of one jitter window. Returns the
+    messages written."""
+    import heapq
+
+    import numpy as np
+
+    from apo_ros.io.bag import BagReader, BagWriter
+
+    rng = np.random.default_rng(seed)
+    reader = BagReader(src)
+    w = BagWriter(dst, metadata_every=1.0)
+    heap: list = []
+    n = 0
+
+    def write(item) -> None:
+        _, _, topic, data, log, pub = item
+        w.add_topic(topic, reader.topics[topic].type, reader.topics[topic].qos)
+        w.write(topic, data, log, pub)
+
+    for block, topic_of in reader.blocks(topics):
+        arrive = block.log_time + rng.integers(0, max(1, jitter_ns), len(block))
+        for i in range(len(block)):
+            heapq.heappush(heap, (int(arrive[i]), n, topic_of[int(block.channel[i])], block.data(i),
+                                  int(block.log_time[i]), int(block.publish_time[i])))
+            n += 1
+        now = int(block.log_time[-1])  # every later message arrives at or after this
+        while heap and heap[0][0] < now:
+            write(heapq.heappop(heap))
+    while heap:
+        write(heapq.heappop(heap))
+    if crash:
+        w.fh.close()  # what a SIGKILL leaves: the records written so far, no summary, no footer
+    else:
+        w.close()
+    return n
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)

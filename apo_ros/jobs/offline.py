@@ -239,11 +239,10 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
             info = reader.topics.get(ch.topic)
             qos = info.qos if info is not None else []
             type_name = info.type if info is not None else ch.schema_name
-            if ch.id in copy_ids:
-                writer.add_topic(ch.topic, type_name, qos, channel_id=ch.id,
-                                 schema=(ch.schema_name, ch.schema_encoding, ch.schema_data), metadata=ch.metadata)
-            else:
-                writer.add_topic(ch.topic, type_name, qos)
+            # a copied topic keeps its channel as it was: schema (none: none), metadata, message encoding
+            writer.add_topic(ch.topic, type_name, qos, channel_id=ch.id if ch.id in copy_ids else None,
+                             schema=(ch.schema_name, ch.schema_encoding, ch.schema_data), metadata=ch.metadata,
+                             message_encoding=ch.message_encoding)
         for t in out_topics:
             writer.add_topic(t, JOINT_STATE, OUTPUT_QOS)
         for inp, rest, topic_of, read in source:
