@@ -15,6 +15,7 @@ $py bench/tradeoff.py
 tools/netns.sh --private $py bench/soak.py
 tools/netns.sh --private $py bench/long_bags.py  # generates /tmp/apo_long/l10, l60 first (about 25 min once)
 $py bench/offline_equality.py  # the 10-minute bag of long_bags.py
+$py bench/readers.py  # the same bag and a crashed copy of it: the MCAP readers side by side
 tools/netns.sh --private $py bench/flood.py
 $py bench/pairing_window.py
 tools/netns.sh --private $py bench/burst_depth.py

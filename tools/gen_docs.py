@@ -52,6 +52,9 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
     ("soak", "Soak", "10 minutes at 1 kHz: drops and memory: `bench/soak.py`"),
     ("long_bags", "Bags of any length", "`offline`, `report`, `recover` and `play` on 10- and 60-minute 1 kHz "
      "recordings, each a process (wall time, peak RSS), against a raw read of the same bag: `bench/long_bags.py`"),
+    ("readers", "MCAP readers", "why the bag layer keeps a reader of its own: every message of the 10-minute bag "
+     "read raw by apo_ros.io.chunks, the `mcap` package's readers, rosbags and a Rust-backed reader "
+     "(roboto-mcap-codec), indexed and as a crashed recording left it, each a process: `bench/readers.py`"),
     ("offline_equality", "Offline against the message-by-message path", "f_hat of `offline` on the 10-minute "
      "bag against the same bag decoded by rosbags and fed one message at a time to the live node's pipeline: "
      "`bench/offline_equality.py`"),

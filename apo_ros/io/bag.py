@@ -7,15 +7,19 @@ Layout (what rosbag2 Jazzy writes, and what rosbags and Foxglove read):
                                   message encoding cdr; channel metadata offered_qos_profiles
                                   (YAML) and topic_type_hash (RIHS01)
 
-Reading goes through io/chunks.py: a chunk at a time, in log-time order, in bounded memory; a
-damaged chunk (bad CRC, a lying size, a decompression bomb) is skipped using the chunk index and
-costs exactly its own messages; a file without a usable index (cut short) is read record by
-record, resynchronising after damage.
+Reading goes through io/chunks.py: a chunk at a time, in log-time order across every file of the
+bag (indexed or not: a file without a chunk index is indexed by a walk over its records first),
+in bounded memory; any valid MCAP file is read whole (the official conformance suite guards it);
+a damaged chunk (bad CRC, a lying size, a decompression bomb) is skipped using the chunk index
+and costs exactly its own messages; a file cut short is read up to the damage, resynchronising
+after it.
 
 Crash safety: ``record`` writes unchunked and flushes every message to the OS, so a SIGKILL
 loses at most the message being written; metadata.yaml is rewritten (atomically) every second
 while recording and at the end. ``recover`` rewrites what is intact as a complete file plus a
-fresh metadata.yaml (a damaged original is kept beside it as ``*.damaged``). When a recording
+fresh metadata.yaml (a damaged original is kept beside it as ``*.damaged``; a valid file is
+never rewritten; what is rewritten keeps every schema, channel - its message encoding, no
+schema where it had none - attachment and metadata record found intact). When a recording
 closes cleanly its file is rewritten chunked and indexed, as rosbag2 writes it (zstd- or
 lz4-compressed if asked). Offline outputs are written chunked and indexed from the start
 (io/chunks.py ``ChunkWriter``) and appear only when complete.
@@ -731,10 +735,12 @@ def _metadata_agrees(folder: Path, counts: dict[Path, int]) -> bool:
 
 
 def recover(folder: str | Path, progress=None) -> str:
-    """Make a cut-short or damaged bag complete again: every intact message (a damaged chunk
-    costs only its own) is rewritten, streaming, into a complete, indexed MCAP file, and
-    metadata.yaml is rebuilt from it; a damaged file is kept as <name>.damaged beside it. A
-    complete bag whose metadata agrees is left alone. ``progress(done, total)``: messages
+    """Make a cut-short or damaged bag complete again: only a damaged file is touched - every
+    intact message (a damaged chunk costs only its own), schema, channel, attachment and
+    metadata record of it is rewritten, streaming, into a complete, indexed MCAP file, and the
+    damaged file kept as <name>.damaged beside it - and metadata.yaml is rebuilt. A bag whose
+    files are valid (any valid MCAP file: indexed or not) and whose metadata agrees is left
+    alone, byte for byte. ``progress(done, total)``: messages
     handled so far over the passes (total None while the first pass counts them)."""
     folder = Path(folder)
     done, total = 0, None

@@ -1,22 +1,29 @@
 """MCAP at the level of chunks, with numpy: what lets ``offline``, ``report``, ``play`` and
 ``recover`` stream a bag of any length in bounded memory at millions of messages per second.
 
-Why not only a library: the ``mcap`` package (pure Python) reads about 290 000 messages/s and
-rosbags about 440 000 here, both one Python object per message; a one-hour 1 kHz bag of the
-circuit has 18 million. Here a chunk is read, bounded, decompressed and CRC-checked once, and
-its message records are located from the chunk's MessageIndex records (written by rosbag2, the
-``mcap`` writer and this module) as arrays: no per-message Python at all
-(bench/results/bag_io.md measures it against both libraries). The ``mcap`` package still reads
-the summary (schemas, channels, chunk indexes) and serialises every record that is not a
-message; whatever this module cannot read as arrays (no summary, no message index, a damaged
-chunk) is walked record by record, and a damaged chunk costs exactly its own messages.
+Why not only a library (bench/results/readers.md: every message of the 10-minute bench bag, 3
+million, read raw, each reader a process, side by side): this module 1.4 s in log-time order;
+the ``mcap`` package (pure Python, the official reader) 30 s with its stream reader in file
+order and 64 s with its seeking reader in log-time order; rosbags 17 s; the one Rust-backed MCAP
+reader on PyPI, roboto-mcap-codec, 13 s (one channel at a time, into Arrow); each 9 to 47 times
+longer (8 to 31 in a quieter run), and ``offline`` must stay within twice this module's read.
+They build one Python object per message; here a chunk is read, bounded, decompressed and CRC-
+checked once, and its message records are located from the chunk's MessageIndex records as
+arrays: no per-message Python. A file without a chunk index is indexed by a walk over its
+records (a Python loop per record: 4.7 s for the same 3 million messages crashed - no summary,
+no footer - in 157 MB against 136 MB indexed), which no library does: mcap's seeking reader and
+rosbags refuse such a file, mcap's stream reader gives file order only (36 s). The ``mcap``
+package still parses the summary (schemas, channels, chunk, attachment and metadata indexes),
+attachment and metadata records, and serialises every record that is not a message. The official
+conformance suite (416 files, test/test_conformance.py) guards what is hand-written here, and a
+damaged chunk costs exactly its own messages.
 
-Reading: ``ChunkReader(paths).blocks()`` yields ``MessageBlock`` s - columns (channel, log
-time, publish time, sequence, data offset and size into one byte buffer) - in log-time order
-(ties in file order, as a stable sort of the file order gives), holding only the chunks that
-overlap in time. Writing: ``ChunkWriter`` takes columns too and writes chunked, indexed files
-(message indexes, chunk indexes, statistics, summary offsets) that rosbags and the ``mcap``
-reader read.
+Reading: ``ChunkReader(paths).blocks()`` yields ``MessageBlock`` s - columns (channel, log time,
+publish time, sequence, data offset and size into one byte buffer) - in log-time order (ties in
+file order, as a stable sort of the file order gives) across every file, holding only the pieces
+(chunks, runs of top-level messages) that overlap in time. Writing: ``ChunkWriter`` takes
+columns too and writes chunked, indexed files (message indexes, chunk indexes, statistics,
+summary offsets) that rosbags and the ``mcap`` reader read.
 
 Limits (documented in docs/formats.md): a chunk may declare at most ``MAX_CHUNK_BYTES``
 uncompressed and at most ``MAX_RATIO`` times its compressed size (plus 1 MiB); a summary at most
