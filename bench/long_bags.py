@@ -14,8 +14,11 @@ RSS), side by side in one run:
   is an upper bound of the two processes together;
 - ``report`` on the 60-minute output (targets <= 60 s, <= 400 MB) and its metrics on the
   10-minute output against an in-memory computation (every sample held in arrays) to 1e-12;
-- ``recover`` of a 10-minute recording whose writer was SIGKILLed (the recorder's crash-safe
-  writer), and ``play`` of the 60-minute bag: seconds from start to the first message received
+- a 10-minute recording whose writer was SIGKILLed (the recorder's crash-safe writer; the
+  messages arriving up to 3 ms after their log time, ``write_jittered_recording``): read raw
+  as left (no summary, no footer: indexed by a scan first) against the indexed bag's raw read
+  (peak RSS, target <= 1.5x), ``offline`` on it (its f_hat against the indexed bag's), then
+  ``recover`` of it; and ``play`` of the 60-minute bag: seconds from start to the first message received
   (median of 3: DDS discovery varies; a round of about 3.6 s comes now and then, 1 in 5 on
   2026-12-23 with this code and with the code of the day before alike: discovery, not reading).
 
@@ -90,7 +93,9 @@ from apo_ros.io.bag import BagReader
 t = time.perf_counter(); n = 0
 for block, _ in BagReader(sys.argv[1]).blocks():
     n += len(block)
-print(n, time.perf_counter() - t)
+t = time.perf_counter() - t
+hwm = [line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM:")][0]
+print(n, t, int(hwm) / 1024)  # messages, seconds, this process's own peak RSS [MB]
 """
 
 ROSBAGS_READ = """
@@ -106,14 +111,10 @@ print(n, time.perf_counter() - t)
 KILLED_RECORDING = """
 import os, signal, sys
 sys.path.insert(0, {root!r})
-from apo_ros.io.bag import BagReader, BagWriter
-src = BagReader(sys.argv[1])
-w = BagWriter(sys.argv[2], metadata_every=1.0)  # the recorder's writer: crash-safe, one message at a time
-n = 0
-for m in src.messages():
-    w.add_topic(m.topic, m.type, src.topics[m.topic].qos)
-    w.write(m.topic, m.data, m.log_time, m.publish_time)
-    n += 1
+sys.path.insert(0, {tools!r})
+from make_long_bag import write_jittered_recording
+# the recorder's writer (crash-safe, one message at a time), arrivals up to 3 ms after log time
+n = write_jittered_recording(sys.argv[1], sys.argv[2], 3_000_000)
 print(n, flush=True)
 os.kill(os.getpid(), signal.SIGKILL)  # before close: what a crash leaves
 """
@@ -192,6 +193,30 @@ def first_message_seconds(bag: Path, topic: str) -> tuple[float, float]:
     return (got[0] - t0 if got else float("nan")), open_s
 
 
+def f_hat_difference(a: Path, b: Path) -> float:
+    """Largest absolute difference between two offline outputs' f_hat, stamp by stamp (the same
+    stamps required)."""
+    import numpy as np
+
+    from apo_ros.io.bag import BagReader
+    from apo_ros.io.cdr import decode_joint_states
+
+    def f_hat(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+        st, vals = [], []
+        for block, _ in BagReader(folder).blocks(["/circuit/f_hat"]):
+            s, v, _, same = decode_joint_states(block.rows_equal_size(np.arange(len(block))))
+            assert same.all()
+            st.append(s)
+            vals.append(v)
+        s, v = np.concatenate(st), np.concatenate(vals)
+        o = np.argsort(s, kind="stable")
+        return s[o], v[o]
+
+    (sa, va), (sb, vb) = f_hat(a), f_hat(b)
+    assert np.array_equal(sa, sb), "not the same samples"
+    return float(np.abs(va - vb).max())
+
+
 def in_memory_check(out10: Path) -> float:
     """Largest relative difference between report's streaming metrics and compute_metrics over
     every sample of the 10-minute output held in memory (decoded message by message)."""
@@ -263,7 +288,7 @@ def main() -> None:
             settle()
             raw = run([PY, "-c", RAW_READ.format(root=str(ROOT)), str(bag)])
             settle()
-            n_msgs, raw_s = raw["out"].split()
+            n_msgs, raw_s, _ = raw["out"].split()
             off = measured([PY, "-m", "apo_ros", "offline", str(bag), "-o", str(out), "--gains", str(GAINS)])
             assert off["rc"] == 0, off["err"]
             rounds.append(dict(raw_process=raw["seconds"], raw_own=float(raw_s), offline_process=off["seconds"],
@@ -296,8 +321,32 @@ def main() -> None:
     # recover a SIGKILLed 10-minute recording
     killed = d / "killed10"
     shutil.rmtree(killed, ignore_errors=True)
-    k = run([PY, "-c", KILLED_RECORDING.format(root=str(ROOT)), str(d / "l10"), str(killed)], 3600)
+    k = run([PY, "-c", KILLED_RECORDING.format(root=str(ROOT), tools=str(ROOT / "tools")), str(d / "l10"),
+             str(killed)], 3600)
     written = int(k["out"].split()[0])
+    # read as the crash left it (no summary, no footer, arrivals jittered): indexed first, in bounded memory
+    settle()
+    idx = measured([PY, "-c", RAW_READ.format(root=str(ROOT)), str(d / "l10")])
+    settle()
+    unx = measured([PY, "-c", RAW_READ.format(root=str(ROOT)), str(killed)])
+    (n_u, s_u, m_u), (n_i, s_i, m_i) = (tuple(float(x) for x in r["out"].split()) for r in (unx, idx))
+    ratio_mem = m_u / m_i  # each process's own peak (VmHWM; wait4's counts this process's memory copied at fork)
+    res["raw_read_crashed_10"] = dict(seconds=s_u, rss_mb=m_u, messages=int(n_u), indexed_seconds=s_i,
+                                      indexed_rss_mb=m_i, rss_ratio=ratio_mem)
+    rows.append(f"| raw read of a SIGKILLed 10 min recording as left (no summary, no footer; arrivals jittered by up "
+                f"to 3 ms) | {res['raw_read_crashed_10']['seconds']:.1f} s | "
+                f"{int(n_u):,} messages in log-time order | {m_u:.0f} MB | the indexed bag: {s_i:.1f} s, "
+                f"{m_i:.0f} MB (each process's own peak, VmHWM); memory {ratio_mem:.2f}x (target <= 1.5) |")
+    shutil.rmtree(d / "okilled", ignore_errors=True)
+    settle()
+    ok = measured([PY, "-m", "apo_ros", "offline", str(killed), "-o", str(d / "okilled"), "--gains", str(GAINS)])
+    assert ok["rc"] == 0, ok["err"]
+    diff = f_hat_difference(d / "o10", d / "okilled")
+    res["offline_crashed_10"] = dict(seconds=ok["seconds"], rss_mb=ok["rss_mb"] + reader_mb(ok["out"]),
+                                     samples=samples_of(ok["out"]), f_hat_max_difference=diff)
+    rows.append(f"| `offline` of that recording as left | {ok['seconds']:.1f} s | {samples_of(ok['out']):,} samples | "
+                f"{res['offline_crashed_10']['rss_mb']:.0f} MB | f_hat against the indexed bag's: largest "
+                f"difference {diff:.1e} |")
     rec = measured([PY, "-m", "apo_ros", "recover", str(killed)])
     assert rec["rc"] == 0, rec["err"]
     from apo_ros.io.bag import BagReader

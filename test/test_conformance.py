@@ -184,11 +184,11 @@ def intact(data: bytes) -> dict:
 
 
 def recovered(folder: Path) -> dict:
-    """The recovered bag, read by the official mcap reader (its summary: attachments and
-    metadata through their indexes)."""
+    """The recovered bag, read by the official mcap reader, CRCs validated (its summary:
+    attachments and metadata through their indexes)."""
     (path,) = folder.glob("*.mcap")
     with open(path, "rb") as fh:
-        r = make_reader(fh)
+        r = make_reader(fh, validate_crcs=True)
         msgs = [(c.topic, m.log_time, m.data) for _, c, m in r.iter_messages(log_time_order=False)]
         atts = [(a.name, a.data) for a in r.iter_attachments()]
         meta = [(m.name, m.metadata) for m in r.iter_metadata()]

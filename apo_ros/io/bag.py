@@ -543,20 +543,17 @@ def _rewrite(src: Path, dst: Path, compression: str, tick=None) -> tuple[int, st
             n += len(block)
             if tick is not None:
                 tick(len(block))
-        for a in reader.attachments:
-            try:
-                rec = reader.attachment(a)
-            except ChunkDamage as exc:
-                reader.damage.append(f"{src.name}: attachment {a.name[:80]!r} at byte {a.offset}: {exc}; left out")
-                continue
-            w.add_attachment(rec.name, rec.media_type, rec.log_time, rec.create_time, rec.data)
-        for m in reader.metadata:
-            try:
-                rec = reader.metadata_record(m)
-            except ChunkDamage as exc:
-                reader.damage.append(f"{src.name}: metadata {m.name[:80]!r} at byte {m.offset}: {exc}; left out")
-                continue
-            w.add_metadata(rec.name, rec.metadata)
+        for what, refs, read, add in (
+                ("attachment", reader.attachments, reader.attachment,
+                 lambda r: w.add_attachment(r.name, r.media_type, r.log_time, r.create_time, r.data)),
+                ("metadata", reader.metadata, reader.metadata_record, lambda r: w.add_metadata(r.name, r.metadata))):
+            for ref in refs:
+                try:
+                    rec = read(ref)
+                except ChunkDamage as exc:
+                    reader.damage.append(f"{src.name}: {what} {ref.name[:80]!r} at byte {ref.offset}: {exc}; left out")
+                    continue
+                add(rec)
         w.close()
     except BaseException:
         w.abort()

@@ -464,9 +464,10 @@ class ChunkReader:
         n_ch = sum(1 for kk, _ in self._channel_key if kk == k)
         n_sc = sum(1 for kk, _ in self._schemas if kk == k)
         short = stats is not None and (stats.channel_count > n_ch or stats.schema_count > n_sc)
-        if no_index or short or self._unresolved(k, ids):
+        blind = no_index and stats is None  # chunks whose channels nothing names: all of them walked
+        if blind or short or self._unresolved(k, ids):
             # channels or schemas only in the data section (not repeated in the summary): found there
-            self._scan(k, f, fh, until_known=None if (no_index or short) else ids)
+            self._scan(k, f, fh, until_known=None if (blind or short) else ids)
 
     def _open_summary(self, k: int, f: _File, fh):
         """(chunk indexes, statistics) from the summary, with its schemas, channels, attachment
@@ -579,7 +580,7 @@ class ChunkReader:
                     break
             op, ln = unpack(buf, i)
             nxt = pos + 9 + ln
-            if op == OP_MESSAGE and nxt <= end and ln >= MESSAGE_HEADER - 9 and i + 23 <= len(buf):
+            if op == OP_MESSAGE and nxt <= end and MESSAGE_HEADER - 9 <= ln <= MAX_RECORD_BYTES and i + 23 <= len(buf):
                 if not discover:
                     (log,) = unpack_log(buf, i + 15)
                     if pos != run_end or pos - run_at >= RUN_BYTES:
@@ -600,7 +601,9 @@ class ChunkReader:
                     and (op != OP_CHUNK or _chunk_ref(k, pos, f.size - pos - 9,
                                                       win.read(pos + 9, min(f.size - pos - 9, 4096))) is not None):
                 cut, ln, nxt = ln, f.size - pos - 9, f.size  # read as far as it goes, as the official reader does
-            elif nxt > end or ln > MAX_RECORD_BYTES or op == OP_MESSAGE:
+            elif nxt > end or (ln > MAX_RECORD_BYTES and op == OP_CHUNK) or op == OP_MESSAGE:
+                if chunk is not None:  # its message indexes may be cut: it is walked instead
+                    chunk.index_offsets, chunk.index_length, chunk.count = {}, 0, None
                 nxt2 = self._resync(k, fh, pos + 1, end)
                 if not discover:
                     what = "cut short" if nxt > f.size and nxt2 is None else "damaged"
