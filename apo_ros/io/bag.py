@@ -7,15 +7,19 @@ Layout (what rosbag2 Jazzy writes, and what rosbags and Foxglove read):
                                   message encoding cdr; channel metadata offered_qos_profiles
                                   (YAML) and topic_type_hash (RIHS01)
 
-Reading goes through io/chunks.py: a chunk at a time, in log-time order, in bounded memory; a
-damaged chunk (bad CRC, a lying size, a decompression bomb) is skipped using the chunk index and
-costs exactly its own messages; a file without a usable index (cut short) is read record by
-record, resynchronising after damage.
+Reading goes through io/chunks.py: a chunk at a time, in log-time order across every file of the
+bag (indexed or not: a file without a chunk index is indexed by a walk over its records first),
+in bounded memory; any valid MCAP file is read whole (the official conformance suite guards it);
+a damaged chunk (bad CRC, a lying size, a decompression bomb) is skipped using the chunk index
+and costs exactly its own messages; a file cut short is read up to the damage, resynchronising
+after it.
 
 Crash safety: ``record`` writes unchunked and flushes every message to the OS, so a SIGKILL
 loses at most the message being written; metadata.yaml is rewritten (atomically) every second
 while recording and at the end. ``recover`` rewrites what is intact as a complete file plus a
-fresh metadata.yaml (a damaged original is kept beside it as ``*.damaged``). When a recording
+fresh metadata.yaml (a damaged original is kept beside it as ``*.damaged``; a valid file is
+never rewritten; what is rewritten keeps every schema, channel - its message encoding, no
+schema where it had none - attachment and metadata record found intact). When a recording
 closes cleanly its file is rewritten chunked and indexed, as rosbag2 writes it (zstd- or
 lz4-compressed if asked). Offline outputs are written chunked and indexed from the start
 (io/chunks.py ``ChunkWriter``) and appear only when complete.
@@ -39,7 +43,7 @@ from mcap.writer import CompressionType, Writer
 from .. import __version__
 from ..core.topics import expected_type
 from ..errors import BagError
-from .chunks import ChunkReader, ChunkWriter, MessageBlock, interleaved_records, message_records
+from .chunks import ChunkDamage, ChunkReader, ChunkWriter, MessageBlock, interleaved_records, message_records
 from .files import atomic_write_text, load_yaml, load_yaml_text
 from .readahead import read_ahead as _read_ahead
 
@@ -289,10 +293,12 @@ class BagWriter:
             raise BagError(f"cannot write ({exc.strerror or exc})", str(self.path)) from None
 
     def add_topic(self, name: str, type_name: str, qos: list[dict] | None = None, channel_id: int | None = None,
-                  schema: tuple[str, str, bytes] | None = None, metadata: dict | None = None) -> int:
+                  schema: tuple[str, str, bytes] | None = None, metadata: dict | None = None,
+                  message_encoding: str = "cdr") -> int:
         """Register a topic (once; later calls return its channel id). ``channel_id``,
-        ``schema`` (name, encoding, data) and ``metadata`` copy a channel of another file as it
-        was (``copy_chunk`` needs the same ids)."""
+        ``schema`` (name, encoding, data; all three empty: a channel without a schema, schema id
+        0), ``metadata`` and ``message_encoding`` copy a channel of another file as it was
+        (``copy_chunk`` needs the same ids)."""
         if name in self._channels:
             return self._channels[name]
         sname, senc, sdata = schema or (type_name, "ros2msg", b"")
@@ -300,21 +306,22 @@ class BagWriter:
             sdata = message_definition(type_name).encode()
         key = f"{sname}\0{senc}\0{hash(sdata)}"
         info = TopicInfo(name, type_name, list(qos or []), type_hash(type_name) if schema is None else
-                         (metadata or {}).get("topic_type_hash", ""))
+                         (metadata or {}).get("topic_type_hash", ""), message_encoding)
         meta = metadata if metadata is not None else {
             "offered_qos_profiles": yaml.safe_dump(info.qos, sort_keys=False).strip() if info.qos else "",
             "topic_type_hash": info.type_hash}
+        schemaless = not (sname or senc or sdata)
         if self.crash_safe:
-            sid = self._schemas.get(key)
+            sid = 0 if schemaless else self._schemas.get(key)
             if sid is None:
                 sid = self._schemas[key] = self.writer.register_schema(sname, senc, sdata)
-            cid = self.writer.register_channel(name, "cdr", sid, meta)
+            cid = self.writer.register_channel(name, message_encoding, sid, meta)
             self.fh.flush()
         else:
-            sid = self._schemas.get(key)
+            sid = 0 if schemaless else self._schemas.get(key)
             if sid is None:
                 sid = self._schemas[key] = self.chunks.add_schema(sname, senc, sdata)
-            cid = self.chunks.add_channel(name, "cdr", sid, meta, channel_id)
+            cid = self.chunks.add_channel(name, message_encoding, sid, meta, channel_id)
         self.topics[name] = info
         self._channels[name] = cid
         return cid
@@ -512,30 +519,41 @@ class BagWriter:
 
 
 def _rewrite(src: Path, dst: Path, compression: str, tick=None) -> tuple[int, str]:
-    """Copy every readable message of ``src`` into a complete, chunked and indexed ``dst``
-    (streaming: bounded memory). Returns the number of messages and the damage found in
+    """Copy everything readable of ``src`` into a complete, chunked and indexed ``dst``
+    (streaming: bounded memory): every schema and channel with its id (a channel without a
+    schema keeps schema id 0, every channel its message encoding), every intact message (in
+    log-time order), every intact attachment and metadata record. ``src`` is walked whole (its
+    index, if any, is not trusted). Returns the number of messages and the damage found in
     ``src`` ('' if none). ``dst`` may be ``src``: the new file replaces it atomically."""
-    reader = ChunkReader([src])
+    reader = ChunkReader([src], scan=True)
     w = ChunkWriter(dst, compression, CHUNK_SIZE, library=f"apo_ros {__version__}", writeback=WRITEBACK_BYTES)
     n = 0
     try:
-        ids: dict[int, int] = {}  # reader channel -> channel id here
-        schema_ids: dict[tuple, int] = {}
+        for sid, (name, encoding, data) in sorted(reader.schemas(0).items()):
+            w.add_schema(name, encoding, data, sid)
+        ids = np.array([ch.id for ch in reader.channels] + [0], dtype=np.int64)  # reader channel -> channel id
+        for ch in reader.channels:
+            w.add_channel(ch.topic, ch.message_encoding, ch.schema_id if ch.schema_id in w.schemas else 0,
+                          ch.metadata, ch.id)
         for block in reader.blocks():
-            for c in np.unique(block.channel).tolist():
-                if c not in ids:
-                    ch = reader.channels[c]
-                    key = (ch.schema_name, ch.schema_encoding, ch.schema_data)
-                    if key not in schema_ids:
-                        schema_ids[key] = w.add_schema(*key)
-                    ids[c] = w.add_channel(ch.topic, ch.message_encoding, schema_ids[key], ch.metadata, ch.id)
-            cid = np.array([ids.get(c, 0) for c in range(len(reader.channels))], dtype=np.int64)[block.channel]
+            cid = ids[block.channel]
             recs, offs = message_records(cid, block.sequence, block.log_time, block.publish_time, src=block.buf,
                                          start=block.start, size=block.size)
             w.write_records(recs, offs, cid, block.log_time)
             n += len(block)
             if tick is not None:
                 tick(len(block))
+        for what, refs, read, add in (
+                ("attachment", reader.attachments, reader.attachment,
+                 lambda r: w.add_attachment(r.name, r.media_type, r.log_time, r.create_time, r.data)),
+                ("metadata", reader.metadata, reader.metadata_record, lambda r: w.add_metadata(r.name, r.metadata))):
+            for ref in refs:
+                try:
+                    rec = read(ref)
+                except ChunkDamage as exc:
+                    reader.damage.append(f"{src.name}: {what} {ref.name[:80]!r} at byte {ref.offset}: {exc}; left out")
+                    continue
+                add(rec)
         w.close()
     except BaseException:
         w.abort()
@@ -714,10 +732,12 @@ def _metadata_agrees(folder: Path, counts: dict[Path, int]) -> bool:
 
 
 def recover(folder: str | Path, progress=None) -> str:
-    """Make a cut-short or damaged bag complete again: every intact message (a damaged chunk
-    costs only its own) is rewritten, streaming, into a complete, indexed MCAP file, and
-    metadata.yaml is rebuilt from it; a damaged file is kept as <name>.damaged beside it. A
-    complete bag whose metadata agrees is left alone. ``progress(done, total)``: messages
+    """Make a cut-short or damaged bag complete again: only a damaged file is touched - every
+    intact message (a damaged chunk costs only its own), schema, channel, attachment and
+    metadata record of it is rewritten, streaming, into a complete, indexed MCAP file, and the
+    damaged file kept as <name>.damaged beside it - and metadata.yaml is rebuilt. A bag whose
+    files are valid (any valid MCAP file: indexed or not) and whose metadata agrees is left
+    alone, byte for byte. ``progress(done, total)``: messages
     handled so far over the passes (total None while the first pass counts them)."""
     folder = Path(folder)
     done, total = 0, None
@@ -783,7 +803,7 @@ def recover(folder: str | Path, progress=None) -> str:
                     except BagError:  # unreadable QoS (or an alias bomb): recovered without it
                         qos = []
                     topics[ch.topic] = TopicInfo(ch.topic, ch.schema_name, qos if isinstance(qos, list) else [],
-                                                 ch.metadata.get("topic_type_hash", ""))
+                                                 ch.metadata.get("topic_type_hash", ""), ch.message_encoding)
                 topics[ch.topic].count += int(n)
             n_file += len(block)
             tick(len(block))
