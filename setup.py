@@ -47,7 +47,8 @@ setup(
         "ray>=2.40", "pyarrow>=15",
     ],
     extras_require={
-        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-std-msgs", "ros-jazzy-sensor-msgs",
+        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-std-msgs", "ros-jazzy-sensor-msgs", "ros-jazzy-geometry-msgs",
+                "ros-jazzy-nav-msgs",
                 "ros-jazzy-diagnostic-msgs", "ros-jazzy-rosgraph-msgs", "ros-jazzy-rcl-interfaces",
                 "ros-jazzy-lifecycle-msgs", "ros-jazzy-std-srvs"],
         "test": ["pytest", "hypothesis", "rosbags", "ruff"],

@@ -35,7 +35,9 @@ IMPORTS = {
 TEST_IMPORTS = {"pytest": ("python3-pytest", "pytest"), "hypothesis": ("python3-hypothesis", "hypothesis"),
                 "rosbags": ("python3-rosbags-pip", "rosbags"), "catkin_pkg": ("python3-catkin-pkg", "catkin-pkg")}
 TOOLS = {"ruff": ("python3-ruff-pip", "ruff")}  # run by the suite, not imported
-NOT_IMPORTED = {"std_msgs"}  # read, not imported: the bag writer builds JointState's schema from std_msgs/msg/Header.msg
+# read, not imported: the bag writer builds JointState's schema from std_msgs/msg/Header.msg; geometry_msgs and
+# nav_msgs are the common types a sources file names, imported by name (ros/messages.py message_class)
+NOT_IMPORTED = {"std_msgs", "geometry_msgs", "nav_msgs"}
 
 
 def _imports(paths) -> set[str]:
@@ -78,7 +80,8 @@ def test_package_xml_dependencies_match_the_imports_and_the_pip_requirements():
     assert deps["exec_depend"] - need_exec == set(), "exec_depend that nothing imports"
     assert need_test - deps["test_depend"] == set(), "used by the tests but not a test_depend"
     # every key is one rosdistro knows (looked up in rosdep/python.yaml and jazzy/distribution.yaml)
-    ros_packages = {k for k, _ in IMPORTS.values() if k and not k.startswith("python3-") and k != "mcap-ros2-support"}
+    ros_packages = {k for k, _ in IMPORTS.values() if k and not k.startswith("python3-") and k != "mcap-ros2-support"} \
+        | NOT_IMPORTED
     assert deps["exec_depend"] - ros_packages <= {"python3-numpy", "python3-scipy", "python3-yaml", "python3-matplotlib",
                                                   "python3-cvxpy-pip", "mcap-ros2-support", "python3-tqdm"}
     assert "python3-cvxpy" not in deps["exec_depend"]  # not a rosdep key
@@ -88,6 +91,8 @@ def test_package_xml_dependencies_match_the_imports_and_the_pip_requirements():
     for name, (_, pip_name) in {**IMPORTS, **TEST_IMPORTS, **TOOLS}.items():
         if pip_name and (name in code | tests or name in TOOLS):
             assert pip_name.lower() in req, f"{name}: {pip_name} missing from requirements.txt"
+    for name in NOT_IMPORTED:
+        assert f"ros-jazzy-{name.replace('_', '-')}" in req, f"{name}: missing from requirements.txt"
 
 
 def test_versions_maintainer_license_and_changelog_agree():

@@ -22,7 +22,11 @@ def offline_parser() -> argparse.ArgumentParser:
     ap.add_argument("bag", help="input bag folder")
     ap.add_argument("-o", "--output", required=True, help="new bag folder (must not exist, or be empty)")
     ap.add_argument("--gains", default=str(config_file("circuit_apo.yaml")), help="gains file")
-    ap.add_argument("--namespace", help="whose u, y, theta (default: the only namespace that has them)")
+    ap.add_argument("--namespace", help="whose u, y, theta (default: the only namespace that has them); with "
+                    "--sources, where the outputs go (default /apo)")
+    ap.add_argument("--sources", metavar="FILE",
+                    help="sources file: the model's signals from the bag's own topics, any message type and field, "
+                         "at their own rates (docs/formats.md#sources-file), instead of u, y, theta JointStates")
     ap.add_argument("--outputs-only", action="store_true", help="do not copy the input messages into the new bag")
     ap.add_argument("--compression", choices=("lz4", "zstd", "none"), default="lz4",
                     help="of the new bag's chunks (the copied input chunks keep their own)")
@@ -47,7 +51,8 @@ def recover_parser() -> argparse.ArgumentParser:
 def offline_main(argv: list[str] | None = None) -> int:
     a = offline_parser().parse_args(argv)
     with Progress("offline") as bar:
-        res = run_offline(a.bag, a.output, a.gains, a.namespace, a.outputs_only, a.compression, bar)
+        res = run_offline(a.bag, a.output, a.gains, a.namespace, a.outputs_only, a.compression, bar,
+                          sources=a.sources)
     c = res.counters
     how = "batch core" if res.batch else "partly message by message"
     print(f"{res.samples} samples from {res.messages_in} messages in {res.seconds:.2f} s "
@@ -55,6 +60,12 @@ def offline_main(argv: list[str] | None = None) -> int:
           f"{how}; {res.chunks_copied} input chunks copied as they were) -> {a.output}")
     print(f"rejected {c.rejected}, missing {c.missing}, gaps {c.gaps}, resets {c.resets}, clipped {c.clipped}, "
           f"diverged {c.diverged}")
+    if a.sources:
+        print(f"sources: {c.skipped} samples skipped, {c.unmatched_outputs} output messages without a partner, "
+              f"{c.late} messages older than their topic's last")
+        for lab, (n, topic, since) in res.skipped.items():
+            held = "no value yet" if since is None else f"its last value from {since * 1e-9:.6f} s"
+            print(f"  skipped {n}: {lab} on {topic} older than its hold ({held})")
     if res.reader_rss_mb is not None:
         print(f"read in a process of its own (peak memory {res.reader_rss_mb:.0f} MB, beside this one's)")
     if res.unsorted:

@@ -282,6 +282,9 @@ class Counters:
     unpaired: int = 0  # dropped stamps only one topic sent (among missing): a flood, or both others lost
     oversized: int = 0  # messages refused by size before decoding (``too_large``)
     diverged: int = 0  # samples whose estimate was non-finite or absurd (``divergence_limit``): observer restarted
+    skipped: int = 0  # sources: samples skipped because a held input or θ was too old (or none yet)
+    unmatched_outputs: int = 0  # sources: output messages with no partner within the tolerance
+    late: int = 0  # sources: messages not newer than the last of their topic
 
 
 def _insert(stamps: list[int], stamp: int) -> None:
@@ -386,7 +389,7 @@ class EstimatorPipeline:
 
     def __init__(self, gains: ObserverGains, detection: DetectionSettings | None, discretization: str = "vertex",
                  reset_after: float = 1.0, settings: PipelineSettings = PipelineSettings(), clock=time.monotonic,
-                 verified_rate: float = 0.0, min_rate: float = 0.0):
+                 verified_rate: float = 0.0, min_rate: float = 0.0, sources=None):
         self.g = gains
         self.core = ObserverCore(gains, discretization, reset_after)
         self.detection = detection
@@ -423,6 +426,14 @@ class EstimatorPipeline:
         self.last_sample_time: float | None = None
         self._dts: deque[int] = deque(maxlen=16)
         self._carry: InputBlock | None = None  # run_block: messages of samples not yet complete
+        self.sources = sources  # a SourceMap (core/sources.py): samples made by its rule, not by pairing
+        self.assembler = None
+        if sources is not None:
+            from .sources import Assembler
+
+            self.assembler = Assembler(sources, gains.p, gains.m, gains.theta_lo.size)
+        self._seen_topic: dict[str, float] = {}
+        self._skip_event: dict[str, float] = {}
 
     # -- events -------------------------------------------------------------------------------
     def _event(self, level: int, kind: str, text: str) -> None:
@@ -634,13 +645,8 @@ class EstimatorPipeline:
         t = block.stamp_ns[sel[0]]
         if t.size == 0 or any(not np.array_equal(t, block.stamp_ns[s]) for s in sel[1:]):
             return None
-        dt = np.diff(t if self.last_stamp is None else np.concatenate([[self.last_stamp], t]))
-        if np.any(dt <= 0):
+        if not self._clean_samples(t):
             return None
-        if dt.size:
-            shortest = min(int(dt.min()), min(self._dts, default=int(dt.min())))
-            if dt.max() > self.s.gap_factor * shortest or dt.max() > self.core.reset_after_ns:
-                return None
         counts = [np.cumsum(block.topic == i) for i in range(len(TOPICS))]  # messages per topic so far
         if int((functools.reduce(np.maximum, counts) - functools.reduce(np.minimum, counts)).max()) > self.s.max_pending:
             return None  # a topic would have more than max_pending stamps waiting: PAIRING_RULE drops some
@@ -649,6 +655,117 @@ class EstimatorPipeline:
             return None
         log = functools.reduce(np.maximum, [block.log_ns[s] for s in sel])  # the message completing each sample
         return t, u, y, np.clip(th, g.theta_lo, g.theta_hi), log
+
+    def _clean_samples(self, t: np.ndarray) -> bool:
+        """Samples at stamps ``t`` that ``_process`` would take without an event: strictly after
+        each other and the last sample, no gap by the gap rule, none beyond ``reset_after``."""
+        if self.core.discretization != "vertex" or t.size == 0:
+            return False
+        dt = np.diff(t if self.last_stamp is None else np.concatenate([[self.last_stamp], t]))
+        if np.any(dt <= 0):
+            return False
+        if dt.size:
+            shortest = min(int(dt.min()), min(self._dts, default=int(dt.min())))
+            if dt.max() > self.s.gap_factor * shortest or dt.max() > self.core.reset_after_ns:
+                return False
+        return True
+
+    # -- samples from a sources file (core/sources.py) ----------------------------------------------
+    def push_source(self, topic: str, t_ns: int, values) -> Step:
+        """One message of a source topic: its values (one per signal it carries, in the sources
+        file's order) at its time (header stamp, or receive time) [ns]. As ``push``: never raises."""
+        events, flags = self.event_count, self._flags
+        try:
+            outs = self._source_message(topic, int(t_ns), values)
+        except Exception as exc:  # never let one message take the node down
+            self.counters.errors += 1
+            self._event(ERROR, "error", f"{topic} @ {t_ns}: {type(exc).__name__}: {exc}")
+            outs = []
+        if not outs and events == self.event_count:
+            return _NOTHING
+        return Step(outs, events != self.event_count or self._flags is not flags)
+
+    def _source_message(self, topic: str, t_ns: int, values) -> list[Output]:
+        v = np.asarray(values, dtype=float)
+        if not np.isfinite(v).all():
+            bad = self.sources.topics[topic].signals[int(np.flatnonzero(~np.isfinite(v))[0])]
+            self.reject(topic, f"non-finite {bad.label} ({bad.field}) at {t_ns * 1e-9:.6f} s")
+            return []
+        self._seen_topic[topic] = self.clock()
+        asm = self.assembler.push(topic, t_ns, v.tolist())
+        self._report_assembly()
+        return [o for i in range(len(asm)) if (o := self._process(Sample(int(asm.t[i]), asm.u[i], asm.y[i],
+                                                                          asm.theta[i]))) is not None]
+
+    def run_sources(self, t: dict, vals: dict, arrival: dict, log_of, final: bool = False) -> OutputBlock:
+        """A block of source messages (per topic: times [ns], values (R, k), arrival positions),
+        ``log_of(arrivals)`` their log times: samples by the sources rule, estimated with the
+        batch core where they are clean (``_clean_samples``), else one by one - as pushing them
+        would. ``final``: the bag ends, every complete sample is finalized."""
+        now = self.clock()
+        for topic, vv in vals.items():
+            vv = np.asarray(vv, dtype=float).reshape(len(t[topic]), len(self.sources.topics[topic].signals))
+            ok = np.isfinite(vv).all(axis=1)
+            if not ok.all():  # rejected as push_source rejects them
+                for k in np.flatnonzero(~ok)[:16]:
+                    bad = self.sources.topics[topic].signals[int(np.flatnonzero(~np.isfinite(vv[k]))[0])]
+                    self.reject(topic, f"non-finite {bad.label} ({bad.field}) at {t[topic][k] * 1e-9:.6f} s")
+                self.counters.rejected += int((~ok).sum()) - min(16, int((~ok).sum()))
+                t, vals, arrival = dict(t), dict(vals), dict(arrival)
+                t[topic], vals[topic], arrival[topic] = t[topic][ok], vv[ok], arrival[topic][ok]
+            if len(t[topic]):
+                self._seen_topic[topic] = now
+        asm = self.assembler.run_block(t, vals, arrival)
+        if final:
+            tail = self.assembler.flush()
+            asm = type(asm)(*(np.concatenate([getattr(asm, f), getattr(tail, f)]) for f in ("t", "u", "y", "theta",
+                                                                                          "log")))
+        self._report_assembly()
+        return self.run_samples(asm.t, asm.u, asm.y, asm.theta, log_of(asm.log) if len(asm) else asm.log)
+
+    def run_samples(self, t, u, y, th, log) -> OutputBlock:
+        """Complete samples (stamps (K,), u, y, θ, log times): the batch core where they are clean,
+        else ``_process`` one by one."""
+        g = self.g
+        if not len(t):
+            return OutputBlock.empty(g)
+        if self._clean_samples(t) and not (th.size and np.any(beyond_box(th, g.theta_lo, g.theta_hi))):
+            return self._batch(t, u, y, np.clip(th, g.theta_lo, g.theta_hi), log)
+        rows = [(int(lg), o) for i, lg in enumerate(log)
+                if (o := self._process(Sample(int(t[i]), u[i], y[i], th[i]))) is not None]
+        return _output_block(g, rows)
+
+    def _report_assembly(self) -> None:
+        """The assembler's new skips and drops as counters and events (one event per signal or
+        topic per ``event_hold``)."""
+        a = self.assembler
+        c = self.counters
+        skipped = sum(a.skipped.values())
+        if skipped > c.skipped:
+            c.skipped = skipped
+            now = self.clock()
+            for sk in list(a.skips)[-8:]:
+                last = self._skip_event.get(sk.label, -1e18)
+                if now - last <= self.s.event_hold:
+                    continue
+                self._skip_event[sk.label] = now
+                hold = self.sources.timing.hold_inputs_ns if self.sources.signals[sk.label].role == "input" else \
+                    self.sources.timing.hold_parameters_ns
+                since = "no value yet" if sk.since is None else (
+                    f"held since {sk.since * 1e-9:.6f} s ({(sk.t - sk.since) * 1e-9:.4g} s old, hold {hold * 1e-9:g} s)")
+                self._event(WARN, "skipped", f"sample at {sk.t * 1e-9:.6f} s skipped: {sk.label} on {sk.topic} {since}")
+        unmatched = sum(a.unmatched.values())
+        if unmatched > c.unmatched_outputs:
+            c.unmatched_outputs = unmatched
+            worst = max(a.unmatched, key=a.unmatched.get)
+            self._event(WARN, "unmatched", f"output messages with no partner within {a.tol * 1e-9:g} s on the other "
+                                           f"output topics: dropped ({worst}: {a.unmatched[worst]})")
+        late = sum(a.late.values())
+        if late > c.late:
+            c.late = late
+            worst = max(a.late, key=a.late.get)
+            self._event(WARN, "late", f"messages not newer than the last of their topic: ignored ({worst}: "
+                                      f"{a.late[worst]})")
 
     def _batch(self, t, u, y, th, log) -> OutputBlock:
         X, R, F = self.core.run_batch(t, u, y, th)
@@ -888,11 +1005,18 @@ class EstimatorPipeline:
         if errors is not None:
             return ERROR, errors.text
         if self.last_sample_time is None:
+            if self.sources is not None:
+                quiet = [t for t in self.sources.topics if t not in self._seen_topic]
+                return STALE, f"waiting for {', '.join(quiet) or 'a complete sample'}"
             return STALE, "waiting for u, y, theta"
         flooding = self.unpaired_topics()
         if now - self.last_sample_time > self.s.stale_after:
-            seen = {t for parts in self.pending.values() for t in parts}
-            silent = [t for t in TOPICS if t not in seen]
+            if self.sources is not None:
+                silent = [t for t in self.sources.topics if now - self._seen_topic.get(t, -1e18) > self.s.stale_after]
+                seen = len(silent) < len(self.sources.topics)
+            else:
+                seen = {t for parts in self.pending.values() for t in parts}
+                silent = [t for t in TOPICS if t not in seen]
             why = f" (silent: {', '.join(silent)})" if silent and seen else ""
             if flooding:  # what fills pending is the flood, not a sign the others are quiet
                 why = f" (unpaired messages on {', '.join(flooding)})"
@@ -932,6 +1056,10 @@ class EstimatorPipeline:
         c = self.counters
         kv += [(k, str(getattr(c, k))) for k in ("samples", "rejected", "duplicates", "missing", "gaps", "resets", "clipped",
                                                  "errors", "unpaired", "oversized", "diverged")]
+        if self.assembler is not None:
+            a = self.assembler
+            kv += [("skipped", str(c.skipped)), ("unmatched_outputs", str(c.unmatched_outputs)), ("late", str(c.late))]
+            kv += [(f"skipped.{lab}", str(n)) for lab, n in a.skipped.items() if n]
         kv += [(f"unpaired.{t}", str(rec[0])) for t, rec in sorted(self._unpaired.items())]
         note = self.rate_note()
         if note:

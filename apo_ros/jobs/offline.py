@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import time
 from contextlib import closing
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..core.pipeline import FAULT_STATE, OUTPUT_TOPICS, TOPICS, EstimatorPipeline, InputBlock, InputChecker
+from ..core.sources import SourcesError
 from ..errors import BagError, GainsError, ParameterError, quote
 from ..io.bag import INFINITE_TIME, BagReader, BagWriter
 from ..io.cdr import (JOINT_STATE, CdrError, FaultStateEncoder, JointStateEncoder, decode_joint_state, decode_joint_states,
@@ -61,6 +62,7 @@ class OfflineResult:
     unsorted: bool = False
     reader_rss_mb: float | None = None
     diverged: str = ""  # the first divergence of the estimate, in words ('' if none): the command exits 4
+    skipped: dict = field(default_factory=dict)  # sources: label -> (samples skipped, topic, held since [ns])
 
 
 def namespaces_in(reader: BagReader) -> list[str]:
@@ -142,7 +144,7 @@ def decode_inputs(gathered: GatheredInputs, checker) -> InputBlock:
 
 def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namespace: str | None = None,
                 outputs_only: bool = False, compression: str = "lz4", progress=None,
-                block_messages: int = 100_000, reading: str = "auto") -> OfflineResult:
+                block_messages: int = 100_000, reading: str = "auto", sources: str | Path | None = None) -> OfflineResult:
     """The observer over a bag's u, y, θ of one namespace, into a new bag, streaming.
 
     Parameters
@@ -173,6 +175,11 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
         io/readproc.py), or in a thread (read and decoded there); "auto": a process for bags of
         at least ``READ_PROCESS_MESSAGES`` messages where one can start (else a thread). The
         results are the same, byte for byte.
+    sources : str or Path, optional
+        A sources file (docs/formats.md#sources-file): the model's signals from the bag's own
+        topics, any message type, decoded by the bag's schemas; samples made by its timing rule
+        (core/sources.py) instead of the JointState contract. The outputs go to ``namespace``
+        (default /apo). Read in a thread.
 
     Returns
     -------
@@ -182,20 +189,29 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
     if reading not in ("auto", "process", "thread"):
         raise ParameterError(f"must be 'auto', 'process' or 'thread', not {quote(reading)}", "reading")
     reader = BagReader(bag)
-    names = namespaces_in(reader)
-    if namespace is None:
-        if len(names) != 1:
-            raise BagError(f"needs --namespace: the bag has u, y, theta in {names or 'no namespace'}", str(bag))
-        namespace = names[0]
-    namespace = namespace.rstrip("/")
-    if namespace not in names:
-        raise BagError(f"no {namespace}/u, /y and /theta in the bag (namespaces with them: {names})", str(bag))
-    inputs = [f"{namespace}/{t}" for t in TOPICS]
-    reader.check_types(inputs)
-    gf = load_gains(gains_path)
+    sm = readers = None
+    if sources is not None:
+        gf = load_gains(gains_path)
+        sm, readers = _bag_sources(sources, gf, reader, bag)
+        namespace = (namespace or "/apo").rstrip("/")
+        inputs = list(sm.topics)
+        reading = "thread"
+    else:
+        names = namespaces_in(reader)
+        if namespace is None:
+            if len(names) != 1:
+                raise BagError(f"needs --namespace: the bag has u, y, theta in {names or 'no namespace'}", str(bag))
+            namespace = names[0]
+        namespace = namespace.rstrip("/")
+        if namespace not in names:
+            raise BagError(f"no {namespace}/u, /y and /theta in the bag (namespaces with them: {names})", str(bag))
+        inputs = [f"{namespace}/{t}" for t in TOPICS]
+        reader.check_types(inputs)
+        gf = load_gains(gains_path)
     g = gf.gains
-    pipe = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after)
-    check_labels(reader, inputs, pipe.checker.labels, gf, gains_path, bag)
+    pipe = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, sources=sm)
+    if sm is None:
+        check_labels(reader, inputs, pipe.checker.labels, gf, gains_path, bag)
     out_names = list(OUTPUT_TOPICS) + ([FAULT_STATE] if gf.detection is not None else [])
     out_topics = [f"{namespace}/{t}" for t in out_names]
     encoders = [JointStateEncoder(lab, len(lab)) for lab in pipe.output_labels.values()]
@@ -231,7 +247,12 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
                 writer.abort()
                 raise
         import scipy.linalg  # noqa: F401 - meanwhile, what the estimator's first block would import
-    if source is None:
+    if source is None and readers is not None:
+        source = read_ahead(lambda cb: _keep_return(read_blocks(str(bag), sorted(replaced), sorted(copy_ids),
+                                                                outputs_only, block_messages, cb,
+                                                                read_sources(readers)), found),
+                            READ_AHEAD, None if outputs_only else on_chunk)
+    elif source is None:
         source = read_ahead(lambda cb: _keep_return(read_inputs(*args, True, cb), found), READ_AHEAD,
                             None if outputs_only else on_chunk)
     with writer, closing(source):
@@ -247,11 +268,18 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
                              message_encoding=ch.message_encoding)
         for t in out_topics:
             writer.add_topic(t, JOINT_STATE, OUTPUT_QOS)
+        last = None
         for inp, rest, topic_of, read in source:
-            if not isinstance(inp, InputBlock):
-                inp = decode_inputs(inp, pipe.checker)
             a = time.perf_counter()
-            ob = pipe.run_block(inp, final=False)
+            if isinstance(inp, SourceArrays):
+                for topic, log, exc in inp.rejected:
+                    pipe.reject(topic, f"unreadable message at {log * 1e-9:.6f} s ({exc})")
+                ob = pipe.run_sources(inp.t, inp.vals, inp.arrival, inp.log_of)
+                last = inp
+            else:
+                if not isinstance(inp, InputBlock):
+                    inp = decode_inputs(inp, pipe.checker)
+                ob = pipe.run_block(inp, final=False)
             estimate += time.perf_counter() - a
             samples_batch &= ob.batch or not len(ob)
             _write_outputs(writer, out_topics, encoders, ob)
@@ -259,14 +287,56 @@ def run_offline(bag: str | Path, out: str | Path, gains_path: str | Path, namesp
                 writer.write_block(*rest, topic_of)
             if progress is not None:
                 progress(min(read, total), total)
-        ob = pipe.run_block(InputBlock.empty(len(TOPICS), pipe.checker.sizes), final=True)
+        if sm is not None:
+            empty = {tp: np.zeros(0, np.int64) for tp in sm.topics}
+            ob = pipe.run_sources(empty, {tp: np.zeros((0, len(p.signals))) for tp, p in sm.topics.items()}, empty,
+                                  last.log_of if last is not None else (lambda a: a), final=True)
+        else:
+            ob = pipe.run_block(InputBlock.empty(len(TOPICS), pipe.checker.sizes), final=True)
         _write_outputs(writer, out_topics, encoders, ob)
     if progress is not None:
         progress(total, total)
     f = found.finish
     return OfflineResult(pipe.counters.samples, f.read, time.perf_counter() - t0, pipe.counters, f.damage,
                          estimate, samples_batch and pipe.counters.samples > 0, f.lost, len(copied),
-                         f.unsorted, found.peak_rss_mb, pipe.first_diverged or "")
+                         f.unsorted, found.peak_rss_mb, pipe.first_diverged or "",
+                         _skip_summary(pipe) if sm is not None else {})
+
+
+def _skip_summary(pipe) -> dict:
+    """Per signal that skipped samples: (count, topic, since when [ns] or None: no value yet)."""
+    a = pipe.assembler
+    last = {sk.label: sk for sk in a.skips}
+    return {lab: (n, a.sm.signals[lab].topic, last[lab].since if lab in last else None)
+            for lab, n in a.skipped.items() if n}
+
+
+def _bag_sources(path, gf, reader: BagReader, bag):
+    """The sources file for these gains, checked against the bag: each topic there, with the type
+    the file maps it with, read by the bag's own schema (the installed definition only where the
+    bag has none). SourcesError naming the file, the signal and the culprit."""
+    from ..io.sources import installed_definition, load_sources, topic_readers
+
+    lab = gf.gains.labels
+    sm = load_sources(path, {"inputs": lab["inputs"], "outputs": lab["outputs"], "parameters": lab["parameters"]})
+    channels = {ch.topic: ch for ch in reader.chunk_reader().channels}
+    for topic, plan in sm.topics.items():
+        where = f"{sm.source}: signals.{plan.signals[0].label}"
+        info = reader.topics.get(topic)
+        have = info.type if info is not None else (channels[topic].schema_name if topic in channels else None)
+        if have is None:
+            raise SourcesError(f"topic {topic} is not in the bag {bag} (its topics: {sorted(reader.topics)[:12]})", where)
+        if have != plan.type:
+            raise SourcesError(f"{topic} is mapped as {plan.type}, the bag has it as {have}", where)
+
+    def definition(topic: str, type_name: str) -> str:
+        ch = channels.get(topic)
+        if ch is not None and ch.schema_encoding == "ros2msg" and ch.schema_data:
+            data = ch.schema_data
+            return data.decode("utf-8", "replace") if isinstance(data, (bytes, bytearray, memoryview)) else str(data)
+        return installed_definition(type_name)
+
+    return sm, topic_readers(sm, definition)
 
 
 GAINS_MISFIT = "do not fit the bag"  # in the error of gains for another model (batch counts those rows)
@@ -318,9 +388,25 @@ def read_inputs(bag: str, inputs: list[str], replaced: list[str], copy_ids: list
     to copy whole (nothing but channels in ``copy_ids``) passed to ``chunk_seen`` in their
     places. Returns the ``ReadFindings``. Runs in a reading process of its own or a thread
     (``run_offline``): everything it is given and yields pickles."""
+    checker = InputChecker(labels, sizes)
+    index_of = None  # channel id -> index in TOPICS (-1: other)
+
+    def take(block, topic_of):
+        nonlocal index_of
+        if index_of is None or len(index_of) != len(topic_of) + 1:
+            index_of = np.array([inputs.index(t) if t in inputs else -1 for t in topic_of] + [-1], np.int8)
+        gathered = gather_inputs(block, index_of[block.channel])
+        return decode_inputs(gathered, checker) if decode else gathered
+
+    return (yield from read_blocks(bag, replaced, copy_ids, outputs_only, block_messages, chunk_seen, take))
+
+
+def read_blocks(bag: str, replaced: list[str], copy_ids: list[int], outputs_only: bool, block_messages: int,
+                chunk_seen, take):
+    """``read_inputs`` with ``take(block, topic_of)`` making each block's input (the JointState
+    contract's u, y, θ, or a sources file's topics: ``read_sources``)."""
     reader = BagReader(bag)
     cr = reader.chunk_reader()
-    checker = InputChecker(labels, sizes)
     copy = set(copy_ids)
     drop = set(replaced)
     whole = np.zeros(0, bool)  # by chunk serial number: copied whole
@@ -334,14 +420,12 @@ def read_inputs(bag: str, inputs: list[str], replaced: list[str], copy_ids: list
             # its bytes as arrays (ChunkWriter takes either): out of a reading process's pickle stream, one copy less
             raw.record, raw.index = np.frombuffer(raw.record, np.uint8), np.frombuffer(raw.index, np.uint8)
             chunk_seen(raw)
-    index_of = copy_mask = None  # channel id -> index in TOPICS (-1: other); copied channels
+    copy_mask = None  # copied channels
     for block, topic_of in reader.blocks(max_messages=block_messages, chunk_reader=cr,
                                          on_chunk=None if outputs_only else seen):
-        if index_of is None or len(index_of) != len(topic_of) + 1:
-            index_of = np.array([inputs.index(t) if t in inputs else -1 for t in topic_of] + [-1], np.int8)
+        if copy_mask is None or len(copy_mask) != len(topic_of) + 1:
             copy_mask = np.array([not outputs_only and t not in drop for t in topic_of] + [False])
-        gathered = gather_inputs(block, index_of[block.channel])
-        inp = decode_inputs(gathered, checker) if decode else gathered
+        inp = take(block, topic_of)
         chunk = block.chunk
         done = np.zeros(len(chunk), bool)
         known = (chunk >= 0) & (chunk < len(whole))
@@ -349,6 +433,55 @@ def read_inputs(bag: str, inputs: list[str], replaced: list[str], copy_ids: list
         rows = np.flatnonzero(copy_mask[block.channel] & ~done)
         yield inp, ((block, rows) if len(rows) else None), topic_of, cr.read
     return ReadFindings(cr.read, reader.damage, reader.lost, reader.unsorted)
+
+
+@dataclass
+class SourceArrays:
+    """A block's messages of a sources file's topics, read by their field paths (``read_sources``):
+    per topic times [ns] (header stamp, or log time), values (R, k), arrival (their positions in
+    the bag's log-time order); the block's log times from ``base`` on; the messages that could not
+    be read, as (topic, log time, CdrError)."""
+
+    t: dict
+    vals: dict
+    arrival: dict
+    log_ns: np.ndarray
+    base: int
+    rejected: list
+
+    def log_of(self, arrival: np.ndarray) -> np.ndarray:
+        return self.log_ns[np.asarray(arrival, np.int64) - self.base]
+
+
+def read_sources(readers: dict):
+    """A ``take`` for ``read_blocks``: each block's messages of the readers' topics, read."""
+    base = 0
+
+    def take(block, topic_of):
+        nonlocal base
+        t, vals, arrival, rejected = {}, {}, {}, []
+        chan = np.asarray(block.channel)
+        for topic, r in readers.items():
+            ids = [i for i, name in enumerate(topic_of) if name == topic]
+            rows = np.flatnonzero(np.isin(chan, ids)) if ids else np.zeros(0, np.int64)
+            ts = np.zeros(len(rows), np.int64)
+            vs = np.zeros((len(rows), len(r.paths)))
+            ok = np.zeros(len(rows), bool)
+            sizes = block.size[rows]
+            for size in np.unique(sizes):
+                g = np.flatnonzero(sizes == size)
+                data = block.rows_equal_size(rows[g])
+                st, v, good, errors = r.read_many(data)
+                ts[g], vs[g], ok[g] = st, v, good
+                rejected += [(topic, int(block.log_time[rows[g[k]]]), exc) for k, exc in errors]
+            if not r.stamped:
+                ts = block.log_time[rows].astype(np.int64)
+            t[topic], vals[topic], arrival[topic] = ts[ok], vs[ok], base + rows[ok].astype(np.int64)
+        out = SourceArrays(t, vals, arrival, np.asarray(block.log_time, np.int64).copy(), base, rejected)
+        base += len(block)
+        return out
+
+    return take
 
 
 def _keep_return(gen, result: ReadResult):
