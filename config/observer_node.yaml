@@ -12,10 +12,15 @@
     gains_file: ''
     # run as a managed (lifecycle) node: configure, activate, deactivate, cleanup, shutdown. Default false.
     lifecycle: false
+    # a sources file (docs/formats.md#sources-file): every input, output and theta of the model from the robot's own topics, any message type and field, at their own rates; '' = the JointState contract (u, y, theta in the node's namespace). Default ''.
+    sources_file: ''
     # without a complete sample for this long the status is STALE [s]. Default 0.5. Live.
     stale_after: 0.5
     # 'events' (EventsExecutor in our own loop: zero drops up to 4 kHz here) or 'single' (SingleThreadedExecutor: up to 2 kHz, higher latency). Default 'events'.
     executor: 'events'
+    sources:
+      # QoS reliability of the source subscriptions: 'best_effort' (receives from reliable and best-effort publishers alike, as sensor drivers often are) or 'reliable' (only from reliable ones, lost messages repaired). Default 'best_effort'.
+      reliability: 'best_effort'
     pairing:
       # per input topic, its stamps waiting for the other topics; one more drops the one farthest from their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead); 16384 is 16 s at 1 kHz, as long as qos.depth keeps messages [stamps]. Default 16384. Live.
       max_pending: 16384
@@ -25,7 +30,7 @@
       # an input anomaly keeps the status at WARN/ERROR for this long [s]. Default 1.0. Live.
       hold: 1.0
     messages:
-      # an input message larger than this is dropped before it is decoded (counted as 'oversized'); 0: from the gains' dims (4 x a full JointState of that size + 4096) [bytes]. Default 0.
+      # an input message larger than this is dropped before it is decoded (counted as 'oversized'); 0: from the gains' dims (4 x a full JointState of that size + 4096); with a sources file, 1 MiB [bytes]. Default 0.
       max_bytes: 0
     qos:
       # KEEP_LAST depth of the subscriptions to u, y, theta and of the output publishers: the messages the middleware keeps per topic while the observer is behind, and a writer keeps to repair what the transport dropped (depth / rate seconds: 16384 is 16 s at 1 kHz); give the publishers of u, y, theta the same (plant: qos.depth) and a short heartbeat (config/fastdds_plant.xml). Memory: the middleware allocates as messages wait, a few hundred bytes each (docs/nodes.md, failure behaviour; bench/burst_depth.py) [messages]. Default 16384.

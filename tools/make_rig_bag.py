@@ -37,9 +37,11 @@ LATENCY_NS = 50_000  # log time = stamp + 50 us
 
 
 def write_rig_bag(folder: str | Path, duration: float = 40.0, rate: float = 1000.0, seed: int = 1,
-                  contract: str | Path | None = None, theta_rates=(50.0, 100.0), noise_std: float = 0.01) -> int:
+                  contract: str | Path | None = None, theta_rates=(50.0, 100.0), noise_std: float = 0.01,
+                  silent: tuple[str, float, float] | None = None) -> int:
     """The circuit's default scenario (the paper's, with sensor noise ``noise_std``) recorded as a
-    rig's topics; returns the samples."""
+    rig's topics; ``silent`` (topic, start, end [s]) leaves that topic's messages out in that
+    span (a driver that stopped); returns the samples."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -91,6 +93,10 @@ def write_rig_bag(folder: str | Path, duration: float = 40.0, rate: float = 1000
         rows.append((t + LATENCY_NS + 15_000, "/rig/truth", T["sensor_msgs/msg/JointState"](
             header=header(t, ""), name=list(model.labels.faults), position=np.array(rec.f[k], dtype=float),
             velocity=np.zeros(0), effort=np.zeros(0)), "sensor_msgs/msg/JointState"))
+    if silent is not None:
+        topic, a, b = silent
+        lo, hi = int(t_ns[0] + a * 1e9), int(t_ns[0] + b * 1e9)
+        rows = [r for r in rows if not (r[1] == topic and lo <= r[0] < hi)]
     rows.sort(key=lambda r: r[0])
     folder = Path(folder)
     with Writer(folder, version=9, storage_plugin=StoragePlugin.MCAP) as w:
@@ -112,8 +118,14 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=1000.0, help="[Hz] of the outputs and commands")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--noise-std", type=float, default=0.01, help="sensor noise on the outputs")
+    ap.add_argument("--silent", metavar="TOPIC:START:END", help="leave TOPIC out from START to END [s] (e.g. "
+                    "/rig/temp:12:14: a driver that stopped)")
     a = ap.parse_args()
-    n = write_rig_bag(a.output, a.duration, a.rate, a.seed, a.contract, noise_std=a.noise_std)
+    silent = None
+    if a.silent:
+        topic, start, end = a.silent.rsplit(":", 2)
+        silent = (topic, float(start), float(end))
+    n = write_rig_bag(a.output, a.duration, a.rate, a.seed, a.contract, noise_std=a.noise_std, silent=silent)
     print(f"wrote {a.output}: {n} samples" + (f"; the contract bag {a.contract}" if a.contract else ""))
     return 0
 

@@ -858,7 +858,16 @@ class EstimatorPipeline:
         c = self.counters
         flags = ", ".join(f"{lab} {int(k)}x" for lab, k in zip(self.g.labels["faults"], self.raised) if k)
         return (f"{c.samples} samples estimated; rejected {c.rejected}, missing {c.missing}, gaps {c.gaps}, resets "
-                f"{c.resets}, diverged {c.diverged}, clipped {c.clipped}; fault flags raised: {flags or 'none'}")
+                f"{c.resets}, diverged {c.diverged}, clipped {c.clipped}; fault flags raised: {flags or 'none'}"
+                + (self._sources_summary() if self.assembler is not None else ""))
+
+    def _sources_summary(self) -> str:
+        """The sources rule's share of the summary: samples skipped (by signal), outputs without a
+        partner, messages older than their topic's last."""
+        a, c = self.assembler, self.counters
+        by = ", ".join(f"{lab} {n}" for lab, n in a.skipped.items() if n)
+        return (f"; sources: {c.skipped} samples skipped{f' ({by})' if by else ''}, {c.unmatched_outputs} output "
+                f"messages without a partner, {c.late} messages older than their topic's last")
 
     def divergence_limit(self) -> np.ndarray:
         """(p_f,) the largest |f_hat_j| that is still an estimate (``divergence_limits``)."""
@@ -979,6 +988,8 @@ class EstimatorPipeline:
             w.clear()
         self._latest.clear()
         self._carry = None
+        if self.assembler is not None:
+            self.assembler.reset()  # the sources rule starts afresh too: no held value crosses a reset
         self.last_stamp = None
         self.nominal_dt = None
         self._dts.clear()

@@ -60,12 +60,16 @@ def full_name(name: str, pkg: str = "") -> str:
     return "/".join(parts)
 
 
+_ROS1_TIME = {"time": "builtin_interfaces/msg/Time", "duration": "builtin_interfaces/msg/Duration"}
+
+
 def parse(text: str, main: str) -> dict[str, list[Field]]:
     """The types of a ros2msg definition text: {full type name: fields}; ``main`` names the first."""
     main = full_name(main)
     types: dict[str, list[Field]] = {}
     current, pkg = main, main.split("/")[0]
     fields: list[Field] = []
+    uses_ros1_time: set[str] = set()
     lines = text.splitlines()
     if len(lines) > MAX_LINES:
         raise MsgDefError(f"definition of {main} has more than {MAX_LINES} lines")
@@ -92,6 +96,9 @@ def parse(text: str, main: str) -> dict[str, list[Field]]:
             base = base.split("<=")[0]
         if base == "Header" and pkg != "std_msgs":
             base = "std_msgs/Header"
+        if base in _ROS1_TIME:  # 'time stamp' (ROS 1 style, as some writers still put it): {sec, nanosec}
+            base = _ROS1_TIME[base]
+            uses_ros1_time.add(base)
         if base not in PRIMITIVE_SIZES and base not in STRINGS:
             base = full_name(base, pkg)
         if brackets is None:
@@ -105,6 +112,8 @@ def parse(text: str, main: str) -> dict[str, list[Field]]:
             raise MsgDefError(f"definition of {main} has more than {MAX_TYPES} types")
     if current:
         types[current] = fields
+    for t in uses_ros1_time:
+        types.setdefault(t, [Field("sec", "int32", "one"), Field("nanosec", "uint32", "one")])
     if main not in types:
         raise MsgDefError(f"the definition has no fields for {main}")
     for t, fs in types.items():

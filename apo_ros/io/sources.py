@@ -19,7 +19,7 @@ from .fields import FieldReader
 from .files import ANY_YAML, load_yaml
 from .msgdef import MsgDefError, parse, resolve
 
-__all__ = ["load_sources", "topic_readers", "installed_definition"]
+__all__ = ["load_sources", "topic_readers", "installed_definition", "sources_topics"]
 
 
 def load_sources(path: str | Path, labels: dict[str, Sequence[str]]) -> SourceMap:
@@ -27,6 +27,15 @@ def load_sources(path: str | Path, labels: dict[str, Sequence[str]]) -> SourceMa
     parameters); SourcesError naming the file and the field."""
     doc = load_yaml(path, SourcesError, ANY_YAML)
     return sources_from_dict(doc, labels, str(path))
+
+
+def sources_topics(path: str | Path) -> list[str]:
+    """The topics a sources file reads (``record --sources``): the file checked as it stands,
+    without a model (every signal taken as it is labelled)."""
+    doc = load_yaml(path, SourcesError, ANY_YAML)
+    sig = doc.get("signals") if isinstance(doc, dict) else None
+    labels = {"inputs": [str(k) for k in sig]} if isinstance(sig, dict) else {}
+    return list(sources_from_dict(doc, labels, str(path)).topics)
 
 
 def installed_definition(type_name: str) -> str:

@@ -64,6 +64,35 @@ def checked_depth(value) -> int:
 
 
 VECTOR_QOS = vector_qos()
+SOURCE_MAX_BYTES = 1 << 20  # a source message larger than this is dropped before it is read (messages.max_bytes 0)
+
+
+def source_qos(depth: int, reliability: str) -> QoSProfile:
+    """The QoS of a sources file's subscriptions: KEEP_LAST(``depth``), volatile, best effort (the
+    default: it matches reliable and best-effort publishers) or reliable."""
+    if reliability not in ("best_effort", "reliable"):
+        raise ParameterError(f"must be 'best_effort' or 'reliable', got {quote(reliability)}",
+                             "parameter 'sources.reliability'")
+    rel = ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort" else ReliabilityPolicy.RELIABLE
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=rel,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def message_class(type_name: str, where: str = "type"):
+    """The rclpy class of a message type 'pkg/msg/Name'; SourcesError when it is not installed."""
+    import importlib
+
+    from ..core.sources import SourcesError
+
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    try:
+        mod = importlib.import_module(f"{parts[0]}.{parts[1]}")
+        return getattr(mod, parts[2])
+    except (ImportError, AttributeError, IndexError, ValueError):
+        raise SourcesError(f"message type {type_name} is not installed (its Python package: ros-jazzy-"
+                           f"{parts[0].replace('_', '-')})", where) from None
 FINAL_ACK_TIMEOUT = 5.0  # [s] > Fast DDS's default writer heartbeat period (3 s): a lost last message is asked for again
 
 

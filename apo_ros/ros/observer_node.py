@@ -22,6 +22,7 @@ run on the steady clock, so STALE is reported under use_sim_time too.
 from __future__ import annotations
 
 import sys
+import threading
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -39,9 +40,11 @@ from ..core.reporting import StatusLimiter
 from ..errors import ApoError, GainsError, ParameterError, error_line, quote
 from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state, joint_state_max_bytes
 from ..io.gains import DETECTION_KEYS, detection_with, gains_fit, gains_from_flat, load_gains
-from .messages import DIAGNOSTICS_QOS, VectorPublisher, checked_depth, ns_to_stamp, use_profiles, vector_qos
+from .messages import (DIAGNOSTICS_QOS, SOURCE_MAX_BYTES, VectorPublisher, checked_depth, message_class, ns_to_stamp,
+                       source_qos, use_profiles, vector_qos)
 from .params import OBSERVER_PARAMS, help_text, wants_help
 from .spinning import guarded, interrupt, run_node, spin_events
+from .take import Receiver
 
 NODE_PARAMS = {p.name for p in OBSERVER_PARAMS} | {"use_sim_time"}  # not part of the gains
 LIVE_NODE_PARAMS = {p.name for p in OBSERVER_PARAMS if p.live}
@@ -76,6 +79,8 @@ class _Observer:
         self._pubs: list = []  # what _configure made and _teardown removes
         self._subs: list = []
         self._timers: list = []
+        self._receiver = None  # a sources file's subscriptions, drained in a thread (take.Receiver)
+        self._lock = threading.RLock()  # what that thread and the executor's callbacks share: the pipeline
         self._last_reported = None
         self.limiter = StatusLimiter(self.options["diagnostics.period"])
         self._graph_text = ""  # the last conflict on our output topics that was logged
@@ -116,8 +121,10 @@ class _Observer:
         g = gf.gains
         settings = PipelineSettings(max_pending=o["pairing.max_pending"], event_hold=o["diagnostics.hold"],
                                     stale_after=o["stale_after"])
+        sm, readers, classes = self._load_sources(g)
         self.pipeline = EstimatorPipeline(g, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, settings,
-                                          verified_rate=gf.runtime.verified_rate, min_rate=gf.runtime.min_rate)
+                                          verified_rate=gf.runtime.verified_rate, min_rate=gf.runtime.min_rate,
+                                          sources=sm)
         self.gains_file = gf
         self.max_bytes = {t: o["messages.max_bytes"] or joint_state_max_bytes(self.pipeline.checker.labels[t])
                           for t in TOPICS}
@@ -128,8 +135,12 @@ class _Observer:
         self.pub_state = self.create_publisher(JointState, FAULT_STATE, qos)
         self._pubs = [self.pub_x.pub, self.pub_r.pub, self.pub_f.pub, self.pub_state]
         self._set_state_encoder()
-        self._subs = [self.create_subscription(JointState, topic, self._callback(topic), qos, raw=True)
-                      for topic in ("u", "y", "theta")]
+        if sm is None:
+            self._subs = [self.create_subscription(JointState, topic, self._callback(topic), qos, raw=True)
+                          for topic in ("u", "y", "theta")]
+        else:
+            sq = source_qos(checked_depth(o["qos.depth"]), o["sources.reliability"])
+            self._receiver = Receiver(self, classes, sq, self._source_handler(readers), self._lock)
         self._start_timer()
         self.hardware_id = gf.model.name or str(gf.provenance.get("model_name", "plant"))
         kind = g.kind.upper()
@@ -137,6 +148,20 @@ class _Observer:
         self.get_logger().info(f"{kind} observer ready: n={g.n} m={g.m} p={g.p} p_f={g.pf} h={g.h}, "
                                f"{gf.runtime.discretization} discretisation, {det}; designed for model "
                                f"'{gf.model.name or '?'}' (digest {gf.model.digest[:12] or 'not recorded'})")
+
+    def _load_sources(self, g):
+        """The sources file (parameter ``sources_file``), checked against the gains' labels and the
+        installed message types: (SourceMap, readers, message classes) or (None, None, None)."""
+        path = self.options["sources_file"]
+        if not path:
+            return None, None, None
+        from ..io.sources import installed_definition, load_sources, topic_readers
+
+        lab = g.labels
+        sm = load_sources(path, {"inputs": lab["inputs"], "outputs": lab["outputs"], "parameters": lab["parameters"]})
+        readers = topic_readers(sm, lambda topic, t: installed_definition(t))
+        classes = {t: message_class(p.type, f"{path}: signals.{p.signals[0].label}") for t, p in sm.topics.items()}
+        return sm, readers, classes
 
     def _set_state_encoder(self) -> None:
         """fault_state carries the evaluator: only with detection settings."""
@@ -153,7 +178,17 @@ class _Observer:
                                              guarded(self.context, self.check_graph), clock=steady)
         self._timers = [self.diag_timer, self.graph_timer]
 
+    def _close_receiver(self) -> None:
+        if self._receiver is not None:
+            self._receiver.close()  # not under the lock: the thread may be waiting for it
+            self._receiver = None
+
+    def destroy_node(self):
+        self._close_receiver()  # the thread ends before the node and its context go
+        return super().destroy_node()
+
     def _teardown(self) -> None:
+        self._close_receiver()
         if self.pipeline is not None and self.pipeline.counters.samples:
             self.get_logger().info(f"observer summary: {self.pipeline.summary()}")
         for t in self._timers:
@@ -196,20 +231,7 @@ class _Observer:
                     pipeline.reject(topic, f"unreadable message ({exc})")
                     self.publish_diagnostics()
                     return
-                step = pipeline.push(topic, stamp, values, names)
-                enc = self.state_encoder
-                for out in step.outputs:
-                    self.pub_f.publish(out.stamp_ns, out.f_hat)  # the estimate first: it is what users wait for
-                    self.pub_r.publish(out.stamp_ns, out.r)
-                    self.pub_x.publish(out.stamp_ns, out.x_hat)
-                    if enc is not None:
-                        self.pub_state.publish(enc.encode(out.stamp_ns, out.eps, out.flags))
-                if step.report:
-                    if pipeline.flag_changes:
-                        for text in pipeline.flag_changes:
-                            self.get_logger().info(text)
-                        pipeline.flag_changes.clear()
-                    self.publish_diagnostics()
+                self._publish_step(pipeline, pipeline.push(topic, stamp, values, names))
             except (KeyboardInterrupt, ExternalShutdownException):
                 return  # SIGINT raised in this callback after rclpy shut the context down
             except Exception:
@@ -218,9 +240,64 @@ class _Observer:
                 # SIGINT/SIGTERM shut the context down while we published: that is a shutdown
         return cb
 
+    def _publish_step(self, pipeline, step) -> None:
+        """The samples a message completed (the estimate first: it is what users wait for), the flag
+        changes into the log, /diagnostics when due."""
+        enc = self.state_encoder
+        for out in step.outputs:
+            self.pub_f.publish(out.stamp_ns, out.f_hat)
+            self.pub_r.publish(out.stamp_ns, out.r)
+            self.pub_x.publish(out.stamp_ns, out.x_hat)
+            if enc is not None:
+                self.pub_state.publish(enc.encode(out.stamp_ns, out.eps, out.flags))
+        if step.report:
+            if pipeline.flag_changes:
+                for text in pipeline.flag_changes:
+                    self.get_logger().info(text)
+                pipeline.flag_changes.clear()
+            self.publish_diagnostics()
+
+    def _source_handler(self, readers: dict):
+        """A sources file's message (take.Receiver, in its thread, under the lock): its numbers
+        read by field path (io/fields.py), timed by its header stamp or, without one, by the
+        middleware's receive timestamp (by the node's clock on sim time)."""
+        pipeline = self.pipeline
+        context = self.context
+        limit = self.options["messages.max_bytes"] or SOURCE_MAX_BYTES
+        clock = self.get_clock()
+
+        def handle(topic: str, data: bytes, received_ns: int) -> None:
+            if not self.active:
+                return
+            try:
+                if len(data) > limit:
+                    pipeline.too_large(topic, len(data), limit)
+                    del data
+                    self.publish_diagnostics()
+                    return
+                try:
+                    stamp, values = readers[topic].read(data)
+                except Exception as exc:  # a too-short array, a missing name, bytes of another type
+                    pipeline.reject(topic, f"unreadable message ({exc})")
+                    self.publish_diagnostics()
+                    return
+                if stamp is None:
+                    stamp = clock.now().nanoseconds if clock.ros_time_is_active else received_ns
+                self._publish_step(pipeline, pipeline.push_source(topic, stamp, values))
+            except (KeyboardInterrupt, ExternalShutdownException):
+                return
+            except Exception:
+                if rclpy.ok(context=context):
+                    raise
+        return handle
+
     def publish_diagnostics(self, force: bool = False, level: int | None = None, message: str = "") -> None:
         """On every change of level or message, and periodically (force); ``level``/``message``
         publish a status of their own (e.g. a failed configure)."""
+        with self._lock:
+            self._publish_diagnostics(force, level, message)
+
+    def _publish_diagnostics(self, force: bool, level: int | None, message: str) -> None:
         pipe = self.pipeline
         if level is None:
             if pipe is None or not self.active:
@@ -251,9 +328,19 @@ class _Observer:
         """One observer per namespace: ERROR naming every other node that publishes on one of
         our output topics (the graph API lists the publishers per topic; a second node of our
         own name shows as one publisher more than we made)."""
+        with self._lock:
+            self._check_graph()
+
+    def _check_graph(self) -> None:
         pipe = self.pipeline
         if pipe is None:
             return
+        rx = self._receiver
+        if rx is not None and rx.error:
+            text = f"the sources' receive thread stopped: {rx.error}"
+            if pipe.conditions.get("sources") is None:
+                self.get_logger().error(text)
+            pipe.set_condition("sources", ERROR, text)
         me = (self.get_name(), self.get_namespace())
         found = []
         for pub in self._pubs:
@@ -281,8 +368,9 @@ class _Observer:
             apply = self._plan([(p.name, _plain(p)) for p in params])
         except ApoError as exc:
             return SetParametersResult(successful=False, reason=error_line(exc))
-        for fn in apply:
-            fn()
+        with self._lock:
+            for fn in apply:
+                fn()
         if apply:
             self.publish_diagnostics(force=True)
         return SetParametersResult(successful=True)
@@ -363,7 +451,8 @@ class _Observer:
         if self.pipeline is None:
             response.success, response.message = False, "the observer is not configured"
             return response
-        self.pipeline.restart("~/reset service")
+        with self._lock:
+            self.pipeline.restart("~/reset service")
         self.publish_diagnostics(force=True)
         response.success, response.message = True, "observer restarted: it estimates again from the next sample"
         return response
@@ -400,8 +489,9 @@ class ManagedObserverNode(_Observer, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state) -> TransitionCallbackReturn:
-        self.pipeline.restart("activated")
-        self.active = True
+        with self._lock:
+            self.pipeline.restart("activated")
+            self.active = True
         self.get_logger().info("active: estimating and publishing")
         self.publish_diagnostics(force=True)
         return TransitionCallbackReturn.SUCCESS

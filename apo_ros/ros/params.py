@@ -53,6 +53,14 @@ OBSERVER_PARAMS = (
               "running)", live=True),
     NodeParam("lifecycle", bool, False, "",
               "run as a managed (lifecycle) node: configure, activate, deactivate, cleanup, shutdown"),
+    NodeParam("sources_file", str, "", "",
+              "a sources file (docs/formats.md#sources-file): every input, output and theta of the model from the "
+              "robot's own topics, any message type and field, at their own rates; '' = the JointState contract "
+              "(u, y, theta in the node's namespace)"),
+    NodeParam("sources.reliability", str, "best_effort", "",
+              "QoS reliability of the source subscriptions: 'best_effort' (receives from reliable and best-effort "
+              "publishers alike, as sensor drivers often are) or 'reliable' (only from reliable ones, lost "
+              "messages repaired)"),
     NodeParam("pairing.max_pending", int, 16384, "stamps",
               "per input topic, its stamps waiting for the other topics; one more drops the one farthest from "
               "their newest stamp (the oldest when a topic falls silent, the newest when one floods or runs ahead); "
@@ -65,7 +73,7 @@ OBSERVER_PARAMS = (
     NodeParam("stale_after", float, 0.5, "s", "without a complete sample for this long the status is STALE", live=True),
     NodeParam("messages.max_bytes", int, 0, "bytes",
               "an input message larger than this is dropped before it is decoded (counted as 'oversized'); 0: "
-              "from the gains' dims (4 x a full JointState of that size + 4096)"),
+              "from the gains' dims (4 x a full JointState of that size + 4096); with a sources file, 1 MiB"),
     NodeParam("qos.depth", int, 16384, "messages",
               "KEEP_LAST depth of the subscriptions to u, y, theta and of the output publishers: the messages the "
               "middleware keeps per topic while the observer is behind, and a writer keeps to repair what the "

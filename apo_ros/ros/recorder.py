@@ -3,6 +3,8 @@
     python -m apo_ros record -o bags/run1                 # every apo topic and /diagnostics
     python -m apo_ros record -o bags/run1 --namespace /plant1 --duration 40
     python -m apo_ros record -o bags/run1 --topics /plant1/u /plant1/f_hat
+    python -m apo_ros record -o bags/rig --sources rig_sources.yaml   # the topics a sources file reads
+    python -m apo_ros record -o bags/all --all                         # every topic, of any installed type
 
 Log time = the time the recorder received the message, publish time = the publisher's source
 timestamp (both from the middleware's message info). Topics are discovered as they appear
@@ -37,10 +39,12 @@ def msg_class(type_name: str):
 
 
 class Recorder(Node):
-    def __init__(self, writer: BagWriter, topics: list[str] | None = None, namespace: str = "", **kw):
+    def __init__(self, writer: BagWriter, topics: list[str] | None = None, namespace: str = "",
+                 every: bool = False, **kw):
         super().__init__("recorder", **kw)
         self.writer = writer
         self.explicit = list(topics or [])
+        self.every = every  # --all: every topic of the graph but the hidden ones (as ros2 bag record -a)
         self.namespace = namespace.rstrip("/")
         self.subs: dict[str, object] = {}
         self.received = 0
@@ -48,6 +52,8 @@ class Recorder(Node):
     def wanted(self, name: str, types: list[str]) -> bool:
         if self.explicit:
             return name in self.explicit
+        if self.every:
+            return not any(part.startswith("_") for part in name.split("/"))
         return is_apo_topic(name, types, self.namespace)
 
     def discover(self) -> None:
@@ -85,7 +91,7 @@ class Recorder(Node):
                 next_scan = time.monotonic() + discover_every
             if not warned and not self.received and time.monotonic() - t0 > warn_after:
                 warned = True
-                what = ", ".join(self.explicit) if self.explicit else (
+                what = ", ".join(self.explicit) if self.explicit else "any topic" if self.every else (
                     f"the apo topics of {self.namespace}" if self.namespace else "any apo topic")
                 print(f"warning: record: nothing received after {warn_after:g} s: no publisher of {what} in this ROS "
                       f"graph (ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}; with tools/netns.sh every "
@@ -103,7 +109,12 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="record", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("-o", "--output", required=True, help="bag folder to create (must not exist, or be empty)")
-    ap.add_argument("--topics", nargs="+", help="exactly these topics (default: every apo topic and /diagnostics)")
+    ap.add_argument("--topics", nargs="+", help="exactly these topics, of any installed message type (default: every "
+                    "apo topic and /diagnostics)")
+    ap.add_argument("--sources", metavar="FILE", help="the topics a sources file reads (docs/formats.md#sources-file), "
+                    "with any --topics")
+    ap.add_argument("-a", "--all", action="store_true", help="every topic of the graph, of any installed message type "
+                    "(the hidden ones, with a part starting '_', left out)")
     ap.add_argument("--namespace", default="", help="only the apo topics of this namespace ('' = every one)")
     ap.add_argument("--duration", type=float, default=0.0, help="[s] stop after this long (0 = at SIGINT/SIGTERM)")
     ap.add_argument("--compression", choices=("none", "zstd", "lz4"), default="none",
@@ -115,6 +126,18 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args, ros_args = parser().parse_known_args(sys.argv[1:] if argv is None else argv)
+    topics = list(args.topics or [])
+    if args.sources:
+        from ..io.sources import sources_topics
+
+        try:
+            topics += [t for t in sources_topics(args.sources) if t not in topics]
+        except ApoError as exc:
+            print(error_line(exc), file=sys.stderr)
+            return 2
+    if args.all and topics:
+        print("error: record: --all records every topic; leave out --topics/--sources, or --all", file=sys.stderr)
+        return 2
     try:
         writer = BagWriter(args.output, compression=args.compression)
     except ApoError as exc:
@@ -132,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         counts = ", ".join(f"{t.name} {t.count}" for t in writer.topics.values())
         print(f"recorded {writer.count} messages into {args.output}: {counts}", file=sys.stderr)
 
-    code = run_node(["record", *ros_args], lambda: Recorder(writer, args.topics, args.namespace),
+    code = run_node(["record", *ros_args], lambda: Recorder(writer, topics, args.namespace, args.all),
                     lambda node: node.run(args.duration), finish)
     if not writer.closed:  # rclpy never started: the empty bag is still closed properly
         try:
