@@ -23,3 +23,4 @@ $py bench/design_limits.py
 $py bench/any_plant.py
 tools/netns.sh --private $py bench/batch.py
 tools/netns.sh --private $py bench/montecarlo.py --runs 1000 --runs-1 1000
+tools/netns.sh --private $py bench/sources.py  # writes /tmp/apo_sources (20 s and 10 min rig bags) first

@@ -607,3 +607,18 @@ def rclpy_node(rt):
     import rclpy
 
     return rclpy.create_node("sources_test", context=rt.context)
+
+
+def test_the_shipped_sources_files_fit_their_models_and_the_installed_types():
+    """config/examples: the arm joint's file against examples/models/motor_flex.yaml, the rig's
+    against the circuit, each field path checked against the installed definitions."""
+    from apo_ros.core.model import load_model
+    from apo_ros.io.sources import installed_definition, load_sources, topic_readers
+
+    for src, model in (("arm_sources.yaml", "examples/models/motor_flex.yaml"),
+                       ("circuit_rig_sources.yaml", "config/circuit.yaml")):
+        m = load_model(ROOT / model)
+        labels = {"inputs": m.labels.inputs, "outputs": m.labels.outputs, "parameters": [p.name for p in m.parameters]}
+        sm = load_sources(ROOT / "config" / "examples" / src, labels)
+        readers = topic_readers(sm, lambda topic, t: installed_definition(t))
+        assert set(readers) == set(sm.topics) and len(sm.signals) == sum(map(len, labels.values()))

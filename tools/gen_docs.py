@@ -60,6 +60,9 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
      "`bench/offline_equality.py`"),
     ("batch", "Fleet batch", "`apo_ros batch` over 20 bags, 1 against 2 workers, Ray and plain processes, and the "
      "engines' start-up cost: `bench/batch.py`"),
+    ("sources", "Sources files", "the observer's CPU per sample at 1 kHz fed a rig's own topics through a sources "
+     "file against the same run as the JointState contract, alternating in one run, and `offline --sources` over "
+     "a 10-minute rig bag against `offline` over the contract bag: `bench/sources.py`"),
     ("montecarlo", "Monte-Carlo", "`apo_ros montecarlo` runs of 40 s at 1 kHz with 1 and 2 workers, and the vectorised "
      "plant against the per-sample one: `bench/montecarlo.py`"),
 ]

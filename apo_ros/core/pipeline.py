@@ -20,6 +20,7 @@ values, non-finite values or unknown labels is rejected; θ outside its box is c
 from __future__ import annotations
 
 import functools
+import math
 import time
 from bisect import bisect_left, insort
 from collections import deque
@@ -433,6 +434,7 @@ class EstimatorPipeline:
 
             self.assembler = Assembler(sources, gains.p, gains.m, gains.theta_lo.size)
         self._seen_topic: dict[str, float] = {}
+        self._reported_changes = 0  # the assembler's change count _report_assembly last saw
         self._skip_event: dict[str, float] = {}
 
     # -- events -------------------------------------------------------------------------------
@@ -686,14 +688,16 @@ class EstimatorPipeline:
         return Step(outs, events != self.event_count or self._flags is not flags)
 
     def _source_message(self, topic: str, t_ns: int, values) -> list[Output]:
-        v = np.asarray(values, dtype=float)
-        if not np.isfinite(v).all():
-            bad = self.sources.topics[topic].signals[int(np.flatnonzero(~np.isfinite(v))[0])]
-            self.reject(topic, f"non-finite {bad.label} ({bad.field}) at {t_ns * 1e-9:.6f} s")
-            return []
+        v = [float(x) for x in values]
+        for k, x in enumerate(v):
+            if not math.isfinite(x):
+                bad = self.sources.topics[topic].signals[k]
+                self.reject(topic, f"non-finite {bad.label} ({bad.field}) at {t_ns * 1e-9:.6f} s")
+                return []
         self._seen_topic[topic] = self.clock()
-        asm = self.assembler.push(topic, t_ns, v.tolist())
-        self._report_assembly()
+        asm = self.assembler.push(topic, t_ns, v)
+        if self.assembler.changes != self._reported_changes:
+            self._report_assembly()
         return [o for i in range(len(asm)) if (o := self._process(Sample(int(asm.t[i]), asm.u[i], asm.y[i],
                                                                           asm.theta[i]))) is not None]
 
@@ -740,6 +744,7 @@ class EstimatorPipeline:
         topic per ``event_hold``)."""
         a = self.assembler
         c = self.counters
+        self._reported_changes = a.changes
         skipped = sum(a.skipped.values())
         if skipped > c.skipped:
             c.skipped = skipped
@@ -988,8 +993,10 @@ class EstimatorPipeline:
             w.clear()
         self._latest.clear()
         self._carry = None
-        if self.assembler is not None:
-            self.assembler.reset()  # the sources rule starts afresh too: no held value crosses a reset
+        if self.assembler is not None:  # the sources rule starts afresh too: no held value crosses a reset
+            self.assembler.reset(keep_counts=keep_counters)
+            if not keep_counters:
+                self._reported_changes = 0
         self.last_stamp = None
         self.nominal_dt = None
         self._dts.clear()

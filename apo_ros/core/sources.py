@@ -259,16 +259,21 @@ class Assembler:
         self.max_hold = max(self.hold.values())
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, keep_counts: bool = False) -> None:
+        """Start afresh: nothing waiting, nothing held; the counts too unless ``keep_counts``."""
         self.pending: dict[str, deque] = {t: deque() for t in self.outs}  # (t, values, arrival)
         self.hist: dict[str, deque] = {t: deque() for t in self.held}  # (t, values, arrival)
         self.ready: deque = deque()  # (T, y, completion arrival)
         self.last: dict[str, int] = {}
+        if keep_counts and hasattr(self, "skipped"):
+            return
         self.skipped: dict[str, int] = {lab: 0 for lab, s in self.sm.signals.items() if s.role != "output"}
         self.skips: deque[Skip] = deque(maxlen=64)
         self.unmatched: dict[str, int] = {t: 0 for t in self.outs}
         self.late: dict[str, int] = {t: 0 for t in self.sm.topics}
         self.arrivals = 0
+        self.changes = 0  # bumped with every skip, unmatched or late message: nothing new to report when equal
+        self._none = self._empty()
 
     # -- message by message ---------------------------------------------------------------------
     def push(self, topic: str, t: int, values, arrival: int | None = None) -> Assembled:
@@ -279,7 +284,8 @@ class Assembler:
         last = self.last.get(topic)
         if last is not None and t <= last:
             self.late[topic] += 1
-            return self._empty()
+            self.changes += 1
+            return self._none
         self.last[topic] = t
         entry = (int(t), list(values), int(arrival))
         if topic in self.hist:
@@ -302,11 +308,13 @@ class Assembler:
                 while q and q[0][0] < T - tol:
                     q.popleft()
                     self.unmatched[o] += 1
+                    self.changes += 1
             if not all(pend[o] for o in self.outs):
                 return
             if any(pend[o][0][0] > T + tol for o in self.outs[1:]):
                 pend[self.primary].popleft()
                 self.unmatched[self.primary] += 1
+                self.changes += 1
                 continue
             y = np.zeros(self.m)
             done = 0
@@ -334,7 +342,11 @@ class Assembler:
                 rows.append((T, got[0], y, got[1], max(done, self.arrivals - 1)))
             self._prune(T)
         if not rows:
-            return self._empty()
+            return self._none
+        if len(rows) == 1:  # the live case: one sample per message
+            T, u, y, th, log = rows[0]
+            return Assembled(np.array([T], np.int64), u.reshape(1, self.p), y.reshape(1, self.m),
+                             th.reshape(1, self.l), np.array([log], np.int64))
         return Assembled(np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows]).reshape(-1, self.p),
                          np.array([r[2] for r in rows]).reshape(-1, self.m),
                          np.array([r[3] for r in rows]).reshape(-1, self.l), np.array([r[4] for r in rows], np.int64))
@@ -362,6 +374,7 @@ class Assembler:
 
     def _skip(self, T: int, s: Signal, since: int | None) -> None:
         self.skipped[s.label] += 1
+        self.changes += 1
         self.skips.append(Skip(int(T), s.label, s.topic, since))
 
     def _prune(self, T: int) -> None:
@@ -516,6 +529,7 @@ class Assembler:
                 self.last[topic] = int(t[topic][-1])
         self.arrivals = max([self.arrivals] + [int(a[-1]) + 1 for a in arrival.values() if len(a)])
         self.unmatched[self.primary] += done_n - K
+        self.changes += 1
         for o in self.outs:
             c = cols[o]
             if o != self.primary:
@@ -523,11 +537,14 @@ class Assembler:
             self.pending[o] = deque((int(c[0][k]), list(c[1][k]), int(c[2][k])) for k in range(used[o], len(c[0])))
         self.ready = deque((int(T[i]), y[i], int(done[i])) for i in range(F, N))
         for h in self.held:
-            _, _, _, new_t, new_v, new_a = hist[h]
+            th_all, va_all, ar_all, new_t, new_v, new_a = hist[h]
             q = self.hist[h]
-            q.extend((int(new_t[k]), list(new_v[k]), int(new_a[k])) for k in range(len(new_t)))
-        if F:
-            self._prune(int(Tf[-1]))
+            if F:  # what _prune(Tf[-1]) would keep: from the newest value at or before Tf[-1] + tol on
+                cut = max(int(np.searchsorted(th_all, int(Tf[-1]) + tol, "right")) - 1, 0)
+                q.clear()
+                q.extend(zip(th_all[cut:].tolist(), va_all[cut:].tolist(), ar_all[cut:].tolist()))
+            else:
+                q.extend(zip(new_t.tolist(), new_v.tolist(), new_a.tolist()))
         for T_, s, since in skips:
             self._skip(T_, s, since)
         return Assembled(Tf[keep], u[keep], y[:F][keep], th[keep], fin[:F][keep])
