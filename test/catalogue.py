@@ -439,6 +439,179 @@ def _oversized(p):
     p.too_large("u", 8_000_000, 5000)
 
 
+# ---------------------------------------------------------------------------------------------
+# sources files and the messages they read: through what the observer node and offline load and run
+
+RIG_SOURCES = ROOT / "config" / "examples" / "circuit_rig_sources.yaml"
+
+
+def _circuit_labels():
+    from apo_ros.io.gains import load_gains
+
+    lab = load_gains(GAINS).gains.labels
+    return {"inputs": lab["inputs"], "outputs": lab["outputs"], "parameters": lab["parameters"]}
+
+
+def _sources_file_case(edit):
+    """A sources file edited from the rig's, loaded as the node loads it (installed definitions)."""
+    def run(tmp):
+        from apo_ros.core.sources import SourcesError
+        from apo_ros.io.sources import installed_definition, load_sources, topic_readers
+
+        doc = yaml.safe_load(RIG_SOURCES.read_text())
+        text = edit(doc)
+        path = tmp / "sources.yaml"
+        path.write_text(text if isinstance(text, str) else yaml.safe_dump(doc))
+        try:
+            sm = load_sources(path, _circuit_labels())
+            topic_readers(sm, lambda topic, t: installed_definition(t))
+        except SourcesError as exc:
+            assert str(path) in str(exc) and len(str(exc)) < 1000
+            return "error", str(exc)
+        raise AssertionError("accepted a bad sources file")
+    return run
+
+
+def _sig(label, **kw):
+    def edit(doc):
+        doc["signals"][label].update(kw)
+    return edit
+
+
+_TS = None
+
+
+def _rig_message(topic: str, k: int, **override) -> bytes:
+    """The rig's message of ``topic`` for sample k (stamp 1 s + k ms), serialised by rosbags."""
+    global _TS
+    from rosbags.typesys import Stores, get_typestore
+
+    if _TS is None:
+        _TS = get_typestore(Stores.ROS2_JAZZY)
+    T = _TS.types
+    t = 1_000_000_000 + k * 1_000_000
+    hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=t // 1_000_000_000,
+                                                                          nanosec=t % 1_000_000_000), frame_id="r")
+    if topic == "/rig/cmd":
+        typ, msg = "std_msgs/msg/Float64MultiArray", T["std_msgs/msg/Float64MultiArray"](
+            layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0),
+            data=np.array(override.get("data", [5.0, 1.0]), float))
+    elif topic == "/joint_states":
+        typ, msg = "sensor_msgs/msg/JointState", T["sensor_msgs/msg/JointState"](
+            header=hdr, name=override.get("name", ["branch_b", "branch_a"]),
+            position=np.array(override.get("position", [0.2, 0.1]), float), velocity=np.zeros(0), effort=np.zeros(0))
+    elif topic == "/rig/probe":
+        typ, msg = "geometry_msgs/msg/PointStamped", T["geometry_msgs/msg/PointStamped"](
+            header=hdr, point=T["geometry_msgs/msg/Point"](x=override.get("x", 0.3), y=0.0, z=0.0))
+    elif topic == "/rig/temp":
+        typ, msg = "sensor_msgs/msg/Temperature", T["sensor_msgs/msg/Temperature"](
+            header=hdr, temperature=25.0, variance=0.0)
+    else:
+        V3 = T["geometry_msgs/msg/Vector3"]
+        typ, msg = "nav_msgs/msg/Odometry", T["nav_msgs/msg/Odometry"](
+            header=hdr, child_frame_id="b", pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+                                                 orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0,
+                                                                                              w=1.0)),
+                covariance=np.zeros(36)),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=T["geometry_msgs/msg/Twist"](
+                linear=V3(x=0.0, y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=0.0)), covariance=np.zeros(36)))
+    return bytes(_TS.serialize_cdr(msg, typ))
+
+
+def _sources_message_case(inject, resume=21, silent=(), count=20):
+    """The rig's topics for 20 samples, the injection, ``count`` more from k = ``resume``
+    (``silent`` topics left out of them), through the node's path: FieldReader.read, then push_source (a
+    message that cannot be read is rejected as the node rejects it). The pipeline reports the
+    case and keeps estimating."""
+    def run(tmp):
+        from apo_ros.core.pipeline import EstimatorPipeline
+        from apo_ros.io.gains import load_gains
+        from apo_ros.io.sources import installed_definition, load_sources, topic_readers
+
+        gf = load_gains(GAINS)
+        sm = load_sources(RIG_SOURCES, _circuit_labels())
+        readers = topic_readers(sm, lambda topic, t: installed_definition(t))
+        p = EstimatorPipeline(gf.gains, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, sources=sm)
+
+        def push(topic, data, k):
+            try:
+                stamp, vals = readers[topic].read(data)
+            except Exception as exc:  # what the node does with a message it cannot read
+                p.reject(topic, f"unreadable message ({exc})")
+                return []
+            return p.push_source(topic, stamp if stamp is not None else 1_000_000_000 + k * 1_000_000 + 20_000,
+                                 vals).outputs
+
+        def sample(k, skip=()):
+            out = []
+            for topic in ("/rig/cmd", "/joint_states", "/rig/probe", "/rig/temp", "/rig/odom"):
+                if topic not in skip:
+                    out += push(topic, _rig_message(topic, k), k)
+            return out
+
+        outs = []
+        for k in range(20):
+            outs += sample(k)
+        inject(push)
+        for k in range(resume, resume + count):
+            outs += sample(k, silent)
+        assert all(np.all(np.isfinite(o.f_hat)) for o in outs)
+        assert len(outs) >= 19 + count - (count - 100 if silent else 0)  # silent: the hold (0.1 s) still estimates
+        return "event", " | ".join(e.text for e in p.events)
+    return run
+
+
+def _push(topic, k, **override):
+    return lambda push: push(topic, _rig_message(topic, k, **override), k)
+
+
+def _push_bytes(topic, data):
+    return lambda push: push(topic, data, 20)
+
+
+SOURCES_CASES = [
+    Case("src-unknown-field", "sources", "a field the type does not have (twist.twist.linaer.x)",
+         _sources_file_case(_sig("theta2", field="twist.twist.linaer.x")), "linaer"),
+    Case("src-not-a-number", "sources", "a path to a struct, not a number (twist.twist.linear)",
+         _sources_file_case(_sig("theta2", field="twist.twist.linear")), "twist.twist.linear"),
+    Case("src-unknown-type", "sources", "a type that is not installed (geometry_msgs/msg/PointStampd)",
+         _sources_file_case(_sig("y3", type="geometry_msgs/msg/PointStampd")), "PointStampd"),
+    Case("src-label-missing", "sources", "a label of the model without a source",
+         _sources_file_case(lambda d: d["signals"].pop("e2")), "no source for 'e2'"),
+    Case("src-label-unknown", "sources", "a label the model does not have",
+         _sources_file_case(lambda d: d["signals"].__setitem__("e9", dict(d["signals"]["e1"]))), "'e9' is not a label"),
+    Case("src-malformed-path", "sources", "a malformed field path (position[branch_a)",
+         _sources_file_case(_sig("y1", field="position[branch_a")), "position[branch_a"),
+    Case("src-two-types", "sources", "one topic mapped with two types",
+         _sources_file_case(_sig("e2", type="std_msgs/msg/Float32MultiArray")), "two types"),
+    Case("src-relative-topic", "sources", "a relative topic name",
+         _sources_file_case(_sig("y3", topic="rig/probe")), "not an absolute topic name"),
+    Case("src-scale-zero", "sources", "scale 0", _sources_file_case(_sig("theta1", scale=0.0)), "scale 0"),
+    Case("src-hold-negative", "sources", "a negative hold",
+         _sources_file_case(lambda d: d["timing"]["hold"].__setitem__("inputs", -1.0)), "timing.hold.inputs"),
+    Case("src-yaml-laughs", "hostile", "a sources file that is an alias bomb",
+         _sources_file_case(lambda d: _laughs(key="signals")), "nodes", (1.0, 64.0)),
+    Case("src-huge-index", "hostile", "a path index no sequence can have (data[99999999999999999999])",
+         _sources_file_case(_sig("e1", field="data[99999999999999999999]")), "beyond any sequence", (1.0, 64.0)),
+    Case("src-array-range", "sources", "an index past a fixed array's end (pose.covariance[36] of 36)",
+         _sources_file_case(_sig("theta2", field="pose.covariance[36]")), "is out of range"),
+    Case("msg-src-short", "sources", "a Float64MultiArray with one number where data[1] is read",
+         _sources_message_case(_push("/rig/cmd", 20, data=[1.0])), "data has 1 entries"),
+    Case("msg-src-name", "sources", "a JointState without the joint a path names",
+         _sources_message_case(_push("/joint_states", 20, name=["branch_b", "other"])), "no entry 'branch_a'"),
+    Case("msg-src-nan", "sources", "NaN in a field a signal reads",
+         _sources_message_case(_push("/rig/probe", 20, x=float("nan"))), "non-finite y3 (point.x)"),
+    Case("msg-src-garbage", "sources", "bytes that are not the topic's type",
+         _sources_message_case(_push_bytes("/rig/odom", b"\x00\x01\x00\x00" + b"\xff" * 40)), "unreadable message"),
+    Case("msg-src-count-bomb", "hostile", "a sequence claiming 2^31 elements in a 60-byte message",
+         _sources_message_case(_push_bytes("/rig/cmd", b"\x00\x01\x00\x00" + b"\x00" * 8 + b"\xff\xff\xff\x7f" + b"\x00" * 44)),
+         "unreadable message", (1.0, 64.0)),
+    Case("msg-src-silent-theta", "sources", "a theta source that falls silent (samples skipped after its hold)",
+         _sources_message_case(lambda push: None, resume=21, silent=("/rig/temp",), count=150), "theta1 on /rig/temp"),
+]
+
+
 def _output(target_fn):
     def run(tmp):
         from apo_ros.errors import ParameterError
@@ -514,7 +687,7 @@ HOSTILE_CASES = [
     Case("play-unknown-type", "hostile", "play of a bag whose topic type cannot be resolved", _play_type,
          "cannot play its type 'nonexistent_msgs/msg/Foo'", (2.0, 64.0)),
 ]
-CASES = CASES + HOSTILE_CASES
+CASES = CASES + HOSTILE_CASES + SOURCES_CASES
 
 
 def markdown() -> str:

@@ -165,6 +165,11 @@ def resolve(types: dict[str, list[Field]], main: str, path: str) -> list[Step]:
                     raise MsgDefError(f"{current}.{name}[{idx}]: negative index")
                 if f.kind == "array" and index >= f.length:
                     raise MsgDefError(f"{current}.{name} has {f.length} entries: [{index}] is out of range")
+                if f.kind == "sequence" and f.length and index >= f.length:
+                    raise MsgDefError(f"{current}.{name} has at most {f.length} entries: [{index}] is out of range")
+                if index > 0xFFFFFFFF:
+                    raise MsgDefError(f"{current}.{name}[{idx}]: beyond any sequence (a CDR sequence has at most "
+                                      "4294967295 entries)")
             else:
                 names = fields.get("name")
                 if names is None or names.base != "string" or names.kind == "one":
