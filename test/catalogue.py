@@ -615,7 +615,7 @@ SOURCES_CASES = [
 def _output(target_fn):
     def run(tmp):
         from apo_ros.errors import ParameterError
-        from apo_ros.io.files import check_writable
+        from apo_ros.files import check_writable
 
         (tmp / "afile").write_text("x")
         try:

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from apo_ros.core.design import ApoOptions, design_apo
-from apo_ros.io.files import load_yaml
+from apo_ros.files import load_yaml
 from apo_ros.core.model import load_model, model_from_dict
 from apo_ros.core.pipo import PipoOptions, design_pipo
 

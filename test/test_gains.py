@@ -117,7 +117,7 @@ def test_a_writer_killed_mid_write_leaves_the_old_file_whole(tmp_path):
     before = target.read_bytes()
     child = subprocess.Popen(
         [sys.executable, "-c",
-         "import sys; from apo_ros.io.files import atomic_write_bytes; data = b'x' * (300 << 20); "
+         "import sys; from apo_ros.files import atomic_write_bytes; data = b'x' * (300 << 20); "
          "print('ready', flush=True); atomic_write_bytes(sys.argv[1], data)", str(target)],
         stdout=subprocess.PIPE, text=True)
     try:

@@ -513,7 +513,7 @@ def test_fuzz_yaml_with_aliases(text):
     import yaml
 
     from apo_ros.errors import GainsError, ModelError
-    from apo_ros.io.files import MODEL_YAML, load_yaml_text
+    from apo_ros.files import MODEL_YAML, load_yaml_text
 
     t0 = time.perf_counter()
     try:
@@ -637,7 +637,7 @@ def test_live_two_observers_in_one_namespace_report_each_other(second, tmp_path)
 
 
 def test_every_yaml_document_is_read_through_the_bounded_loader():
-    """One loading path: apo_ros.io.files, for every YAML document the package reads (including
+    """One loading path: apo_ros.files, for every YAML document the package reads (including
     the QoS strings inside bag metadata and MCAP channels): any other YAML load fails this test."""
     import re
 
@@ -645,10 +645,10 @@ def test_every_yaml_document_is_read_through_the_bounded_loader():
     known: dict[str, int] = {}
     for path in sorted((ROOT / "apo_ros").rglob("*.py")) + sorted((ROOT / "bench").rglob("*.py")):
         rel = str(path.relative_to(ROOT))
-        if rel == "apo_ros/io/files.py":
+        if rel == "apo_ros/files.py":
             continue
         n = len(call.findall(path.read_text()))
-        assert n <= known.get(rel, 0), f"{rel}: {n} YAML loads outside apo_ros.io.files (use load_yaml/load_yaml_text)"
+        assert n <= known.get(rel, 0), f"{rel}: {n} YAML loads outside apo_ros.files (use load_yaml/load_yaml_text)"
 
 
 def test_the_nodes_fastdds_profiles_load_unless_the_user_names_a_file(monkeypatch):

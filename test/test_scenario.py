@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from apo_ros.errors import ScenarioError
-from apo_ros.io.files import load_yaml
+from apo_ros.files import load_yaml
 from apo_ros.sim.scenario import PAPER_SCENARIO, ScenarioStream, load_scenario, run_plant, scenario_from_dict
 from conftest import ROOT
 

@@ -12,7 +12,7 @@ from ..io.gains import RuntimeSettings
 from ..core.model import load_model
 from ..core.pipo import PipoOptions
 from ..jobs.design import Calibration, run_checks_only, run_design, tradeoff_table, write_design
-from ..io.files import check_writable, write_failed
+from ..files import check_writable, write_failed
 from .common import run_main
 
 

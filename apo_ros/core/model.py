@@ -23,7 +23,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..errors import ModelError, quote
-from ..io.files import file_sha256, load_yaml
+from ..files import file_sha256, load_yaml
 from .limits import MAX_PARAMETERS, MAX_SIGNALS, MAX_STATES, size_refusal
 
 MODEL_FORMAT = "apo_ros/model/1"

@@ -44,7 +44,7 @@ from .. import __version__
 from ..core.topics import expected_type
 from ..errors import BagError
 from .chunks import ChunkDamage, ChunkReader, ChunkWriter, MessageBlock, interleaved_records, message_records
-from .files import atomic_write_text, load_yaml, load_yaml_text
+from ..files import atomic_write_text, load_yaml, load_yaml_text
 from .readahead import read_ahead as _read_ahead
 
 BAG_VERSION = 9

@@ -20,7 +20,7 @@ import yaml
 from ..core.observer_gains import ObserverGains
 from ..errors import GainsError, quote
 from ..core.evaluator import DetectionSettings
-from .files import atomic_write_text, load_yaml, load_yaml_text
+from ..files import atomic_write_text, load_yaml, load_yaml_text
 
 GAINS_FORMAT = "apo_ros/gains/2"
 READ_FORMATS = ("apo_ros/gains/1", GAINS_FORMAT)  # 1: before fault channels (p_f = p) and the model digest

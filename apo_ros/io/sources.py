@@ -16,7 +16,7 @@ from typing import Callable, Sequence
 from ..core.sources import SourceMap, SourcesError, sources_from_dict
 from ..errors import BagError
 from .fields import FieldReader
-from .files import ANY_YAML, load_yaml
+from ..files import ANY_YAML, load_yaml
 from .msgdef import MsgDefError, parse, resolve
 
 __all__ = ["load_sources", "topic_readers", "installed_definition", "sources_topics"]

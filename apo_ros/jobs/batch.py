@@ -385,7 +385,7 @@ def write_results(folder: str | Path, rows: list[dict]) -> tuple[Path, Path]:
     import pyarrow.csv as pcsv
     import pyarrow.parquet as pq
 
-    from ..io.files import atomic_write_bytes
+    from ..files import atomic_write_bytes
 
     table = pa.Table.from_pylist(rows, schema=_schema())
     folder = Path(folder)

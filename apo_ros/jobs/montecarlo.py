@@ -181,7 +181,7 @@ def _amplitudes(v, labels: list[str], where: str) -> list[tuple[float, float]]:
 
 def load_spec(path: str | Path | None, model) -> Spec:
     """A spec file, or the defaults when ``path`` is None."""
-    from ..io.files import load_yaml
+    from ..files import load_yaml
 
     if path is None:
         return parse_spec({}, model, "<default spec>")
@@ -523,7 +523,7 @@ def _tables(out: Path, runs: list[dict], acts: list[ActuatorSummary], labels) ->
     import pyarrow.csv as pcsv
     import pyarrow.parquet as pq
 
-    from ..io.files import atomic_write_bytes
+    from ..files import atomic_write_bytes
 
     rows = [{c: r[c] for c in RUN_COLUMNS} for r in runs]
     table = pa.Table.from_pylist(rows)
@@ -612,7 +612,7 @@ def run_montecarlo(model_path: str | Path, gains_path: str | Path, runs: int, ou
     """
     from ..core.model import load_model
     from ..errors import ParameterError
-    from ..io.files import atomic_write_text, load_yaml
+    from ..files import atomic_write_text, load_yaml
     from ..io.gains import load_gains, require_model_match, write_gains
     from ..sim.simulation import channel_names
 

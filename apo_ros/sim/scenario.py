@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ScenarioError, quote
-from ..io.files import load_yaml
+from ..files import load_yaml
 from ..core.model import PlantModel
 from .plant import DescriptorPlant
 
