@@ -2,13 +2,16 @@
 exit code) and the spin loop that keeps SIGINT/SIGTERM working under the EventsExecutor."""
 from __future__ import annotations
 
+import atexit
 import faulthandler
+import re
 import signal
 import sys
+import time
 from typing import Callable
 
 import rclpy
-from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 
 from ..errors import ApoError, ParameterError, error_line, exit_code
@@ -106,7 +109,7 @@ def guarded(context, fn: Callable) -> Callable:
 
 
 _ros_started = False
-_sigints = 0
+_first_sigint: float | None = None  # [s, monotonic] when the first SIGINT after rclpy.init came
 
 SHUTDOWN_GRACE = 5.0  # [s] as ros2 launch's sigterm_timeout: from the stop signal to the node's own finish
 
@@ -128,14 +131,53 @@ def _on_sigint(signum, frame) -> None:
     """Python's half of SIGINT. rclpy's handler shuts the context down and then calls the handler
     that was installed before ``rclpy.init`` - by default Python's, which raises KeyboardInterrupt
     at whatever bytecode the main thread is at (inside a callback, between a check and a
-    publish: a FATAL log and a traceback). Once rclpy runs, the context shutdown is the stop
-    signal and every loop checks it; before that, and for a second Ctrl-C, it interrupts as usual."""
-    global _sigints
-    _sigints += 1
-    if _ros_started:
-        _watch_shutdown()
-    if not _ros_started or _sigints > 1:
+    publish, in ``destroy_node``: a FATAL log, a traceback, exit -2). Once rclpy runs, the
+    context shutdown is the stop signal and every loop checks it; a repeated SIGINT within
+    ``SHUTDOWN_GRACE`` of the first is the same stop (Ctrl-C in the terminal of ``ros2 launch``
+    reaches every process of the group, and launch sends each one its own SIGINT as well), and
+    the grace's watchdog bounds the stop anyway. Before rclpy runs, and for a SIGINT later than
+    that (a node's own finish, e.g. a recorder rewriting a long bag), it interrupts as usual."""
+    global _first_sigint
+    if not _ros_started:
         raise KeyboardInterrupt
+    now = time.monotonic()
+    if _first_sigint is None:
+        _first_sigint = now
+        _watch_shutdown()
+    elif now - _first_sigint > SHUTDOWN_GRACE:
+        raise KeyboardInterrupt
+
+
+_TYPE_MISMATCH = re.compile(r"to '(.*)' of type '(\w+)', expecting type '(?:Type\.)?(\w+)'")
+
+
+def parameter_error(exc: InvalidParameterTypeException | InvalidParameterValueException) -> ParameterError:
+    """rclpy's refusal of a parameter's type or value (its descriptor's range) as the project's
+    error, naming the parameter; for a type, with the hint that fits the mismatch: an integer for
+    a double (YAML and ``-p`` read ``500`` as an integer), or a boolean for a string (YAML 1.1
+    reads an unquoted y, n, yes, no, on, off as a boolean - rcl's parameter file parser does, and
+    launch_ros writes a list ``["y"]`` into its parameter file as ``- y``); no hint otherwise."""
+    text = " ".join(str(exc).split())
+    name = ""
+    if ": " in text:
+        text, _, name = text.rpartition(": ")
+    hint = ""
+    m = _TYPE_MISMATCH.search(text)
+    if m:
+        value, got, want = m.groups()
+        if got.startswith("INTEGER") and want.startswith("DOUBLE"):
+            example = f"{value}.0" if re.fullmatch(r"-?\d+", value) else "500.0"
+            hint = f" (write floats with a decimal point, e.g. {example})"
+        elif got.startswith("BOOL") and want.startswith("STRING"):
+            hint = " (YAML reads an unquoted y, n, yes, no, on or off as a boolean: quote it, e.g. ['y'])"
+    return ParameterError(text + hint, f"parameter '{name}'" if name else "parameter")
+
+
+def _ignore_sigint_at_exit() -> None:
+    """The process is ending with its exit code: a SIGINT now (the one ``ros2 launch`` repeats) is
+    ignored. Without this, Python's finalization puts SIGINT back to its default action, and a
+    SIGINT in those last milliseconds killed the process (exit -2, nothing printed)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def run_node(ros_args: list[str], make: Callable[[], object], run: Callable[[object], int | None],
@@ -148,6 +190,7 @@ def run_node(ros_args: list[str], make: Callable[[], object], run: Callable[[obj
     global _ros_started
     stoppable_by_sigint()  # SIGINT unblocked, even if this process inherited it blocked
     signal.signal(signal.SIGINT, _on_sigint)  # before rclpy.init, so that rclpy chains to it
+    atexit.register(_ignore_sigint_at_exit)
     try:
         rclpy.init(args=ros_args)
         _ros_started = True
@@ -164,9 +207,8 @@ def run_node(ros_args: list[str], make: Callable[[], object], run: Callable[[obj
     except ApoError as exc:
         print(error_line(exc), file=sys.stderr)
         code = exit_code(exc)
-    except InvalidParameterTypeException as exc:
-        print(error_line(ParameterError(f"{exc} (write floats with a decimal point, e.g. 4.0)", "parameter")),
-              file=sys.stderr)
+    except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+        print(error_line(parameter_error(exc)), file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
