@@ -35,10 +35,11 @@ def generate_launch_description():
     managed = LifecycleNode(package=PACKAGE, executable=EXECUTABLE, name="observer", namespace=namespace,
                             parameters=[params_file, node_params, {"lifecycle": True}], output="screen",
                             condition=IfCondition(lifecycle))
-    # the launch_ros lifecycle pattern: ask for configure at start, activate once inactive
+    # the launch_ros lifecycle pattern: ask for configure at start, activate once that configure
+    # has made it inactive - once: a later deactivate (also inactive) must stay inactive
     both = IfCondition(PythonExpression(["'", lifecycle, "' == 'true' and '", autostart, "' == 'true'"]))
     activate = RegisterEventHandler(OnStateTransition(
-        target_lifecycle_node=managed, goal_state="inactive",
+        target_lifecycle_node=managed, start_state="configuring", goal_state="inactive", handle_once=True,
         entities=[EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(managed),
                                               transition_id=Transition.TRANSITION_ACTIVATE))]), condition=both)
     configure = EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(managed),
