@@ -1,5 +1,5 @@
 # apo_ros observer gains (APO) for model 'circuit3'.
-# Written by apo_ros 0.1.0 on 2026-12-15T19:59:02+00:00; regenerate with:
+# Written by apo_ros 0.1.0 on 2026-12-15 19:59:02 UTC; regenerate with:
 #   design config/circuit3.yaml --calibrate -o config/circuit3_apo.yaml
 # Model file config/circuit3.yaml sha256 51e5f739f44389b334ce59a2dc98e12b6e5ff39175a25068af3c8442783c253d.
 # Matrices: {shape: [...], data: [...] row-major}; vertex-indexed ones are (h, rows, cols) in rho order.
@@ -139,7 +139,7 @@
     design:
       tool: apo_ros 0.1.0
       command: design config/circuit3.yaml --calibrate -o config/circuit3_apo.yaml
-      date: '2026-12-15T19:59:02+00:00'
+      date: 2026-12-15 19:59:02 UTC
       python: 3.11.7
       model_file: config/circuit3.yaml
       model_sha256: 51e5f739f44389b334ce59a2dc98e12b6e5ff39175a25068af3c8442783c253d

@@ -1,5 +1,5 @@
 # apo_ros observer gains (PIPO) for model 'circuit'.
-# Written by apo_ros 0.1.0 on 2026-12-15T19:58:54+00:00; regenerate with:
+# Written by apo_ros 0.1.0 on 2026-12-15 19:58:54 UTC; regenerate with:
 #   design config/circuit.yaml --observer pipo --calibrate -o config/circuit_pipo.yaml
 # Model file config/circuit.yaml sha256 36c8ec21d859e955bcf27643fa518cab20e3357105862b2ae6977774b07e7587.
 # Matrices: {shape: [...], data: [...] row-major}; vertex-indexed ones are (h, rows, cols) in rho order.
@@ -131,7 +131,7 @@
     design:
       tool: apo_ros 0.1.0
       command: design config/circuit.yaml --observer pipo --calibrate -o config/circuit_pipo.yaml
-      date: '2026-12-15T19:58:54+00:00'
+      date: 2026-12-15 19:58:54 UTC
       python: 3.11.7
       model_file: config/circuit.yaml
       model_sha256: 36c8ec21d859e955bcf27643fa518cab20e3357105862b2ae6977774b07e7587

@@ -29,6 +29,9 @@ def test_design_writes_a_verified_gains_file(tmp_path):
     assert "verification (independent of the solver)" in p.stdout and "FAIL" not in p.stdout
     gf = load_gains(out)
     assert gf.gains.kind == "apo" and gf.provenance["model_sha256"]
+    from test_gains import ros_tools_mismatches
+
+    assert ros_tools_mismatches(out) == []  # `ros2 param load` reads every value as the node holds it
 
 
 def _small(**kw):

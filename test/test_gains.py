@@ -135,3 +135,45 @@ def test_a_writer_killed_mid_write_leaves_the_old_file_whole(tmp_path):
     left = list(tmp_path.glob(".gains.yaml.*.tmp"))
     assert left and left[0].stat().st_size < 300 << 20  # the kill landed mid-write
     assert target.read_bytes() == before
+
+
+def ros_tools_mismatches(path) -> list[str]:
+    """The parameters of a gains file that `ros2 param load` would read as another type or value
+    than the node holds from ``--params-file``: rclpy's loader (parameter_dict_from_yaml_file)
+    turns every value into str() and reads it through YAML again, so an ISO date became a
+    datetime and the whole load failed (issue 26)."""
+    from rclpy.parameter import parameter_dict_from_yaml_file, parameter_value_to_python
+
+    from apo_ros.io.gains import _flatten
+
+    ours = _flatten(yaml.safe_load(open(path))["/**"]["ros__parameters"])
+    try:
+        theirs = {k: parameter_value_to_python(m.value) for k, m in
+                  parameter_dict_from_yaml_file(str(path), use_wildcard=True).items()}
+    except Exception as exc:  # what `ros2 param load` then dies of
+        return [f"rclpy's loader failed: {exc!r}"]
+
+    def typed(v):
+        return [typed(x) for x in v] if isinstance(v, (list, tuple)) else (type(v).__name__, v)
+    return [f"{k}: {ours.get(k)!r} read back as {theirs.get(k)!r}" for k in sorted(set(ours) | set(theirs))
+            if typed(ours.get(k)) != typed(theirs.get(k))]
+
+
+@pytest.mark.parametrize("name", ["circuit_apo.yaml", "circuit3_apo.yaml", "circuit_pipo.yaml"])
+def test_shipped_gains_read_back_by_ros_tools_as_the_node_holds_them(name):
+    from conftest import ROOT
+
+    assert ros_tools_mismatches(ROOT / "config" / name) == []
+
+
+def test_the_iso_date_that_ros_tools_could_not_load_is_caught(tmp_path):
+    """The check above fails on what design wrote before (design.date as ISO 8601: the loader makes it
+    a datetime, which the message then cannot carry - `ros2 param load` died of a TypeError)."""
+    from conftest import ROOT
+
+    text = (ROOT / "config" / "circuit_apo.yaml").read_text().replace("date: 2026-12-15 19:58:49 UTC",
+                                                                      "date: '2026-12-15T19:58:49+00:00'")
+    (tmp_path / "old.yaml").write_text(text)
+    assert ros_tools_mismatches(tmp_path / "old.yaml") == [
+        "design.date: '2026-12-15T19:58:49+00:00' read back as datetime.datetime(2026, 12, 15, 19, 58, 49, "
+        "tzinfo=datetime.timezone.utc)"]

@@ -127,7 +127,9 @@ def run_design(model_path: str | Path, kind: str = "apo", apo: ApoOptions = ApoO
     prov = {
         "tool": f"apo_ros {__version__}",
         "command": command,
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        # not ISO 8601's 2026-12-15T19:58:49+00:00: ROS tools (ros2 param load) read every value back
+        # through YAML, which makes that a datetime no parameter can hold
+        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
         "python": platform.python_version(),
         "model_file": str(model_path),
         "model_sha256": model.sha256,
