@@ -104,6 +104,34 @@ def test_diagnostics_warn_inside_fault_windows_ok_outside(paper_live):
     assert col.diagnostics[-1].level == STALE
 
 
+COUNTERS = {"samples", "rejected", "duplicates", "missing", "gaps", "resets", "clipped", "errors", "unpaired", "oversized"}
+
+
+def assert_documented_keys(statuses, channels=("e1", "e2"), thresholds=True) -> None:
+    """Every /diagnostics status has the KeyValues docs/nodes.md lists as always there, and the
+    others only when it says: the estimate's from the first estimate on, the thresholds with
+    detection, unpaired.<topic> once that topic had unpaired stamps, the events once one happened."""
+    always = {f"fault.{c}" for c in channels} | COUNTERS | {"active", "gains_file", "repeated"}
+    estimate = {"residual_norm", "stamp"} | {f"f_hat.{c}" for c in channels}
+    detection = {f"threshold.{c}" for c in channels}
+    topics = {"unpaired.u", "unpaired.y", "unpaired.theta"}
+    seen_estimate = False
+    for st in statuses:
+        keys = set(st.values)
+        assert always <= keys <= always | estimate | detection | topics | {"last_event", "recent_events"}, keys
+        assert (detection <= keys) == thresholds and keys & estimate in (set(), estimate), keys
+        seen_estimate = seen_estimate or estimate <= keys
+        assert (estimate <= keys) == seen_estimate, keys  # from the first estimate on, in every status
+        assert "recent_events" not in keys or "last_event" in keys
+        assert not keys & topics or int(st.values["unpaired"]) > 0, st.values
+
+
+def test_diagnostics_keys_are_the_documented_ones(paper_live):
+    col, _ = paper_live
+    assert len(col.diagnostics) > 10
+    assert_documented_keys(col.diagnostics)
+
+
 class Injector(Node):
     """Publishes u, y, theta of a recorded plant run, with anomalies at chosen samples."""
 
@@ -168,6 +196,8 @@ def test_bad_inputs_are_reported_and_the_estimate_recovers(circuit, tmp_path):
         last = col.diagnostics[-1].values
         assert int(last["rejected"]) == 2 and int(last["duplicates"]) >= 1 and int(last["resets"]) >= 1
         assert int(last["missing"]) >= 190
+        assert "last_event" in last
+        assert_documented_keys(col.diagnostics)  # with events, rejections and resets
         # recovered: at the end (f2 = 1.25 active since 20 s) f_hat agrees with an undisturbed run
         got = col.collected(("f_hat",))
         gf = load_gains(GAINS)

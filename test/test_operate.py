@@ -23,6 +23,7 @@ from std_srvs.srv import Trigger
 
 from apo_ros.cli.commands import COMMANDS
 from apo_ros.ros.collector import Collector
+from apo_ros.ros.observer_node import INACTIVE
 from conftest import ROOT
 from rosharness import require_network_rule, ros_test
 
@@ -179,11 +180,14 @@ def test_lifecycle_observer_through_every_transition(tmp_path):
         assert col.counts["f_hat"] == 0  # inactive: nothing published
         assert op.transition(Transition.TRANSITION_ACTIVATE) and op.state() == State.PRIMARY_STATE_ACTIVE
         rt.spin_until(lambda: col.counts["f_hat"] > 200, 20, "estimates once active")
+        n_diag = len(col.diagnostics)
         assert op.transition(Transition.TRANSITION_DEACTIVATE) and op.state() == State.PRIMARY_STATE_INACTIVE
         rt.spin_for(0.5)
         n = col.counts["f_hat"]
         rt.spin_for(1.5)
         assert col.counts["f_hat"] == n and plant.running()  # silent while the plant runs on
+        inactive = [d for d in col.diagnostics[n_diag:] if d.message == INACTIVE]
+        assert len(inactive) >= 3 and all(d.level == 0 for d in inactive)  # at once, then every 0.5 s
         assert op.transition(Transition.TRANSITION_ACTIVATE)
         rt.spin_until(lambda: col.counts["f_hat"] > n + 100, 20, "estimates again")
         assert op.transition(Transition.TRANSITION_DEACTIVATE) and op.transition(Transition.TRANSITION_CLEANUP)
@@ -263,6 +267,37 @@ def test_live_parameters_and_a_gains_swap_at_500_hz_drop_nothing(tmp_path):
         assert col.counts["f_hat"] == 10000 == len(col.samples["f_hat"])  # not one sample dropped
         assert obs.stop() == 0, obs.output()[-4000:]
         assert not TRACEBACK.search(obs.output())
+
+
+def test_unchanged_values_are_accepted_and_every_parameter_is_described(tmp_path):
+    """What `ros2 param load` of a dump or of the running gains file does: every value set again
+    as it is is accepted, also of a read-only parameter; a read-only one that would change is
+    refused with the reason. DescribeParameters (`ros2 param describe`) gives each parameter its
+    meaning, unit, range and read-only flag from the tables in apo_ros/ros/params.py."""
+    from rcl_interfaces.srv import DescribeParameters, GetParameters
+
+    with ros_test(tmp_path) as rt:
+        obs = rt.observer(GAINS, "/par")
+        op = Client(rt, "/par")
+        names = ["qos.depth", "observer.discretization", "S.data", "detection.warmup", "design.date", "dims.n"]
+        got = op.call(GetParameters, "get_parameters", GetParameters.Request(names=names)).values
+        same = SetParameters.Request(parameters=[ParameterMsg(name=n, value=v) for n, v in zip(names, got)])
+        results = op.call(SetParameters, "set_parameters", same).results
+        assert [r.successful for r in results] == [True] * len(names), [r.reason for r in results]
+        refused = op.set(qos__depth=100, S__data=[0.0] * 9)
+        assert "parameter 'qos.depth': cannot change on a running node" in refused[0].reason
+        assert "parameter 'S.data': defines the observer" in refused[1].reason
+        desc = {d.name: d for d in op.call(DescribeParameters, "describe_parameters",
+                                           DescribeParameters.Request(names=names)).descriptors}
+        assert obs.stop() == 0
+    q = desc["qos.depth"]
+    assert q.read_only and q.description.startswith("KEEP_LAST depth") and "unit: messages" in q.additional_constraints
+    assert (q.integer_range[0].from_value, q.integer_range[0].to_value) == (1, 100000)
+    w = desc["detection.warmup"]
+    assert not w.read_only and w.floating_point_range[0].from_value == 0.0 and "unit: s" in w.additional_constraints
+    assert desc["S.data"].read_only and desc["S.data"].description == "from the gains file: residual matrix S (29)"
+    assert desc["observer.discretization"].additional_constraints.startswith("'vertex' or 'exact'")
+    assert desc["design.date"].read_only and desc["dims.n"].read_only
 
 
 def test_reset_service_restarts_the_estimator(tmp_path):

@@ -45,8 +45,8 @@ from sensor_msgs.msg import JointState
 from ..errors import ParameterError, quote
 from ..io.cdr import JOINT_STATE, JointStateEncoder
 from ..core.topics import FAULT_STATE, OUTPUT_TOPICS, in_namespace
+from .params import MAX_QOS_DEPTH
 
-MAX_QOS_DEPTH = 100_000  # qos.depth: more is memory the middleware may hold per topic, not safety
 DEFAULT_QOS_DEPTH = 16384  # 16 s at 1 kHz: what a writer keeps to repair what a burst made the transport drop
 
 

@@ -25,8 +25,9 @@ import sys
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.node import Node
@@ -34,17 +35,18 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from ..core.pipeline import ERROR, FAULT_STATE, LEVEL_NAMES, TOPICS, EstimatorPipeline, PipelineSettings, status_name
+from ..core.pipeline import ERROR, FAULT_STATE, LEVEL_NAMES, OK, TOPICS, EstimatorPipeline, PipelineSettings, status_name
 from ..core.reporting import StatusLimiter
 from ..errors import ApoError, GainsError, ParameterError, error_line, quote
 from ..io.cdr import FaultStateEncoder, JointStateEncoder, decode_joint_state, joint_state_max_bytes
 from ..io.gains import DETECTION_KEYS, detection_with, gains_fit, gains_from_flat, load_gains
 from .messages import DIAGNOSTICS_QOS, VectorPublisher, checked_depth, ns_to_stamp, use_profiles, vector_qos
-from .params import OBSERVER_PARAMS, help_text, wants_help
+from .params import OBSERVER_PARAMS, help_text, parameter_descriptor, wants_help
 from .spinning import guarded, interrupt, run_node, spin_events
 
 NODE_PARAMS = {p.name for p in OBSERVER_PARAMS} | {"use_sim_time"}  # not part of the gains
 LIVE_NODE_PARAMS = {p.name for p in OBSERVER_PARAMS if p.live}
+INACTIVE = "inactive: not estimating (ros2 lifecycle set <node> activate)"  # the managed node's status
 
 
 def _full_name(namespace: str, name: str) -> str:
@@ -80,11 +82,50 @@ class _Observer:
         self.limiter = StatusLimiter(self.options["diagnostics.period"])
         self._graph_text = ""  # the last conflict on our output topics that was logged
         self.create_service(Trigger, "~/reset", self._on_reset)
-        # our own callback checks every value's type, so that a refusal names the parameter
-        for name in self.get_parameters_by_prefix(""):
-            if name != "use_sim_time" and not self.describe_parameter(name).read_only:
-                self.set_descriptor(name, ParameterDescriptor(dynamic_typing=True))
+        self._describe_parameters()
         self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def _describe_parameters(self) -> None:
+        """Every parameter's descriptor from the tables (apo_ros/ros/params.py: meaning, unit, range,
+        read-only; ``ros2 param describe``); dynamically typed, since our own callback checks every
+        value's type, so that a refusal names the parameter. A value outside its range keeps the
+        descriptor without the range: the checks at configure refuse it, naming it."""
+        for name, param in self.get_parameters_by_prefix("").items():
+            if name == "use_sim_time" or self.describe_parameter(name).read_only:
+                continue
+            descriptor = parameter_descriptor("observer", name, param.type_.value)
+            try:
+                self.set_descriptor(name, descriptor)
+            except InvalidParameterValueException:
+                descriptor.floating_point_range, descriptor.integer_range = [], []
+                self.set_descriptor(name, descriptor)
+
+    def set_parameters_atomically(self, parameter_list: list[Parameter]) -> SetParametersResult:
+        """What rclpy's parameter services call for ``ros2 param set`` and ``ros2 param load``: a
+        value equal to the one the parameter has is accepted without a change (a ``param dump``, or
+        the gains file the node runs, loads back without a refusal), a read-only one that would
+        change is refused with the reason (rclpy's own refusal does not say why)."""
+        changed = [p for p in parameter_list if not self._unchanged(p)]
+        if not changed:
+            return SetParametersResult(successful=True)
+        for p in changed:
+            if self.has_parameter(p.name) and self.describe_parameter(p.name).read_only:
+                return SetParametersResult(successful=False, reason=error_line(self._refusal(p.name)))
+        return super().set_parameters_atomically(changed)
+
+    def _unchanged(self, p: Parameter) -> bool:
+        if not self.has_parameter(p.name):
+            return False
+        current = self.get_parameter(p.name)
+        return current.type_ == p.type_ and _plain(current) == _plain(p)
+
+    @staticmethod
+    def _refusal(name: str) -> ParameterError:
+        """Why a parameter that is not live cannot change on a running node."""
+        if name in NODE_PARAMS:
+            return ParameterError("cannot change on a running node (restart it)", f"parameter '{name}'")
+        return ParameterError("defines the observer and cannot change on a running node; load other "
+                              "gains with the gains_file parameter", f"parameter '{name}'")
 
     def _param(self, name: str, default):
         if not self.has_parameter(name):
@@ -216,9 +257,10 @@ class _Observer:
         publish a status of their own (e.g. a failed configure)."""
         pipe = self.pipeline
         if level is None:
-            if pipe is None or not self.active:
+            if pipe is None:
                 return
-            level, message = pipe.health()
+            # an inactive (managed) observer says so, at the period like any status
+            level, message = pipe.health() if self.active else (OK, INACTIVE)
             key = (level, message if level != 3 else "stale")
             if not force and key == self._last_reported:
                 return
@@ -291,11 +333,8 @@ class _Observer:
                 apply.append(self._plan_gains(value))
             elif name in LIVE_NODE_PARAMS:
                 apply.append(self._plan_option(name, value))
-            elif name in NODE_PARAMS:
-                raise ParameterError("cannot change on a running node (restart it)", f"parameter '{name}'")
             else:
-                raise ParameterError("defines the observer and cannot change on a running node; load other "
-                                     "gains with the gains_file parameter", f"parameter '{name}'")
+                raise self._refusal(name)
         if detection:
             if self.pipeline is None:
                 raise ParameterError("the observer is not configured", "detection")
@@ -401,6 +440,7 @@ class ManagedObserverNode(_Observer, LifecycleNode):
     def on_deactivate(self, state) -> TransitionCallbackReturn:
         self.active = False
         self.get_logger().info("inactive: not estimating, not publishing")
+        self.publish_diagnostics(force=True)
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state) -> TransitionCallbackReturn:

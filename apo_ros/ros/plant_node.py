@@ -15,6 +15,7 @@ import time
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
@@ -23,7 +24,7 @@ from ..core.model import load_model
 from ..io.paths import config_file
 from ..sim.scenario import ScenarioStream, load_scenario
 from .messages import PLANT_TOPICS, VectorPublisher, checked_depth, deliver_last, ns_to_stamp, use_profiles, vector_qos
-from .params import PLANT_PARAMS, help_text, wants_help
+from .params import PLANT_PARAMS, help_text, parameter_descriptor, wants_help
 from .spinning import guarded, run_node, spin_events
 
 BLOCK = 64
@@ -32,7 +33,7 @@ BLOCK = 64
 class PlantNode(Node):
     def __init__(self, **kw):
         super().__init__("plant", **kw)
-        p = {q.name: self.declare_parameter(q.name, q.default).value for q in PLANT_PARAMS}
+        p = {q.name: self._declare(q.name, q.default) for q in PLANT_PARAMS}
         model_path = p["model"] or str(config_file("circuit.yaml"))
         self.model = load_model(model_path)
         sc = load_scenario(p["scenario"] or None, self.model)
@@ -77,6 +78,12 @@ class PlantNode(Node):
             f"plant '{self.model.name}' (digest {self.model.digest[:12]}), scenario '{sc.name}': {sc.rate:g} Hz, "
             f"{'forever' if self.forever else f'{sc.duration:g} s'}, noise std {sc.noise_std:g}, seed {sc.seed}"
             + (f", sim time x{self.factor:g}" if self.publish_clock else ""))
+
+    def _declare(self, name: str, default):
+        """A parameter of the table, with its descriptor (meaning, unit, range, read-only: the
+        plant takes no change while it runs)."""
+        kind = Parameter.Type.from_parameter_value(default).value
+        return self.declare_parameter(name, default, parameter_descriptor("plant", name, kind, dynamic=False)).value
 
     def _ready(self) -> bool:
         if self.wait_for <= 0:
