@@ -55,7 +55,7 @@ def test_layout(workspace):
 
 
 def test_launch_files_are_installed_and_name_only_what_the_install_has(workspace):
-    """launch/launch_ros are not installable here, so the launch files cannot run; what can be
+    """Without the real tools (test_ros2_tools.py runs the launch files with them), what can be
     checked: each is installed, compiles, and every executable and share file it names exists
     in the install."""
     import ast
