@@ -194,6 +194,37 @@ def test_play_keeps_the_original_timing_scaled_by_rate_and_the_recorded_qos(tmp_
     assert (wall[-1] - wall[0]) * 1e-9 == pytest.approx((stamp[-1] - stamp[0]) * 1e-9 / 2, rel=0.05)
 
 
+@pytest.mark.parametrize("size", ["200k", "300k"])
+def test_record_onto_a_disk_without_room_leaves_no_reserve_file(tmp_path, size):
+    """Room for less than the 256 KiB reserve (200k: the recording cannot start; it left a
+    partial .apo_reserve and no bag), or for little more (300k: it records a few hundred
+    messages): exit 2 with the error line, and no reserve or temporary file is left - nothing at
+    all when nothing could be written, only the bag (recoverable) otherwise."""
+    import subprocess
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(disk)], capture_output=True,
+                             text=True, timeout=30)
+    assert mounted.returncode == 0, f"this test mounts a small tmpfs (as root): {mounted.stderr}"
+    try:
+        with ros_test(tmp_path) as rt:
+            rec = _record(rt, disk / "bag", "--namespace", "/room")
+            plant = rt.plant("/room", {"rate": 500.0, "duration": -1.0}) if size != "200k" else None
+            code = rec.wait(60)
+            if plant is not None:
+                plant.stop()
+        out = rec.output()
+        left = sorted(p.name for p in (disk / "bag").iterdir()) if (disk / "bag").exists() else []
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True, timeout=30)
+    assert code == 2 and "Traceback" not in out and "No space left on device" in out, out
+    if size == "200k":
+        assert "nothing was written" in out and left == [], (left, out)
+    else:
+        assert left == ["bag_0.mcap", "metadata.yaml"], left
+
+
 def test_record_onto_a_full_disk_keeps_a_recoverable_bag_with_its_true_count(tmp_path):
     """A 600 KiB file system fills up within seconds at 500 Hz: record ends with the project's
     error line naming the file (exit 2, no traceback), leaves no temporary file, and its

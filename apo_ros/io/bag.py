@@ -252,6 +252,7 @@ class BagWriter:
             raise BagError(f"compression must be none, zstd or lz4, got {compression!r}", "compression")
         if self.folder.exists() and (not self.folder.is_dir() or any(self.folder.iterdir())):
             raise BagError("already exists and is not empty; refusing to overwrite a recording", str(self.folder))
+        created = not self.folder.exists()
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -285,8 +286,9 @@ class BagWriter:
                                           writeback=WRITEBACK_BYTES)
             self._pending: list = []  # crash_safe=False: per-message writes, turned into records in bulk
             self._write_metadata()
-        except OSError as exc:
-            raise BagError(f"cannot write ({exc.strerror or exc})", str(self.path)) from None
+        except OSError as exc:  # e.g. a disk without room for the reserve: nothing of a recording yet
+            self._remove_unstarted(created)
+            raise BagError(f"cannot start writing ({exc.strerror or exc}); nothing was written", str(self.path)) from None
 
     def add_topic(self, name: str, type_name: str, qos: list[dict] | None = None, channel_id: int | None = None,
                   schema: tuple[str, str, bytes] | None = None, metadata: dict | None = None) -> int:
@@ -481,6 +483,22 @@ class BagWriter:
             raise BagError(f"cannot finish the recording ({problem.strerror or problem}); its {self.count} messages "
                            f"are kept in {self.file_name} as written: `apo_ros recover {self.folder}` completes it",
                            str(self.path)) from None
+
+    def _remove_unstarted(self, created: bool) -> None:
+        """What a bag that could not start left (the reserve, a file's first bytes, a partial
+        metadata.yaml) is removed, and the folder if this writer created it."""
+        fh = getattr(self, "fh", None)
+        if fh is not None:
+            fh.close()
+        if getattr(self, "chunks", None) is not None:
+            self.chunks.abort()
+        for path in (self._reserve, self.path, self.folder / "metadata.yaml"):
+            path.unlink(missing_ok=True)
+        if created:
+            try:
+                self.folder.rmdir()
+            except OSError:  # not empty: files of someone else's
+                pass
 
     def _release_reserve(self) -> None:
         try:
