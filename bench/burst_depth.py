@@ -51,10 +51,13 @@ class World:
         self.ex = EventsExecutor(context=self.ctx)
         node = Node("listener", namespace=ns, context=self.ctx)
         self.ex.add_node(node)
-        self.y, self.f_hat = [], []
+        self.y, self.f_hat, self.arrivals = [], [], []  # stamps [ns]; f_hat's arrival times here [s, monotonic]
+
+        def on_f_hat(m):
+            self.f_hat.append(stamp_to_ns(m.header.stamp))
+            self.arrivals.append(time.monotonic())
         node.create_subscription(JointState, "y", lambda m: self.y.append(stamp_to_ns(m.header.stamp)), vector_qos(depth))
-        self.sub = node.create_subscription(JointState, "f_hat", lambda m: self.f_hat.append(stamp_to_ns(m.header.stamp)),
-                                            vector_qos(depth))
+        self.sub = node.create_subscription(JointState, "f_hat", on_f_hat, vector_qos(depth))
         self.diag: dict = {}  # the observer's latest /diagnostics KeyValues (its own counters)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DIAGNOSTICS_QOS)
         self.procs: list[NodeProcess] = []
@@ -76,8 +79,8 @@ class World:
             if st.name.startswith("apo_ros observer"):
                 self.diag = {kv.key: kv.value for kv in st.values}
 
-    def start(self, module: str, ros_args: list[str], log: str, args=None, env=None) -> NodeProcess:
-        p = NodeProcess(module, [*ros_args, "-r", f"__ns:={self.ns}"], env or self.env, 120, self.tmp / log, args=args)
+    def start(self, module: str, ros_args: list[str], log: str, args=None, env=None, timeout=120) -> NodeProcess:
+        p = NodeProcess(module, [*ros_args, "-r", f"__ns:={self.ns}"], env or self.env, timeout, self.tmp / log, args=args)
         self.procs.append(p)
         return p
 

@@ -18,6 +18,8 @@ $py bench/offline_equality.py  # the 10-minute bag of long_bags.py
 tools/netns.sh --private $py bench/flood.py
 $py bench/pairing_window.py
 tools/netns.sh --private $py bench/burst_depth.py
+tools/netns.sh --private $py bench/burst_memory.py
+tools/netns.sh --private $py bench/burst_memory.py --variants shipped heap trim --name burst_memory_alloc
 $py bench/design_limits.py
 $py bench/any_plant.py
 tools/netns.sh --private $py bench/batch.py

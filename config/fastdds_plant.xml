@@ -4,10 +4,20 @@
      instead of Fast DDS's 3 s. A reliable reader asks for a sample the transport dropped (a
      full shared-memory queue while a burst of large messages keeps the machine busy) only
      after a heartbeat: at 3 s the repair comes seconds late, or never once the sample has left
-     the writer's history (qos.depth), and the observer's pairing window gives up on it. Every
-     other setting is rmw_fastrtps's (this file names no QoS rmw sets). -->
+     the writer's history (qos.depth), and the observer's pairing window gives up on it. The
+     resource limits let that history be qos.depth deep (at most 100000): with Fast DDS's
+     defaults a writer keeps at most 5000 samples whatever the depth. Every other setting is
+     rmw_fastrtps's (this file names no QoS rmw sets). -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_writer profile_name="apo_ros_plant_writer" is_default_profile="true">
+    <topic>
+      <resourceLimitsQos>
+        <max_samples>100000</max_samples>
+        <max_instances>1</max_instances>
+        <max_samples_per_instance>100000</max_samples_per_instance>
+        <allocated_samples>100</allocated_samples>
+      </resourceLimitsQos>
+    </topic>
     <times>
       <heartbeatPeriod>
         <sec>0</sec>

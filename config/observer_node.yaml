@@ -28,7 +28,7 @@
       # an input message larger than this is dropped before it is decoded (counted as 'oversized'); 0: from the gains' dims (4 x a full JointState of that size + 4096) [bytes]. Default 0.
       max_bytes: 0
     qos:
-      # KEEP_LAST depth of the subscriptions to u, y, theta and of the output publishers: the messages the middleware keeps per topic while the observer is behind, and a writer keeps to repair what the transport dropped (depth / rate seconds: 16384 is 16 s at 1 kHz); give the publishers of u, y, theta the same (plant: qos.depth) and a short heartbeat (config/fastdds_plant.xml). Memory: the middleware allocates as messages wait, a few hundred bytes each (docs/nodes.md, failure behaviour; bench/burst_depth.py) [messages]. Default 16384.
+      # KEEP_LAST depth of the subscriptions to u, y, theta and of the output publishers: the messages the middleware keeps per topic while the observer is behind, and a writer keeps to repair what the transport dropped (depth / rate seconds: 16384 is 16 s at 1 kHz; config/fastdds_observer.xml lets Fast DDS keep that many, its own limits keep 5000); give the publishers of u, y, theta the same (plant: qos.depth) and a short heartbeat (config/fastdds_plant.xml). Memory: up to this many messages per input topic, of whatever size arrives - a count, not bytes (docs/nodes.md, oversized messages; bench/burst_memory.py) [messages]. Default 16384.
       depth: 16384
     graph:
       # how often the observer looks for other nodes publishing on its output topics (ERROR naming them) [s]. Default 1.0.

@@ -42,11 +42,15 @@ class _Listener:
 
         self.node = rt.add(Node("listener", namespace=ns, context=rt.context))
         self.y, self.f_hat, self.diags = [], [], []  # stamps [ns]; (wall ns, level, message, values)
+        self.arrivals = []  # when each f_hat arrived here [s, monotonic]
+
+        def on_f_hat(m):
+            self.f_hat.append(stamp_to_ns(m.header.stamp))
+            self.arrivals.append(time.monotonic())
         self.subs = {
             "y": self.node.create_subscription(JointState, "y", lambda m: self.y.append(stamp_to_ns(m.header.stamp)),
                                                VECTOR_QOS),
-            "f_hat": self.node.create_subscription(JointState, "f_hat",
-                                                   lambda m: self.f_hat.append(stamp_to_ns(m.header.stamp)), VECTOR_QOS),
+            "f_hat": self.node.create_subscription(JointState, "f_hat", on_f_hat, VECTOR_QOS),
         }
 
         def diag(msg):
@@ -561,20 +565,27 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         rt.spin_for(0.5)
         oversized_200k = int(ls.diags[-1][3]["oversized"])  # delivered whole, then dropped by size
         base = float(np.median([(_rss_mib(obs.proc.pid), rt.spin_for(0.1))[0] for _ in range(10)]))
+        t_start = time.monotonic()
         fl = _flood(rt, ns, "big", "--count", "300", "--bytes", "8000000", "--linger", "4", timeout=120)
-        peak, trace = base, []
+        peak, trace, rss = base, [], []  # rss: (when [s, monotonic], MiB) from the burst's start
         while fl.running():
             rt.spin_for(0.1)
-            peak = max(peak, _rss_mib(obs.proc.pid))
+            rss.append((time.monotonic(), _rss_mib(obs.proc.pid)))
+            peak = max(peak, rss[-1][1])
         res = _flood_result(fl)
-        t_end = time.monotonic()
+        t_sent = time.monotonic() - (time.time_ns() - res["end_ns"]) * 1e-9  # the last 8 MB message went out
+        t_end = time.monotonic()  # the flooder left (4 s after its last message)
         back = None
         while time.monotonic() - t_end < 8.0:
             rt.spin_for(0.1)
             r = _rss_mib(obs.proc.pid)
+            rss.append((time.monotonic(), r))
             trace.append((round(time.monotonic() - t_end, 1), round(r)))
             if back is None and r <= base + 50.0:
                 back = time.monotonic() - t_end
+        after5 = next(r for t, r in rss if t >= t_sent + 5.0)  # the first reading 5 s after the last message
+        arrived = [t for t in ls.arrivals if t_start <= t <= t_sent + 5.0]
+        gap = max(b - a for a, b in zip(arrived, arrived[1:]))
         rt.spin_until(lambda: not plant.running(), 60, "the plant")
         rt.spin_for(1.0)
         assert plant.proc.returncode == 0 and obs.running(), obs.output()[-3000:]
@@ -595,14 +606,24 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         lost = len(y - set(ls.f_hat))
         last = ls.diags[-1][3]
         print(f"\nburst: {res['sent']} x 8 MB published in {(res['end_ns'] - res['start_ns']) * 1e-9:.1f} s (the "
-              f"publisher stays 4 s more); observer RSS "
-              f"{base:.0f} MiB before, peak {peak:.0f}, back within 50 MiB after "
+              f"publisher stays 4 s more); longest wait between two f_hat {gap:.2f} s; observer RSS "
+              f"{base:.0f} MiB before, peak {peak:.0f}, {after5:.0f} 5 s after the last one; back within 50 MiB after "
               f"{'never (8 s)' if back is None else f'{back:.1f} s'}; trace {trace[::10]}; oversized counted: "
               f"{oversized_200k} of 300 x 200 kB, {int(last['oversized']) - oversized_200k} of the 8 MB ones "
               f"(the middleware dropped the others); the observer's count: {last['samples']} samples estimated, "
               f"{last['missing']} missing, {last['unpaired']} unpaired; this test's subscriber: y of {len(y)} "
               f"samples, f_hat of {len(y) - lost} ({caught_up:.1f} s after the plant's end)")
         assert back is not None and back <= 5.0, f"RSS {trace[-1][1]} MiB 8 s after the burst, baseline {base:.0f}"
+        assert after5 <= base + 100.0, (after5, base)  # issue 26: within 100 MB 5 s after the burst
+        # estimates keep coming while the 8 MB messages are dropped: no stall (7-12 s were seen in issue 26).
+        # Not within 1 s every time: when all 300 arrive whole, each costs the callback rclpy's two copies of
+        # 8 MB before it can drop it, and the middleware's reassembly takes the other core (2.1 s measured,
+        # bench/results/burst_memory.md)
+        assert gap <= 5.0, gap
+        # the middleware holds what it receives until it is taken (or the writer goes): up to the burst's own
+        # bytes, never more (no buffer kept grown or copied twice); docs/nodes.md and bench/burst_memory.py
+        # measure what bounds it
+        assert peak <= base + 300 * 8_000_000 / 2**20 * 1.05, peak
         assert oversized_200k >= 250 and any("dropped before decoding" in d[2] for d in ls.diags)
         # no complete sample is lost: the middleware holds the plant's u back behind the 8 MB messages
         # for seconds, and drops some of its samples when a shared-memory queue is full; the writers
@@ -682,3 +703,55 @@ def test_the_nodes_fastdds_profiles_load_unless_the_user_names_a_file(monkeypatc
             assert not use_profiles(name, qos_from_xml)
             assert os.environ[var] == "/my/own.xml" and "RMW_FASTRTPS_USE_QOS_FROM_XML" not in os.environ
             del os.environ[var]
+
+
+_HOLD = """
+import sys, time, rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from apo_ros.ros.messages import vector_qos
+rclpy.init()
+node = Node("hold")
+got = []
+sub = node.create_subscription(JointState, "t", lambda m: got.append(1), vector_qos(16384))
+pub = node.create_publisher(JointState, "t", vector_qos(16384))
+end = time.monotonic() + 10
+while pub.get_subscription_count() < 1 and time.monotonic() < end:
+    time.sleep(0.01)
+msg = JointState(name=["e1"], position=[1.0])
+for _ in range(12000):  # nothing taken meanwhile: the reader's history holds what it may
+    pub.publish(msg)
+ex = SingleThreadedExecutor()
+ex.add_node(node)
+end, last, quiet = time.monotonic() + 15.0, -1, time.monotonic()
+while time.monotonic() < end and len(got) < 12000 and time.monotonic() - quiet < 1.5:  # repairs included
+    ex.spin_once(timeout_sec=0.01)
+    if len(got) != last:
+        last, quiet = len(got), time.monotonic()
+print(len(got), flush=True)
+"""
+
+
+@pytest.mark.parametrize("profile, held", [("fastdds_observer.xml", 12000), ("", 5000)])
+def test_the_observers_profile_lets_qos_depth_be_what_it_says(profile, held, tmp_path):
+    """A reader and a writer of depth 16384 with the observer's profile file keep all of 12000
+    samples sent while nothing was taken; with Fast DDS's default resource limits (no file) they
+    keep 5000, whatever the depth says - what the nodes had before issue 26. And the shipped
+    files parse: Fast DDS says nothing about them (a profile it cannot parse is ignored, with an
+    XMLPARSER error)."""
+    from apo_ros.ros.launch import ros_env
+
+    env = ros_env(log_dir=str(tmp_path / "log"))
+    env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+    if profile:
+        env.update(FASTRTPS_DEFAULT_PROFILES_FILE=str(ROOT / "config" / profile), RMW_FASTRTPS_USE_QOS_FROM_XML="1")
+    p = subprocess.run([PY, "-c", _HOLD], env=env, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and "XMLPARSER" not in p.stdout + p.stderr, p.stdout + p.stderr
+    assert int(p.stdout.split()[-1]) == held, p.stdout
+    if profile:  # the plant's file parses too
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(ROOT / "config" / "fastdds_plant.xml")
+        q = subprocess.run([PY, "-c", "import rclpy; rclpy.init(); from rclpy.node import Node; n = Node('p'); "
+                            "n.create_publisher(__import__('std_msgs.msg').msg.Empty, 'x', 10)"], env=env,
+                           capture_output=True, text=True, timeout=60)
+        assert q.returncode == 0 and "XMLPARSER" not in q.stdout + q.stderr, q.stdout + q.stderr

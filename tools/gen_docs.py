@@ -45,6 +45,13 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
      "16384), the writers' heartbeat (100 ms as shipped, Fast DDS's 3 s) and the pairing window, "
      "alternating: samples lost to a burst of 300 8 MB messages on u at 1 kHz, and how soon an observer "
      "SIGKILLed and started again estimates: `bench/burst_depth.py`"),
+    ("burst_memory", "Memory under a burst of large messages", "300 messages of 8 MB on u, the plant at 1 kHz: the "
+     "observer's RSS (peak, 5 s after), the longest wait between two estimates and the share estimated, per Fast "
+     "DDS reader setting (the shipped DYNAMIC memory, a reader-side max_samples, rmw's grown buffers) and without "
+     "the burst (the CPU's own bound), alternating in one run: `bench/burst_memory.py`"),
+    ("burst_memory_alloc", "Memory under a burst: the allocator", "the same burst, the shipped observer (glibc's "
+     "mmap threshold fixed at 1 MiB) against glibc's own threshold, with and without malloc_trim every 0.5 s: "
+     "`bench/burst_memory.py --variants shipped heap trim`"),
     ("any_plant", "The default tuning on other plants", "10 seeded random plants (3 inputs, 2 fault channels), "
      "the acceptance scenario, the old default in the same run: `bench/any_plant.py`"),
     ("tradeoff", "Estimation trade-off", "f1 RMSE against fault-free noise on the circuit, APO and PIPO over their "

@@ -74,10 +74,11 @@ OBSERVER_PARAMS = (
     NodeParam("qos.depth", int, 16384, "messages",
               "KEEP_LAST depth of the subscriptions to u, y, theta and of the output publishers: the messages the "
               "middleware keeps per topic while the observer is behind, and a writer keeps to repair what the "
-              "transport dropped (depth / rate seconds: 16384 is 16 s at 1 kHz); give the publishers of u, y, "
-              "theta the same (plant: qos.depth) and a short heartbeat (config/fastdds_plant.xml). Memory: the "
-              "middleware allocates as messages wait, a few hundred bytes each (docs/nodes.md, failure "
-              "behaviour; bench/burst_depth.py)", bounds=(1, MAX_QOS_DEPTH)),
+              "transport dropped (depth / rate seconds: 16384 is 16 s at 1 kHz; config/fastdds_observer.xml lets "
+              "Fast DDS keep that many, its own limits keep 5000); give the publishers of u, y, theta the same "
+              "(plant: qos.depth) and a short heartbeat (config/fastdds_plant.xml). Memory: up to this many "
+              "messages per input topic, of whatever size arrives - a count, not bytes (docs/nodes.md, "
+              "oversized messages; bench/burst_memory.py)", bounds=(1, MAX_QOS_DEPTH)),
     NodeParam("graph.check_period", float, 1.0, "s",
               "how often the observer looks for other nodes publishing on its output topics (ERROR naming them)",
               bounds=(0.0, None), limits="> 0"),
