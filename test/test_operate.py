@@ -278,7 +278,11 @@ def test_unchanged_values_are_accepted_and_every_parameter_is_described(tmp_path
 
     with ros_test(tmp_path) as rt:
         obs = rt.observer(GAINS, "/par")
+        rt.spin_until(lambda: "observer ready" in obs.output(), 60, "the observer")
         op = Client(rt, "/par")
+        # a service answers a client whose reply reader it has matched: the first call right after a
+        # node's start lost its reply once under a full run (20 s without it)
+        rt.spin_for(1.0)
         names = ["qos.depth", "observer.discretization", "S.data", "detection.warmup", "design.date", "dims.n"]
         got = op.call(GetParameters, "get_parameters", GetParameters.Request(names=names)).values
         same = SetParameters.Request(parameters=[ParameterMsg(name=n, value=v) for n, v in zip(names, got)])
