@@ -85,5 +85,6 @@ source "$DEST/ws/install/setup.bash"
 export AMENT_PREFIX_PATH="\$AMENT_PREFIX_PATH:$V"  # the ros-jazzy wheels (std_msgs, ...)
 EOF
 # a first command through the network rule
-tools/netns.sh --private bash -c "source '$DEST/setup.bash' && ros2 pkg executables apo_ros" | head -3
+exes=$(tools/netns.sh --private bash -c "source '$DEST/setup.bash' && ros2 pkg executables apo_ros")
+echo "ros2_tools.sh: ros2 pkg executables apo_ros: $(echo "$exes" | wc -l) executables ($(echo $exes | cut -c1-60) ...)" >&2
 echo "ros2_tools.sh: ready: source $DEST/setup.bash (every ros2 command through tools/netns.sh)" >&2
