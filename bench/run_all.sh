@@ -19,6 +19,8 @@ $py bench/readers.py  # the same bag and a crashed copy of it: the MCAP readers 
 tools/netns.sh --private $py bench/flood.py
 $py bench/pairing_window.py
 tools/netns.sh --private $py bench/burst_depth.py
+tools/netns.sh --private $py bench/burst_memory.py
+tools/netns.sh --private $py bench/burst_memory.py --variants shipped heap trim --name burst_memory_alloc
 $py bench/design_limits.py
 $py bench/any_plant.py
 tools/netns.sh --private $py bench/batch.py
