@@ -15,7 +15,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException
 
 from ..errors import ApoError, ParameterError, error_line, exit_code
-from ..cli.common import stoppable_by_sigint
+from ..process import stoppable_by_sigint
 
 
 def spin_events(node, keep_going: Callable[[], bool] = lambda: True, period: float = 0.1,

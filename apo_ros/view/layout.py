@@ -175,6 +175,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from ..cli.common import run_main
+    from ..process import run_main
 
     raise SystemExit(run_main(main))
