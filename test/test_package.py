@@ -198,3 +198,25 @@ def test_wheel_installs_and_runs_from_any_folder(fresh_install):
     p = subprocess.run([str(venv / "bin" / "python"), "-c", "import apo_ros; print(apo_ros.__file__)"], cwd=run_dir,
                        capture_output=True, text=True, timeout=60, env=env)
     assert str(venv) in p.stdout and str(ROOT) not in p.stdout
+
+
+def test_every_floor_imports_only_the_floors_below_it():
+    """errors, files, process < core < io < sim < jobs < view < ros < cli (docs/layout.md): no
+    module imports one of a higher floor, at the top or inside a function."""
+    import re
+
+    order = {"errors": 0, "files": 0, "process": 0, "core": 1, "io": 2, "sim": 3, "jobs": 4, "view": 5, "ros": 6,
+             "cli": 7}
+    root = Path(__file__).resolve().parents[1] / "apo_ros"
+    up = []
+    for path in root.rglob("*.py"):
+        rel = path.relative_to(root).parts
+        me = rel[0] if len(rel) > 1 else rel[0][:-3]
+        if me not in order:
+            continue
+        depth = len(rel) - 1
+        for i, line in enumerate(path.read_text().splitlines(), 1):
+            m = re.match(r"\s*from (\.+)(\w+)", line)
+            if m and len(m.group(1)) == depth + 1 and m.group(2) in order and order[m.group(2)] > order[me]:
+                up.append(f"apo_ros/{'/'.join(rel)}:{i}: {line.strip()}")
+    assert not up, up
