@@ -35,15 +35,21 @@ class Case:
 # model files: through the design workflow (what `design` runs), with a good gains file in place
 
 
+def _edited(template, edit, path, in_place=False):
+    """``template`` (a YAML file) as ``edit(doc)`` leaves it, written to ``path``: edit returns the
+    text to write or the document (``in_place``: it edits doc, what else it returns is ignored)."""
+    doc = yaml.safe_load(template.read_text())
+    text = edit(doc)
+    path.write_text(text if isinstance(text, str) else yaml.safe_dump(doc if in_place else text))
+    return path
+
+
 def _model_case(edit):
     def run(tmp):
         from apo_ros.errors import ApoError
         from apo_ros.jobs.design import run_design, write_design
 
-        doc = yaml.safe_load(CIRCUIT.read_text())
-        text = edit(doc)
-        bad = tmp / "bad.yaml"
-        bad.write_text(text if isinstance(text, str) else yaml.safe_dump(text))
+        bad = _edited(CIRCUIT, edit, tmp / "bad.yaml")
         out = tmp / "gains.yaml"
         out.write_bytes(GAINS.read_bytes())
         try:
@@ -458,10 +464,7 @@ def _sources_file_case(edit):
         from apo_ros.core.sources import SourcesError
         from apo_ros.io.sources import installed_definition, load_sources, topic_readers
 
-        doc = yaml.safe_load(RIG_SOURCES.read_text())
-        text = edit(doc)
-        path = tmp / "sources.yaml"
-        path.write_text(text if isinstance(text, str) else yaml.safe_dump(doc))
+        path = _edited(RIG_SOURCES, edit, tmp / "sources.yaml", in_place=True)
         try:
             sm = load_sources(path, _circuit_labels())
             topic_readers(sm, lambda topic, t: installed_definition(t))

@@ -448,12 +448,18 @@ class EstimatorPipeline:
         name[], () when known to be the expected labels). Returns the samples it completed, with
         their fault flags, and whether /diagnostics is due. Never raises: anything unexpected is
         counted as an error and reported."""
+        return self._guarded(self._add, topic, stamp_ns, values, names)
+
+    def _guarded(self, take, topic: str, t_ns, *args) -> Step:
+        """``take(topic, int(t_ns), *args)`` for one message, as a Step; anything it raises is
+        counted as an error and reported naming the topic and the time (never let one message
+        take the node down)."""
         events, flags = self.event_count, self._flags
         try:
-            outs = self._add(topic, int(stamp_ns), values, names)
-        except Exception as exc:  # never let one message take the node down
+            outs = take(topic, int(t_ns), *args)
+        except Exception as exc:
             self.counters.errors += 1
-            self._event(ERROR, "error", f"{topic} @ {stamp_ns}: {type(exc).__name__}: {exc}")
+            self._event(ERROR, "error", f"{topic} @ {t_ns}: {type(exc).__name__}: {exc}")
             outs = []
         if not outs and events == self.event_count:
             return _NOTHING
@@ -676,16 +682,7 @@ class EstimatorPipeline:
     def push_source(self, topic: str, t_ns: int, values) -> Step:
         """One message of a source topic: its values (one per signal it carries, in the sources
         file's order) at its time (header stamp, or receive time) [ns]. As ``push``: never raises."""
-        events, flags = self.event_count, self._flags
-        try:
-            outs = self._source_message(topic, int(t_ns), values)
-        except Exception as exc:  # never let one message take the node down
-            self.counters.errors += 1
-            self._event(ERROR, "error", f"{topic} @ {t_ns}: {type(exc).__name__}: {exc}")
-            outs = []
-        if not outs and events == self.event_count:
-            return _NOTHING
-        return Step(outs, events != self.event_count or self._flags is not flags)
+        return self._guarded(self._source_message, topic, t_ns, values)
 
     def _source_message(self, topic: str, t_ns: int, values) -> list[Output]:
         v = [float(x) for x in values]
