@@ -26,11 +26,13 @@ QOS = [{"history": "keep_last", "depth": 1000, "reliability": "reliable", "durab
         "avoid_ros_namespace_conventions": False}]
 
 
-def read_rosbags(folder):
-    """{topic: [(log_time, stamp_ns, values)]} through rosbags (an independent implementation)."""
+def read_rosbags(folder, topics=None):
+    """{topic: [(log_time, stamp_ns, values)]} through rosbags (an independent implementation);
+    only ``topics`` if given."""
     out = {}
     with RosbagsReader(folder) as r:
-        for conn, t, raw in r.messages():
+        conns = None if topics is None else [c for c in r.connections if c.topic in topics]
+        for conn, t, raw in r.messages(connections=conns) if conns is not None else r.messages():
             m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
             if conn.msgtype == JS:
                 out.setdefault(conn.topic, []).append(
@@ -46,12 +48,16 @@ def read_mcap(folder):
     files = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["relative_file_paths"]
     for f in files:
         with open(folder / f, "rb") as fh:
-            for schema, channel, msg in make_reader(fh).iter_messages(log_time_order=True):
+            # in file order, then a stable sort by log time: the order log_time_order=True gives (ties in
+            # file order), without its heap of Python comparisons (the slow part of this reader here)
+            for schema, channel, msg in make_reader(fh).iter_messages(log_time_order=False):
                 if schema.name == JS:
                     stamp, values, _ = decode_joint_state(msg.data)
                     out.setdefault(channel.topic, []).append((msg.log_time, stamp, values))
                 else:
                     out.setdefault(channel.topic, []).append((msg.log_time, None, None))
+    for records in out.values():
+        records.sort(key=lambda r: r[0])
     return out
 
 

@@ -66,13 +66,14 @@ def test_offline_equals_the_message_by_message_pipeline_in_any_block_size(long_b
     small = tmp_path / "small_blocks"
     res = run_offline(long_bag, small, GAINS, block_messages=7_919, outputs_only=True)  # blocks end mid-sample
     assert res.counters == counters and res.samples == len(want) == 32_000
-    for folder in (offline_out, small):
-        got = {s: v for _, s, v in read_rosbags(folder)["/circuit/f_hat"]}
+    out = read_rosbags(offline_out)  # read once: rosbags decodes in Python, the slow part of this test
+    for back in (out, read_rosbags(small, ["/circuit/f_hat"])):
+        got = {s: v for _, s, v in back["/circuit/f_hat"]}
         assert sorted(got) == sorted(want)
         assert max(np.abs(got[s] - want[s]).max() for s in want) <= 1e-12
     # read back by two independent readers, value for value, inputs copied with their chunks
-    assert_same(read_rosbags(offline_out), read_mcap(offline_out))
-    src, out = read_rosbags(long_bag), read_rosbags(offline_out)
+    assert_same(out, read_mcap(offline_out))
+    src = read_rosbags(long_bag)
     for t in src:
         assert [(a, b) for a, b, _ in src[t]] == [(a, b) for a, b, _ in out[t]], t
         assert all(np.array_equal(x, y) for (_, _, x), (_, _, y) in zip(src[t], out[t])), t
