@@ -37,7 +37,7 @@ import sys
 import time
 from pathlib import Path
 
-from common import ROOT, save
+from common import ROOT, require_private_network, save
 
 PY = sys.executable
 GAINS = ROOT / "config" / "circuit_apo.yaml"
@@ -273,6 +273,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5,
                     help="raw read and offline, alternating, this many times per bag (medians reported)")
     a = ap.parse_args()
+    require_private_network()  # the play part starts DDS: refuse now, not after ten minutes of work
     d = Path(a.dir)
     d.mkdir(parents=True, exist_ok=True)
     lengths = [10] if a.skip_60 else [10, 60]
