@@ -128,9 +128,9 @@ def test_design_at_100_hz_calibrates_at_100_hz(tmp_path):
 
 @pytest.fixture(scope="module")
 def diverging(tmp_path_factory, motor):
-    """Gains verified at 100 kHz with raw knobs far too fast for 1 kHz (x9 per sample there)."""
+    """Gains verified at 10 kHz with raw knobs far too fast for 1 kHz (x9 per sample there)."""
     path = tmp_path_factory.mktemp("fast") / "fast.yaml"
-    write_design(run_design(MOTOR, apo=ApoOptions(sigma=50.0, gain_scale=1e4, rate=1e5),
+    write_design(run_design(MOTOR, apo=ApoOptions(sigma=50.0, gain_scale=1e4, rate=1e4),
                             calibration=None), path)
     g = load_gains(path)
     assert g.runtime.min_rate > 1000.0 and not discrete_stability(g.gains, 1000.0).certified
