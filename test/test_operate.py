@@ -331,15 +331,18 @@ def test_reset_service_restarts_the_estimator(tmp_path):
 def test_sigint_and_sigterm_end_every_node_cleanly(tmp_path):
     """20 rounds: plant (1 kHz or 4 kHz), observer (plain or managed), recorder, player, demo;
     each stopped by SIGINT or SIGTERM while messages flow: exit code 0 and nothing on stderr
-    matching Traceback|FATAL|Exception in."""
+    matching Traceback|FATAL|Exception in. Two rounds run at a time (each in a domain of its
+    own): one at a time, this test kept 0.9 of the 2 cores busy (111 CPU s in 123 s)."""
     require_network_rule()
+    from concurrent.futures import ThreadPoolExecutor
+
     from apo_ros.ros.launch import NodeProcess, ros_env
 
     rounds = 20
     ready = {"observer": "observer ready", "plant": "first sample stamp", "record": "recording /s/f_hat",
              "play": "playing "}
-    failures = []
-    for k in range(rounds):
+
+    def node_round(k):
         rate = 1000.0 if k % 2 == 0 else 4000.0
         sig = signal.SIGINT if (k // 2) % 2 == 0 else signal.SIGTERM
         env = ros_env(200 + k, str(tmp_path / f"log{k}"))
@@ -366,12 +369,15 @@ def test_sigint_and_sigterm_end_every_node_cleanly(tmp_path):
         time.sleep(0.5)  # busy: the plant publishes, the observer estimates, the recorder writes
         for name, p in procs.items():
             p.proc.send_signal(sig)
+        failed = []
         for name, p in procs.items():
             code = p.wait(15)
             err = TRACEBACK.search(p.output())
             if code != 0 or err or p.killed:
-                failures.append((k, name, sig.name, rate, code, p.output()[-1500:]))
-    for k in range(rounds):  # the demo: plant and observer as its own processes, status line, metrics
+                failed.append((k, name, sig.name, rate, code, p.output()[-1500:]))
+        return failed
+
+    def demo_round(k):  # the demo: plant and observer as its own processes, status line, metrics
         sig = signal.SIGINT if k % 2 == 0 else signal.SIGTERM
         env = ros_env(150 + k, str(tmp_path / f"dlog{k}"))  # domain ids stay <= 232
         with open(tmp_path / f"demo{k}.log", "w") as fh:
@@ -389,7 +395,12 @@ def test_sigint_and_sigterm_end_every_node_cleanly(tmp_path):
             code = "hung"
         out = (tmp_path / f"demo{k}.log").read_text()
         if code != 0 or TRACEBACK.search(out) or "interrupted after" not in out:
-            failures.append((k, "demo", sig.name, 1000, code, out[-1500:]))
+            return [(k, "demo", sig.name, 1000, code, out[-1500:])]
+        return []
+
+    with ThreadPoolExecutor(2) as pool:  # two rounds at a time, node and demo rounds interleaved
+        tasks = [pool.submit(fn, k) for k in range(rounds) for fn in (node_round, demo_round)]
+        failures = [f for t in tasks for f in t.result()]
     assert not failures, failures[:3]
 
 
