@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import struct
 import sys
 import time
@@ -79,7 +80,14 @@ def main() -> int:
     ap.add_argument("--bad", action="store_true")
     ap.add_argument("--wait", type=float, default=3.0, help="[s] for the observer's subscriptions first")
     ap.add_argument("--skip", nargs="*", default=[], help="topics of the bag not to publish")
+    ap.add_argument("--nice", type=int, default=-5,
+                    help="this process's niceness where allowed: a rig's drivers keep their schedule on a machine "
+                         "busy with other work (late drivers time a headerless command late, as on a real rig)")
     a = ap.parse_args()
+    try:
+        os.nice(a.nice - os.nice(0))
+    except OSError:  # not allowed here: run at the niceness given
+        pass
     first, rows = load(a.bag, a.duration)
     rows = [r for r in rows if r[1] not in a.skip]
     rclpy.init()
