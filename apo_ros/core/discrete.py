@@ -25,6 +25,7 @@ crosstalk and the sample-and-hold lag, which the continuous figures (core.tuning
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +36,7 @@ from .observer import ObserverCore
 from .observer_gains import ObserverGains
 
 __all__ = ["DiscreteStability", "discrete_stability", "lowest_stable_rate", "seen_basis", "error_maps",
-           "fault_response", "DiscreteFigures", "discrete_figures"]
+           "sampled_loops", "fault_response", "step_response", "DiscreteFigures", "discrete_figures"]
 
 GRID_PER_AXIS = 5  # exact scheme: points per θ axis where the maps are checked (vertices included)
 GRID_MAX = 64  # ... at most this many points (seeded random ones inside the box beyond it)
@@ -165,7 +166,8 @@ def _growth(maps: np.ndarray, P: np.ndarray) -> float:
 def _common_lyapunov(maps: np.ndarray, solver: str = "CLARABEL") -> np.ndarray | None:
     """P > 0 with Φ_iᵀ P Φ_i - P < 0 for every map, or None. The Lyapunov equation of each map
     first (one map, or maps close enough, need no LMI); then the LMI min trace P s.t. P >= I,
-    Φ_iᵀ P Φ_i - P <= -I."""
+    Φ_iᵀ P Φ_i - P <= -c I with c = 1, and where that fails c = 1 - ρ² (ρ the largest spectral
+    radius: the scale of the decrease at a high rate)."""
     import scipy.linalg as sla
 
     k = maps.shape[1]
@@ -181,20 +183,30 @@ def _common_lyapunov(maps: np.ndarray, solver: str = "CLARABEL") -> np.ndarray |
             return P
     if len(maps) == 1:
         return None
-    Pv = cp.Variable((k, k), symmetric=True)
     eye = np.eye(k)
-    cons = [Pv >> eye]
-    for M in maps:
-        X = M.T @ Pv @ M - Pv
-        cons.append((X + X.T) / 2 << -eye)
-    prob = cp.Problem(cp.Minimize(cp.trace(Pv) / k), cons)
-    try:
-        prob.solve(solver=solver.upper())
-    except cp.error.SolverError:
-        return None
-    if Pv.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
-        return None
-    return (Pv.value + Pv.value.T) / 2
+    rho = max(float(np.max(np.abs(np.linalg.eigvals(M)))) for M in maps)
+    # -I first; then -(1 - rho^2) I, the decrease a contraction by rho can give: at a high rate
+    # the maps are close to I, and -I asks P for ~1/(1 - rho^2) (seen: a random plant at
+    # 1 kHz with a 0.22 1/s mode, rho 0.99978, failed in Clarabel; certified with the second)
+    for c in (1.0, 1.0 - rho * rho):
+        Pv = cp.Variable((k, k), symmetric=True)
+        cons = [Pv >> eye]
+        for M in maps:
+            X = M.T @ Pv @ M - Pv
+            cons.append((X + X.T) / 2 << -c * eye)
+        prob = cp.Problem(cp.Minimize(cp.trace(Pv) / k), cons)
+        try:
+            with warnings.catch_warnings():  # "Solution may be inaccurate": the growth below is computed from numbers
+                warnings.simplefilter("ignore")
+                prob.solve(solver=solver.upper())
+        except cp.error.SolverError:
+            continue
+        if Pv.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
+            continue
+        P = (Pv.value + Pv.value.T) / 2
+        if _growth(maps, P) < STABLE:
+            return P
+    return None
 
 
 def discrete_stability(g: ObserverGains, rate: float, scheme: str = "vertex", solver: str = "CLARABEL",
@@ -277,37 +289,67 @@ def lowest_stable_rate(g: ObserverGains, rate: float, scheme: str = "vertex", so
 # the fault response of plant and observer sampled together
 
 
-def fault_response(model, g: ObserverGains, rate: float, omega: np.ndarray, scheme: str = "vertex",
-                   core: ObserverCore | None = None, chunk: int = 64) -> np.ndarray:
-    """f̂/f of the sampled plant and the discrete observer at every frozen vertex: (h, K, p_f, p_f)
-    complex, entry [i, k, j, l] the f̂_j per unit f_l at ω_k rad/s, vertex i (f held over each
-    sample interval, f̂ read at the samples; u = d = 0, no noise)."""
+def sampled_loops(model, g: ObserverGains, rate: float, scheme: str = "vertex",
+                  core: ObserverCore | None = None) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """The sampled plant and the discrete observer together at every frozen vertex, from the
+    fault to f̂: per vertex (A, B, C, D) with s_{k+1} = A s_k + B f_k, f̂_k = C s_k + D f_k
+    (f held over each sample interval, f̂ read at the samples; u = d = 0, no noise; s = 0 is
+    the fault-free steady state)."""
     core = core if core is not None and core.discretization == scheme else ObserverCore(g, scheme)
     dt_ns = int(round(1e9 / rate))
     dt = dt_ns * 1e-9
     Pb = seen_basis(g)
     poly = model.polytope()
     sp = split_e(model.E)
-    omega = np.asarray(omega, dtype=float)
-    z = np.exp(1j * omega * dt)
-    pf = g.pf
-    out = np.empty((g.h, omega.size, pf, pf), dtype=complex)
     C = model.C
+    out = []
     for i in range(g.h):
         Phi_p, Gam_f, Cx, Dx = sampled(sp, poly.A[i], poly.F[i], dt)
         Phi_o, _, Gam_y = core.transition(dt_ns, poly.theta[i])
         Phi_r, Gy = Pb @ Phi_o @ Pb.T, Pb @ Gam_y
         Cf, Df = core.Cf_v[i] @ Pb.T, core.Df_v[i]
         r, k = Phi_p.shape[0], Phi_r.shape[0]
-        Ac = np.block([[Phi_p, np.zeros((r, k))], [Gy @ C @ Cx, Phi_r]])
-        Bc = np.vstack([Gam_f, Gy @ C @ Dx])
-        Cc = np.hstack([Df @ C @ Cx, Cf])
-        Dc = Df @ C @ Dx
-        s = r + k
+        out.append((np.block([[Phi_p, np.zeros((r, k))], [Gy @ C @ Cx, Phi_r]]), np.vstack([Gam_f, Gy @ C @ Dx]),
+                    np.hstack([Df @ C @ Cx, Cf]), Df @ C @ Dx))
+    return out
+
+
+def fault_response(model, g: ObserverGains, rate: float, omega: np.ndarray, scheme: str = "vertex",
+                   core: ObserverCore | None = None, chunk: int = 64) -> np.ndarray:
+    """f̂/f of the sampled plant and the discrete observer at every frozen vertex: (h, K, p_f, p_f)
+    complex, entry [i, k, j, l] the f̂_j per unit f_l at ω_k rad/s, vertex i (``sampled_loops``)."""
+    return _fault_response_of(sampled_loops(model, g, rate, scheme, core), rate, omega, g.pf, chunk)
+
+
+def _fault_response_of(loops, rate: float, omega, pf: int, chunk: int = 64) -> np.ndarray:
+    dt = int(round(1e9 / rate)) * 1e-9
+    omega = np.asarray(omega, dtype=float)
+    z = np.exp(1j * omega * dt)
+    out = np.empty((len(loops), omega.size, pf, pf), dtype=complex)
+    for i, (Ac, Bc, Cc, Dc) in enumerate(loops):
+        s = Ac.shape[0]
         for a in range(0, omega.size, chunk):
             zz = z[a:a + chunk]
             X = np.linalg.solve(zz[:, None, None] * np.eye(s) - Ac, np.broadcast_to(Bc, (zz.size,) + Bc.shape))
             out[i, a:a + chunk] = Cc @ X + Dc
+    return out
+
+
+def step_response(model, g: ObserverGains, rate: float, steps: int, scheme: str = "vertex",
+                  filter_tau: float = 0.0, core: ObserverCore | None = None) -> np.ndarray:
+    """The response to a unit step fault from sample 0 on: (h, steps, p_f, p_f), entry [i, k, j, l]
+    the f̂_j (low-pass filtered with ``filter_tau`` as the evaluator makes ε, when > 0) at sample
+    k per unit step on f_l, vertex i (``sampled_loops``, fault-free steady state before)."""
+    A, B, C, D = (np.array(m) for m in zip(*sampled_loops(model, g, rate, scheme, core)))  # every vertex at once
+    pf = g.pf
+    a = float(np.exp(-(int(round(1e9 / rate)) * 1e-9) / filter_tau)) if filter_tau > 0 else 0.0
+    out = np.empty((g.h, steps, pf, pf))
+    s = np.zeros(B.shape)
+    eps = np.zeros((g.h, pf, pf))
+    for k in range(steps):
+        eps = a * eps + (1.0 - a) * (C @ s + D)
+        out[:, k] = eps
+        s = A @ s + B
     return out
 
 
@@ -339,27 +381,54 @@ class DiscreteFigures:
     crosstalk: float
 
 
-def _first(grid: np.ndarray, bad: np.ndarray) -> float:
-    """The grid frequency just before the first True of ``bad`` (inf when none)."""
+def _crossing(grid: np.ndarray, bad: np.ndarray, value, steps: int = 24) -> float:
+    """The frequency where ``bad`` first becomes True: the grid interval found, then ``steps``
+    bisections on a log scale with ``value(ω) -> bool`` (True: bad). inf when never bad; the
+    grid's first point when bad from the start."""
     idx = np.flatnonzero(bad)
     if not idx.size:
         return float("inf")
-    return float(grid[max(idx[0] - 1, 0)] if idx[0] else grid[0])
+    k = int(idx[0])
+    if k == 0:
+        return float(grid[0])
+    lo, hi = np.log(grid[k - 1]), np.log(grid[k])
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        if value(np.exp(mid)):
+            hi = mid
+        else:
+            lo = mid
+    return float(np.exp(lo))
+
+
+def _response_at(loop, z: complex) -> np.ndarray:
+    """f̂/f (p_f, p_f) of one vertex's ``sampled_loops`` entry at z."""
+    A, B, C, D = loop
+    return C @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B) + D
 
 
 def discrete_figures(model, g: ObserverGains, rate: float, scheme: str = "vertex", points: int = 400,
                      core: ObserverCore | None = None) -> DiscreteFigures:
     """Bandwidth, 10 % tracking band, DC and band-edge crosstalk of f̂/f at ``rate``
-    (``fault_response`` on a log grid from 1e-3 rad/s to the Nyquist frequency π·rate)."""
+    (``fault_response`` on a log grid from 1e-3 rad/s to the Nyquist frequency π·rate; the
+    band and the bandwidth refined between grid points by bisection)."""
     core = core if core is not None and core.discretization == scheme else ObserverCore(g, scheme)
     nyq = np.pi * rate
     grid = np.geomspace(1e-3, nyq * 0.999, points)
-    H = fault_response(model, g, rate, np.concatenate([[1e-5], grid]), scheme, core)  # (h, K+1, p, p)
+    loops = sampled_loops(model, g, rate, scheme, core)
+    H = _fault_response_of(loops, rate, np.concatenate([[1e-5], grid]), g.pf)  # (h, K+1, p, p)
     dc_all, Hg = H[:, 0], H[:, 1:]
     pf = g.pf
     diag = np.diagonal(Hg, axis1=2, axis2=3)  # (h, K, p)
-    bw = np.array([min(_first(grid, np.abs(diag[i, :, j]) < 1 / np.sqrt(2)) for i in range(g.h)) for j in range(pf)])
-    trk = np.array([min(_first(grid, np.abs(1 - diag[i, :, j]) > 0.1) for i in range(g.h)) for j in range(pf)])
+    dt = int(round(1e9 / rate)) * 1e-9
+
+    def at(i, j, test):
+        return lambda w: test(_response_at(loops[i], np.exp(1j * w * dt))[j, j])
+
+    bw = np.array([min(_crossing(grid, np.abs(diag[i, :, j]) < 1 / np.sqrt(2), at(i, j, lambda v: abs(v) < 1 / np.sqrt(2)))
+                       for i in range(g.h)) for j in range(pf)])
+    trk = np.array([min(_crossing(grid, np.abs(1 - diag[i, :, j]) > 0.1, at(i, j, lambda v: abs(1 - v) > 0.1))
+                        for i in range(g.h)) for j in range(pf)])
     dc = np.empty((pf, pf))
     edge = np.zeros((pf, pf))
     for j in range(pf):
@@ -368,8 +437,7 @@ def discrete_figures(model, g: ObserverGains, rate: float, scheme: str = "vertex
             dc[j, l] = v[np.argmax(np.abs(v - (1.0 if j == l else 0.0)))]
             if j != l:
                 w = bw[l] if np.isfinite(bw[l]) else grid[-1]
-                kk = int(np.argmin(np.abs(np.log(grid / w))))
-                edge[j, l] = float(np.abs(Hg[:, kk, j, l]).max())
+                edge[j, l] = max(float(abs(_response_at(lp, np.exp(1j * w * dt))[j, l])) for lp in loops)
     off = ~np.eye(pf, dtype=bool)
     ct = float(np.abs(Hg)[:, :, off].max()) if pf > 1 else 0.0
     return DiscreteFigures(rate, bw, trk, dc, edge, ct)
