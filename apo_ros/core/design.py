@@ -42,6 +42,66 @@ EQ_RTOL = 1e-8
 
 
 @dataclass(frozen=True)
+class Specification:
+    """What the fault estimate must do, per fault channel (``design --track-band --detect
+    --false-alarm-rate --detect-within``; docs/tuning.md#designing-from-a-specification).
+
+    Attributes
+    ----------
+    track_band : tuple of float, optional
+        [rad/s] f̂ follows f within 10 % up to this frequency, at the sample rate (one value for
+        every channel or one per channel).
+    detect : tuple of float, optional
+        [input units] the smallest constant fault that must be flagged: within ``window`` s with
+        probability 0.9 (core.detectability), one value or one per channel.
+    false_alarm_rate : tuple of float
+        [1/h] the thresholds are set for it (one value or one per channel).
+    window : float
+        [s] the time within which a fault of the ``detect`` size must be flagged.
+    """
+
+    track_band: tuple[float, ...] | None = None
+    detect: tuple[float, ...] | None = None
+    false_alarm_rate: tuple[float, ...] = (1.0,)
+    window: float = 1.0
+
+    @property
+    def designs(self) -> bool:
+        """The tuning is chosen by it (a tracking band or a detectable size is asked for)."""
+        return self.track_band is not None or self.detect is not None
+
+    def per_channel(self, name: str, pf: int) -> np.ndarray:
+        """(p_f,) the values of ``name``; 0 (track_band) or inf (detect) where not asked for."""
+        v = getattr(self, name)
+        if v is None:
+            return np.full(pf, 0.0 if name == "track_band" else np.inf)
+        return np.broadcast_to(np.asarray(v, dtype=float), (pf,)).copy()
+
+    def validate(self, pf: int, rate: float) -> None:
+        """ParameterError naming the ``design`` option: a wrong count, a value not positive or not
+        finite, a band at or above the Nyquist frequency."""
+        for name, opt in (("track_band", "--track-band"), ("detect", "--detect"),
+                          ("false_alarm_rate", "--false-alarm-rate")):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            vals = list(v) if isinstance(v, (list, tuple, np.ndarray)) else [v]
+            if len(vals) not in (1, pf):
+                raise ParameterError(f"needs 1 or {pf} values (one per fault channel), got {len(vals)}", opt)
+            for x in vals:
+                if isinstance(x, bool) or not isinstance(x, (int, float, np.floating)) or not (np.isfinite(x) and x > 0):
+                    raise ParameterError(f"needs positive finite numbers, got {x!r}", opt)
+            if name == "track_band" and max(vals) >= np.pi * rate:
+                raise ParameterError(f"{max(vals):g} rad/s is at or above the Nyquist frequency pi x {rate:g} Hz = "
+                                     f"{np.pi * rate:.4g} rad/s: nothing sampled at --rate follows it", opt)
+        w = self.window
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (np.isfinite(w) and 0 < w <= 60):
+            raise ParameterError(f"needs a positive number of seconds (at most 60), got {w!r}", "--detect-within")
+        if w * rate < 2:
+            raise ParameterError(f"{w:g} s is less than two samples at {rate:g} Hz", "--detect-within")
+
+
+@dataclass(frozen=True)
 class ApoOptions:
     """Options of the APO design. The tuning knobs say what the fault estimate should do; the
     raw knobs (``sigma``, ``gain_scale``, ``gamma``) set (50) directly and switch the tuning off.
@@ -69,6 +129,7 @@ class ApoOptions:
     damping: float = 0.85  # ζ of the fault loop
     proportional: float | tuple[float, ...] | None = None  # κ = c / ω_n per channel (< 2 ζ); None: chosen per channel
     structure: str = "auto"  # "decoupled", "classic" or "auto"
+    spec: Specification | None = None  # per-channel requirements: the tuning then meets them with the least noise
     # raw knobs (experts): any of them set means no tuning: Γ = gain_scale * diag(gamma), σ = sigma
     sigma: float | None = None  # σ of (9)/(50) (raw default 50)
     gamma: tuple[float, ...] | None = None  # diag of the base learning rate Γ0 (raw default ones)
@@ -130,6 +191,12 @@ class ApoOptions:
             if not ok or not all(isinstance(x, (int, float)) and np.isfinite(x) and x > 0 for x in v):
                 want = f"1 or {pf}" if name == "bandwidth" else f"{pf}"
                 raise ParameterError(f"needs {want} positive entries (one per fault channel), got {v!r}", f"option {name}")
+        if self.spec is not None:
+            self.spec.validate(pf, self.rate)
+            if self.spec.designs and (self.raw or self.bandwidth is not None):
+                raise ParameterError("a specification (--track-band, --detect) chooses the loops itself; it cannot be "
+                                     "combined with --bandwidth or the raw knobs sigma, gain_scale, gamma",
+                                     "--track-band" if self.spec.track_band is not None else "--detect")
         if self.raw and self.bandwidth is not None:
             raise ParameterError("bandwidth is a tuning target; it cannot be combined with the raw knobs sigma, "
                               "gain_scale, gamma", "option bandwidth")
@@ -382,13 +449,14 @@ def _theorem1(model: PlantModel, st: _Structure, o: ApoOptions, sigma: np.ndarra
     linear constraints are added: N_i F = -F diag(α), i.e. Q T1 A_i F + W_i C F + Q F diag(α) = 0
     (the fault directions are eigenvectors of every N_i), and Fᵀ Q F diagonal. Raises
     DesignError when the solver finds no solution."""
+    if o.equalities != "relaxed" and o.formulation != "eliminated":  # the tuning's path (``_JointLmi``)
+        return _JointLmi.of(model, st, o, alpha is not None).solve(sigma, alpha, o.decay)
     poly, T1, SC, V, Z, Hp = st.poly, st.T1, st.SC, st.V, st.Z, st.Hp
     n, m, p, h = model.n, model.m, model.pf, model.h
     C, H = model.C, model.H
+    relaxed = o.equalities == "relaxed"
     Q = cp.Variable((n, n), symmetric=True)
     cons = [Q >> np.eye(n)]
-    relaxed = o.equalities == "relaxed"
-    eliminated = o.formulation == "eliminated"
     eta = None
     if relaxed:
         W = [cp.Variable((n, m)) for _ in range(h)]
@@ -404,20 +472,13 @@ def _theorem1(model: PlantModel, st: _Structure, o: ApoOptions, sigma: np.ndarra
                 blk = cp.bmat([[eta * np.eye(r_), X], [X.T, eta * np.eye(c_)]])
                 cons.append((blk + blk.T) / 2 >> 0)
         objective = eta + 1e-6 * cp.trace(Q)
-    elif Z.shape[1]:  # (35) exactly: F^T Q Z = 0 once per distinct F
-        for Fg, _ in st.groups:
-            cons.append(Fg.T @ Q @ Z == 0)
-    if alpha is not None:
-        off = 1.0 - np.eye(p)
-        for Fg, _ in st.groups:
-            if p > 1:
-                cons.append(cp.multiply(off, Fg.T @ Q @ Fg) == 0)
-
-    def xi(i, Wi):
-        return _xi_balanced(T1 @ poly.A[i], st.F[i], C, Q, Wi, sigma, o)
-
-    if eliminated:
-        # Ξ~_i = Ξ~_i(Q, W~=0) + sym(G_i W~_i P) with G_i = [I; -Σ^-1/2 F_i^T], P = [V^T C, 0]:
+        for i in range(h):
+            cons.append(_xi_balanced(T1 @ poly.A[i], st.F[i], C, Q, W[i], sigma, o) << -o.margin * np.eye(n + p))
+    else:
+        if Z.shape[1]:  # (35) exactly: F^T Q Z = 0 once per distinct F
+            for Fg, _ in st.groups:
+                cons.append(Fg.T @ Q @ Z == 0)
+        # eliminated: Ξ~_i = Ξ~_i(Q, W~=0) + sym(G_i W~_i P) with G_i = [I; -Σ^-1/2 F_i^T], P = [V^T C, 0]:
         # by the projection lemma a W~_i exists iff both projections are negative definite, so
         # the LMIs are in Q alone (W~_i is found afterwards, vertex by vertex)
         Pm = np.hstack([V.T @ C, np.zeros((V.shape[1], p))])
@@ -426,46 +487,108 @@ def _theorem1(model: PlantModel, st: _Structure, o: ApoOptions, sigma: np.ndarra
         for i in range(h):
             G = np.vstack([np.eye(n), -st.F[i].T / np.sqrt(np.broadcast_to(sigma, (p,)))[:, None]])
             NG = sla.null_space(G.T, rcond=RANK_RTOL)
-            X0 = xi(i, _w_fixed(model, T1, Hp, Q, i))
+            X0 = _xi_balanced(T1 @ poly.A[i], st.F[i], C, Q, _w_fixed(model, T1, Hp, Q, i), sigma, o)
             for N_ in (NG, NP):
                 if N_.shape[1]:
                     blk = N_.T @ X0 @ N_
                     cons.append((blk + blk.T) / 2 << -o.margin * np.eye(N_.shape[1]))
-    else:
-        if not relaxed:  # W_i = -Q T1 R_i H^+ + W~_i V^T solves (34) for any W~_i
-            Wt = [cp.Variable((n, V.shape[1])) for _ in range(h)]
-            W = [_w_fixed(model, T1, Hp, Q, i) + Wt[i] @ V.T for i in range(h)]
-            objective = cp.trace(Q) + o.w_reg * sum(cp.sum_squares(w) for w in Wt)
-        for i in range(h):
-            cons.append(xi(i, W[i]) << -o.margin * np.eye(n + p))
-            if alpha is not None:
-                Fi = st.F[i]
-                cons.append(Q @ (T1 @ poly.A[i] @ Fi) + W[i] @ (C @ Fi) + (Q @ Fi) @ np.diag(alpha) == 0)
     prob = cp.Problem(cp.Minimize(objective), cons)
     status, seconds = _solve(prob, o.solver)
-    what = "with the decoupling constraints (N_i F = -F diag(alpha), F^T Q F diagonal) " if alpha is not None else ""
-    if status not in ("optimal", "optimal_inaccurate"):
-        raise DesignError(
-            f"Theorem 1 LMIs (33)-(35) {what}are {status} with sigma={_fmt(sigma)}, mu={o.mu}, margin={o.margin} "
-            f"(solver {o.solver}); try another sigma/mu or check the model", "LMI")
-    if Q.value is None:
-        raise DesignError(f"solver {o.solver} returned no solution (status {status})", "LMI")
-
+    _require_solved(status, Q.value, o, sigma, False)
     # recover numeric gains (independently of the cvxpy expressions)
     Qv = (Q.value + Q.value.T) / 2
     if relaxed:
         Wv = np.array([w.value for w in W])
         Uvals = np.array([u.value for u in Uv])
         return _Solution(Qv, Wv, np.linalg.solve(Qv, Wv), Uvals, status, seconds, float(eta.value))
-    Qv = _project_onto_35(Qv, [Fg for Fg, _ in st.groups], Z, diagonal_m=alpha is not None)
-    if eliminated:
-        Wt_vals = []
+    Qv = _project_onto_35(Qv, [Fg for Fg, _ in st.groups], Z)
+    Wt_vals = []
+    for i in range(h):
+        wt, secs = _recover_wt(model, o, sigma, T1, Qv, V, Hp, i)
+        Wt_vals.append(wt)
+        seconds += secs
+    return _gains_of(model, st, Qv, Wt_vals, None, status, seconds)
+
+
+def _require_solved(status: str, Qval, o: ApoOptions, sigma, decoupled: bool) -> None:
+    what = "with the decoupling constraints (N_i F = -F diag(alpha), F^T Q F diagonal) " if decoupled else ""
+    if status not in ("optimal", "optimal_inaccurate"):
+        raise DesignError(
+            f"Theorem 1 LMIs (33)-(35) {what}are {status} with sigma={_fmt(sigma)}, mu={o.mu}, margin={o.margin} "
+            f"(solver {o.solver}); try another sigma/mu or check the model", "LMI")
+    if Qval is None:
+        raise DesignError(f"solver {o.solver} returned no solution (status {status})", "LMI")
+
+
+class _JointLmi:
+    """The LMIs (33)-(35) of the joint formulation with exact equalities, compiled once per model
+    and structure with σ, α and the decay rate as cvxpy Parameters (DPP): the tuning solves them
+    for many (σ, α) and cvxpy's canonicalisation - 0.4 s of each 0.45 s solve on the circuit -
+    runs once. The same problem as ``_xi_balanced`` states, the congruence diag(I, Σ^1/2)
+    written entrywise: X22_ab = -(Fᵀ Q F)_ab (sqrt(σ_b/σ_a) + sqrt(σ_a/σ_b)) + 2 p_min/μ δ_ab."""
+
+    def __init__(self, model: PlantModel, st: _Structure, o: ApoOptions, decoupled: bool):
+        poly, T1, V, Z, Hp = st.poly, st.T1, st.V, st.Z, st.Hp
+        n, p, h = model.n, model.pf, model.h
+        C = model.C
+        self.model, self.st, self.o, self.decoupled = model, st, o, decoupled
+        self.isq = cp.Parameter(p, pos=True)  # 1/sqrt(σ)
+        self.pair = cp.Parameter((p, p), symmetric=True)  # sqrt(σ_b/σ_a) + sqrt(σ_a/σ_b)
+        self.decay = cp.Parameter(nonneg=True)
+        self.alpha = cp.Parameter(p) if decoupled else None
+        Q = self.Q = cp.Variable((n, n), symmetric=True)
+        cons = [Q >> np.eye(n)]
+        if Z.shape[1]:
+            for Fg, _ in st.groups:
+                cons.append(Fg.T @ Q @ Z == 0)
+        if decoupled and p > 1:
+            off = 1.0 - np.eye(p)
+            for Fg, _ in st.groups:
+                cons.append(cp.multiply(off, Fg.T @ Q @ Fg) == 0)
+        self.Wt = [cp.Variable((n, V.shape[1])) for _ in range(h)]
+        W = [_w_fixed(model, T1, Hp, Q, i) + self.Wt[i] @ V.T for i in range(h)]
         for i in range(h):
-            wt, secs = _recover_wt(model, o, sigma, T1, Qv, V, Hp, i)
-            Wt_vals.append(wt)
-            seconds += secs
-    else:
-        Wt_vals = [w.value for w in Wt]
+            TA, F = T1 @ poly.A[i], st.F[i]
+            Psi = TA.T @ Q + Q @ TA + o.p_min * np.eye(n) / o.mu + C.T @ W[i].T + W[i] @ C + 2 * self.decay * Q
+            X21 = -cp.diag(self.isq) @ (F.T @ (Q @ TA + W[i] @ C))
+            X22 = -cp.multiply(self.pair, F.T @ Q @ F) + 2 * o.p_min * np.eye(p) / o.mu
+            Xi = cp.bmat([[Psi, X21.T], [X21, X22]])
+            cons.append((Xi + Xi.T) / 2 << -o.margin * np.eye(n + p))
+            if decoupled:
+                cons.append(Q @ (TA @ F) + W[i] @ (C @ F) + (Q @ F) @ cp.diag(self.alpha) == 0)
+        self.prob = cp.Problem(cp.Minimize(cp.trace(Q) + o.w_reg * sum(cp.sum_squares(w) for w in self.Wt)), cons)
+
+    @staticmethod
+    def of(model: PlantModel, st: _Structure, o: ApoOptions, decoupled: bool) -> "_JointLmi":
+        """The compiled problem for these LMI settings, kept on ``st`` (one per model)."""
+        key = (decoupled, o.mu, o.margin, o.p_min, o.w_reg, o.solver.upper())
+        cache = st.__dict__.setdefault("lmis", {})
+        if key not in cache:
+            cache[key] = _JointLmi(model, st, o, decoupled)
+        return cache[key]
+
+    def solve(self, sigma, alpha, decay: float) -> _Solution:
+        p = self.model.pf
+        sig = np.broadcast_to(np.asarray(sigma, dtype=float), (p,))
+        r = np.sqrt(sig)
+        self.isq.value = 1.0 / r
+        self.pair.value = r[None, :] / r[:, None] + r[:, None] / r[None, :]
+        self.decay.value = float(decay)
+        if self.decoupled:
+            self.alpha.value = np.asarray(alpha, dtype=float)
+        status, seconds = _solve(self.prob, self.o.solver)
+        _require_solved(status, self.Q.value, self.o, sig, self.decoupled)
+        Qv = (self.Q.value + self.Q.value.T) / 2
+        Qv = _project_onto_35(Qv, [Fg for Fg, _ in self.st.groups], self.st.Z, diagonal_m=self.decoupled)
+        return _gains_of(self.model, self.st, Qv, [w.value for w in self.Wt], alpha if self.decoupled else None,
+                         status, seconds)
+
+
+def _gains_of(model: PlantModel, st: _Structure, Qv: np.ndarray, Wt_vals, alpha, status: str,
+              seconds: float) -> _Solution:
+    """K_i, W_i, U_i from a solved Q (projected onto (35)) and the W~_i."""
+    poly, T1, V, Hp = st.poly, st.T1, st.V, st.Hp
+    C, H, h = model.C, model.H, model.h
     Wv = np.array([_w_fixed(model, T1, Hp, Qv, i) + Wt_vals[i] @ V.T for i in range(h)])
     K = np.linalg.solve(Qv, Wv)  # K_i = Q^-1 W_i
     if alpha is not None:  # make N_i F = -F diag(α) and K_i H = -T1 R_i hold to rounding
@@ -499,8 +622,23 @@ class _Work:
 
     @staticmethod
     def of(model: PlantModel, dec: Decoupling) -> "_Work":
-        bal = dec.scaling.model(model)
-        return _Work(model, bal, dec, dec.balanced, dec.scaling, _structure(bal, dec.balanced))
+        """The work of ``model`` with this T1; the last few are kept (by the model's content and
+        the T1 method), so that designs of one model in a row (a sweep, ``--tradeoff``) share the
+        compiled LMIs (``_JointLmi``)."""
+        key = (model.digest, dec.t1_method)
+        w = _WORKS.get(key)
+        if w is None or not np.array_equal(w.dec.T1, dec.T1):
+            bal = dec.scaling.model(model)
+            w = _Work(model, bal, dec, dec.balanced, dec.scaling, _structure(bal, dec.balanced))
+            _WORKS[key] = w
+            while len(_WORKS) > 4:
+                _WORKS.pop(next(iter(_WORKS)))
+        elif w.model is not model:
+            w = replace(w, model=model, dec=dec)  # the same content: the user's objects, the shared LMIs
+        return w
+
+
+_WORKS: dict = {}  # (model digest, T1 method) -> _Work, oldest first
 
 
 def _apo_gains(w: _Work, sol: _Solution, Gamma: np.ndarray, sigma) -> ObserverGains:
@@ -720,16 +858,23 @@ def _run_policy(o: ApoOptions, evaluate, start: np.ndarray):
         return state, B, noise, ["bandwidth"] * pf
     gen = _targets_policy(o, start)
     B = next(gen)
-    best = last = None
+    best = last = error = None
     while True:
-        state, noise = evaluate(B)
-        last = (state, B.copy(), noise.copy())
-        if np.all(noise <= o.limits(pf) * (1 + NOISE_RTOL)) and (best is None or B.sum() > best[1].sum()):
-            best = last
+        try:
+            state, noise = evaluate(B)
+        except DesignError as exc:  # no solution of the LMI this fast (seen: the decoupled one above ~20 rad/s
+            error = error or exc    # on a random plant): slower, as for a design unstable at the rate
+            noise = np.full(pf, np.inf)
+        else:
+            last = (state, B.copy(), noise.copy())
+            if np.all(noise <= o.limits(pf) * (1 + NOISE_RTOL)) and (best is None or B.sum() > best[1].sum()):
+                best = last
         try:
             B = gen.send(noise)
         except StopIteration:
             break
+    if last is None:
+        raise error
     state, B, noise = best if best is not None else last  # none met the limit: the last (slowest) round
     limited = ["max_bandwidth" if b >= o.max_bandwidth * (1 - 1e-9) else "noise_limit" for b in B]
     return state, B, noise, limited
@@ -770,6 +915,8 @@ def _tune(w: "_Work", o: ApoOptions, screen: bool):
     """The tuning: the decoupled structure where it applies (and, with ``structure`` "auto", is
     stable at the rate), else the classic one. ``screen``: candidates whose maps are unstable at
     ``o.rate`` count as over the noise limit in the bandwidth search."""
+    if o.spec is not None and o.spec.designs:
+        return _tune_spec(w, o, screen)
     why_not = _decouplable(w.model, w.dec, o)
     decoupled = None
     if not why_not:
@@ -877,6 +1024,345 @@ def _tune_classic(w: "_Work", o: ApoOptions, screen: bool = True):
     report = TuningReport("classic", sigma, bandwidths(g).min(axis=0), noise_gains(g, o.rate).max(axis=0),
                           crosstalk(g), o.rate, target=B, limited_by=limited, lmi_solves=1, noise_rms=noise)
     return g, sol, report
+
+
+# ----------------------------------------------------------------------------------------------
+# the tuning from a specification: per channel the least noise that meets --track-band and --detect
+
+TRACK_RTOL = 0.02  # a channel meets its tracking band within [1, 1.02] x it (less room: more noise than needed)
+SPEC_ROUNDS = 8  # rounds of one search (one LMI solve each)
+SPEC_STEP = 1.6  # factor between bandwidths tried while a detection spec is not met
+
+
+@dataclass
+class _Point:
+    """One candidate (bandwidth targets ``B``) and its figures per channel at the sample rate:
+    fault-free f̂ RMS at the stated sensor noise, 10 % tracking band, smallest detectable fault
+    and threshold (inf / 0 where the candidate is not stable at the rate or has no LMI solution)."""
+
+    state: object
+    g: ObserverGains | None
+    B: np.ndarray
+    noise: np.ndarray
+    tracking: np.ndarray
+    detect: np.ndarray
+    threshold: np.ndarray
+    shape: tuple = ()  # the loop shape per channel (κ; () for the classic structure)
+
+    @property
+    def ok(self) -> bool:
+        return self.g is not None
+
+
+def _spec_figures(w: "_Work", o: ApoOptions, g: ObserverGains, need_detect: np.ndarray):
+    """(noise, tracking, detect, threshold) per channel of gains ``g`` at ``o.rate`` (module
+    core.detectability; the smallest detectable fault only for the channels in ``need_detect``)."""
+    from .detectability import noise_statistics, smallest_detectable, threshold_for_rate
+    from .discrete import step_response
+    from .evaluator import DetectionSettings
+
+    pf = g.pf
+    spec = o.spec
+    tau = DetectionSettings.filter_tau
+    stats = noise_statistics(g, o.rate, o.noise_std(g.m), tau)
+    noise = stats.f_hat_rms.max(axis=0)
+    fig = discrete_figures(w.model, g, o.rate, o.discretization)
+    T = threshold_for_rate(spec.per_channel("false_alarm_rate", pf), stats)
+    D = np.full(pf, np.inf)
+    if need_detect.any():
+        E = step_response(w.model, g, o.rate, max(2, int(np.floor(spec.window * o.rate + 1e-9)) + 1),
+                          o.discretization, tau)
+        for j in np.flatnonzero(need_detect):
+            D[j] = smallest_detectable(E, T[j], stats, j, j)
+    return noise, np.asarray(fig.tracking, float), D, T
+
+
+def _spec_search(w: "_Work", o: ApoOptions, evaluate, B0: np.ndarray, shape: tuple, points: list,
+                 screen: bool = True) -> dict:
+    """The smallest bandwidth per channel that meets the channel's tracking band and detectable
+    size, for one loop shape (``evaluate(B) -> (state, g)``, one LMI solve): the tracking band by
+    a secant step on log B (it grows about in proportion), the detectable size by steps of
+    SPEC_STEP up while it falls with B (a loop too slow for the window) and bisection back;
+    without a tracking band, down while the size is met (less noise). A channel whose size grows
+    with B where its band is met cannot meet it with this shape ("dead"). Every candidate goes
+    into ``points``; returns per channel the best passing point index (or None) and the state."""
+    pf = w.model.pf
+    spec = o.spec
+    TB, Ds = spec.per_channel("track_band", pf), spec.per_channel("detect", pf)
+    need_d = np.isfinite(Ds)
+    top = 0.25 * np.pi * o.rate  # no loop faster than a quarter of the Nyquist frequency
+    B = np.clip(np.asarray(B0, float), 1e-3, top)
+    hist: list[list[tuple]] = [[] for _ in range(pf)]  # (B, tracking, detect, noise, point index)
+    done, dead = np.zeros(pf, bool), np.zeros(pf, bool)
+    last_good = np.full(pf, np.nan)
+    best: list[int | None] = [None] * pf
+    for _ in range(SPEC_ROUNDS):
+        try:
+            state, g = evaluate(B)
+            if screen and spectral_radius(g, o.rate) >= STABLE:
+                raise DesignError("unstable at the rate", "tuning")
+            noise, trk, D, T = _spec_figures(w, o, g, need_d & ~dead)
+        except DesignError:  # too fast for the LMI or the rate: back towards the last that worked
+            points.append(_Point(None, None, B.copy(), np.full(pf, np.inf), np.zeros(pf), np.full(pf, np.inf),
+                                 np.zeros(pf), shape))
+            moved = ~(done | dead)
+            B = np.where(moved, np.where(np.isfinite(last_good), np.sqrt(B * last_good), B / 2), B)
+            if not moved.any():
+                break
+            continue
+        points.append(_Point(state, g, B.copy(), noise, trk, D, T, shape))
+        k = len(points) - 1
+        last_good = B.copy()
+        newB = B.copy()
+        for j in range(pf):
+            hist[j].append((B[j], trk[j], D[j], noise[j], k))
+            track_ok = trk[j] >= TB[j] * (1 - 1e-3)
+            det_ok = D[j] <= Ds[j]
+            if track_ok and det_ok and (best[j] is None or noise[j] < points[best[j]].noise[j]):
+                best[j] = k
+            if dead[j]:
+                continue
+            # the bandwidths tried so far for this channel, and what each did
+            below_fail = [hb for hb, ht, hd, _, _ in hist[j] if hb < B[j] and (ht < TB[j] * (1 - 1e-3) or hd > Ds[j])]
+            if not track_ok:
+                slope = _slope([(hb, ht) for hb, ht, *_ in hist[j] if ht > 0])
+                newB[j] = B[j] * (TB[j] / max(trk[j], 1e-12)) ** (1.0 / slope) * 1.003
+                done[j] = False
+            elif not det_ok:
+                lower = [(hb, hd) for hb, ht, hd, _, _ in hist[j] if hb < B[j] * (1 - 1e-6) and ht >= TB[j] * (1 - 1e-3)]
+                if lower and min(hd for _, hd in lower) <= D[j]:
+                    dead[j] = True  # the size grows with B here: faster does not help
+                else:
+                    newB[j] = B[j] * SPEC_STEP
+            else:  # meets both: lower the bandwidth while that keeps them met (less noise)
+                fail_lo = max(below_fail) if below_fail else None
+                want = B[j]
+                if TB[j] > 0 and trk[j] > TB[j] * (1 + TRACK_RTOL):
+                    slope = _slope([(hb, ht) for hb, ht, *_ in hist[j] if ht > 0])
+                    want = B[j] * (TB[j] / trk[j]) ** (1.0 / slope) * 1.003
+                elif TB[j] == 0:
+                    want = B[j] / SPEC_STEP
+                if fail_lo is not None:
+                    want = max(want, np.sqrt(fail_lo * B[j]) if B[j] / fail_lo > 1.03 else B[j])
+                done[j] = want >= B[j] * (1 - 1e-3)
+                newB[j] = min(want, B[j])
+        if np.all(done | dead) and np.allclose(newB, B):
+            break
+        B = np.clip(newB, 1e-3, top)
+    return {"best": best, "dead": dead}
+
+
+def _slope(pairs) -> float:
+    """d log(tracking) / d log(B) from the last two distinct points (1 when unknown), in [0.3, 3]."""
+    pts = sorted(set((float(b), float(t)) for b, t in pairs if t > 0 and np.isfinite(t)))
+    if len(pts) < 2:
+        return 1.0
+    (b0, t0), (b1, t1) = pts[-2], pts[-1]
+    if abs(np.log(b1 / b0)) < 1e-6:
+        return 1.0
+    return float(np.clip(np.log(t1 / t0) / np.log(b1 / b0), 0.3, 3.0))
+
+
+class SpecificationError(DesignError):
+    """No tuning meets the specification; ``details`` says per channel what is achievable."""
+
+
+def _tune_spec(w: "_Work", o: ApoOptions, screen: bool = True):
+    """The tuning that meets ``o.spec`` per channel with the least fault-free noise: the decoupled
+    loops (each shape of KAPPA_GRID, or ``proportional``, searched by ``_spec_search``; per
+    channel the shape with the least noise that meets it; the shapes mixed in one last search),
+    or, where that structure does not apply or cannot meet it, the classic one. Raises
+    SpecificationError with the achievable figures when neither can."""
+    pf = w.model.pf
+    why_not = _decouplable(w.model, w.dec, o)
+    points: list[_Point] = []
+    found = None
+    if not why_not:
+        found = _spec_decoupled(w, o, points, screen)
+        if found is None and o.structure == "decoupled":
+            raise _spec_infeasible(w, o, points)
+    if found is None and o.structure != "decoupled":
+        found = _spec_classic(w, o, points, screen)
+        if found is not None and not why_not:
+            found[2].note = "the decoupled structure cannot meet the specification here"
+    if found is None:
+        raise _spec_infeasible(w, o, points)
+    g, sol, report = found
+    report.note = "; ".join(x for x in (report.note, why_not if why_not and report.mode == "classic" else "") if x)
+    assert report.target.shape == (pf,)
+    return g, sol, report
+
+
+def _meets(p: _Point, TB: np.ndarray, Ds: np.ndarray) -> np.ndarray:
+    return (p.tracking >= TB * (1 - 1e-3)) & (p.detect <= Ds) if p.ok else np.zeros(TB.size, bool)
+
+
+def _limited(p: _Point, TB: np.ndarray) -> list[str]:
+    return ["track_band" if TB[j] > 0 and p.tracking[j] <= TB[j] * (1 + TRACK_RTOL) else "detect"
+            for j in range(TB.size)]
+
+
+def _spec_decoupled(w: "_Work", o: ApoOptions, points: list, screen: bool):
+    pf = w.model.pf
+    spec = o.spec
+    TB, Ds = spec.per_channel("track_band", pf), spec.per_channel("detect", pf)
+    solves = 0
+
+    def evaluate_with(kappa):
+        def evaluate(B):
+            nonlocal solves
+            loops = fault_loops(B, o.damping, kappa)
+            solves += 1
+            sol = _theorem1(w.bal, w.st, o, loops.sigma, loops.alpha)
+            M = np.diag(fault_metric_from(w.st, sol.Q))
+            return (sol, loops), _apo_gains(w, sol, np.diag(loops.c / M), loops.sigma)
+        return evaluate
+
+    if o.proportional is not None:
+        grid = [tuple(np.broadcast_to(np.asarray(o.proportional, dtype=float), (pf,)))]
+    else:
+        grid = [(k,) * pf for k in KAPPA_GRID if k < 2 * o.damping]
+    chosen: list[tuple | None] = [None] * pf  # per channel (noise, kappa, B)
+    for kappa in grid:
+        t_unit = np.array([loop_tracking_bandwidth(o.damping, k) for k in kappa])
+        B0 = np.where(TB > 0, TB / t_unit, 6.0 / spec.window)
+        start = len(points)
+        try:
+            _spec_search(w, o, evaluate_with(np.array(kappa)), B0, kappa, points, screen)
+        except DesignError:
+            continue
+        for p in points[start:]:
+            for j in np.flatnonzero(_meets(p, TB, Ds)):
+                if chosen[j] is None or p.noise[j] < chosen[j][0]:
+                    chosen[j] = (p.noise[j], kappa[j], p.B[j])
+    if any(c is None for c in chosen):
+        return None
+    kappa = np.array([c[1] for c in chosen])
+    if len(set(kappa)) > 1:  # channels want different shapes: one more search with them, from where each stood
+        _spec_search(w, o, evaluate_with(kappa), np.array([c[2] for c in chosen]), tuple(kappa), points, screen)
+    return _spec_pick(w, o, [p for p in points if p.shape], TB, Ds, "decoupled", solves)
+
+
+def _spec_pick(w: "_Work", o: ApoOptions, cands: list, TB, Ds, mode: str, solves: int, sigma=None):
+    """The candidate that meets the spec on every channel with the least noise (summed relative
+    to the best each channel had), as the design's gains and TuningReport; None when none does."""
+    full = [p for p in cands if p.ok and _meets(p, TB, Ds).all()]
+    if not full:
+        return None
+    ref = np.min([p.noise for p in full], axis=0)
+    p = min(full, key=lambda q: float(np.sum(q.noise / np.maximum(ref, 1e-300))))
+    g = p.g
+    if mode == "decoupled":
+        sol, loops = p.state
+        tracking = np.array([b * loop_tracking_bandwidth(o.damping, k) for b, k in zip(p.B, loops.proportional)])
+        report = TuningReport("decoupled", loops.sigma, bandwidths(g).min(axis=0), noise_gains(g, o.rate).max(axis=0),
+                              crosstalk(g), o.rate, target=p.B.copy(), limited_by=_limited(p, TB), lmi_solves=solves,
+                              loops=loops, tracking=tracking, noise_rms=p.noise.copy())
+    else:
+        sol = p.state[0]
+        report = TuningReport("classic", np.asarray(sigma, float), bandwidths(g).min(axis=0),
+                              noise_gains(g, o.rate).max(axis=0), crosstalk(g), o.rate, target=p.B.copy(),
+                              limited_by=_limited(p, TB), lmi_solves=solves, noise_rms=p.noise.copy())
+    return g, sol, report
+
+
+def _spec_classic(w: "_Work", o: ApoOptions, points: list, screen: bool):
+    """The classic structure's search: the paper's LMI once, Γ fitted to each round's bandwidths."""
+    pf = w.model.pf
+    spec = o.spec
+    TB, Ds = spec.per_channel("track_band", pf), spec.per_channel("detect", pf)
+    B0 = np.where(TB > 0, 10.0 * TB, 6.0 / spec.window)  # a first-order loop tracks to ~B/10
+    sigma = np.full(pf, 2.0 * float(np.max(B0)))
+    try:
+        sol = _theorem1(w.bal, w.st, o, sigma)
+    except DesignError:
+        return None
+    Qu = w.sc.q_to_user(sol.Q)
+
+    def evaluate(B):
+        g = _apo_gains(w, sol, np.eye(pf), sigma)
+        tune_gamma(g, Qu, B)
+        return (sol,), g
+
+    start = len(points)
+    _spec_search(w, o, evaluate, B0, (), points, screen)
+    return _spec_pick(w, o, points[start:], TB, Ds, "classic", 1, sigma)
+
+
+def _spec_infeasible(w: "_Work", o: ApoOptions, points: list) -> SpecificationError:
+    """What is achievable on each channel that cannot meet the specification, from every
+    candidate the search evaluated (and a few more at lower bandwidths for the detection): the
+    smallest detectable fault while tracking to the band asked, the band while detecting the
+    size asked, and the sensor noise at which both would hold."""
+    from .detectability import noise_statistics, smallest_detectable, threshold_for_rate
+    from .discrete import step_response
+    from .evaluator import DetectionSettings
+
+    model = w.model
+    pf = model.pf
+    spec = o.spec
+    TB, Ds = spec.per_channel("track_band", pf), spec.per_channel("detect", pf)
+    labels = list(model.labels.faults)
+    good = [p for p in points if p.ok]
+    std = _noise_text_of(o.sensor_noise)
+    fa = spec.per_channel("false_alarm_rate", pf)
+    lines, bad = [], []
+    for j in range(pf):
+        if any(_meets(p, TB, Ds)[j] for p in good):
+            continue
+        bad.append(labels[j])
+        where = f"{labels[j]}: at sensor noise {std} and {fa[j]:g} false alarm(s)/h"
+        reach = max((p.tracking[j] for p in good), default=0.0)
+        tracking = [p for p in good if p.tracking[j] >= TB[j] * (1 - 1e-3)]
+        if TB[j] > 0 and not tracking:
+            lines.append(f"{where}, tracking to {TB[j]:g} rad/s is out of reach: the fastest design stable at "
+                         f"{o.rate:g} Hz tracks within 10 % to {reach:.3g} rad/s")
+            continue
+        if not np.isfinite(Ds[j]):
+            continue
+        p = min(tracking, key=lambda q: q.detect[j])
+        text = (f"{where}, tracking to {TB[j]:g} rad/s leaves {p.detect[j]:.3g} as the smallest detectable fault "
+                f"(flagged within {spec.window:g} s with probability 0.9)" if TB[j] > 0 else
+                f"{where}, the smallest detectable fault is {p.detect[j]:.3g} (flagged within {spec.window:g} s with "
+                "probability 0.9)")
+        detecting = [q for q in good if q.detect[j] <= Ds[j]]
+        if detecting:
+            text += f"; detecting {Ds[j]:g} allows tracking to {max(q.tracking[j] for q in detecting):.3g} rad/s"
+        # the sensor noise at which this design would detect Ds[j]: every noise figure scales with it
+        g = p.g
+        tau = DetectionSettings.filter_tau
+        stats = noise_statistics(g, o.rate, o.noise_std(model.m), tau)
+        E = step_response(model, g, o.rate, max(2, int(np.floor(spec.window * o.rate + 1e-9)) + 1), o.discretization,
+                          tau)
+
+        def size_at(scale, j=j, stats=stats, E=E):
+            st = replace(stats, m0=stats.m0 * scale ** 2)
+            return smallest_detectable(E, float(threshold_for_rate(fa, st)[j]), st, j, j)
+
+        lo, hi = 1e-4, 1.0
+        if size_at(lo) <= Ds[j]:
+            for _ in range(30):
+                mid = np.sqrt(lo * hi)
+                lo, hi = (mid, hi) if size_at(mid) <= Ds[j] else (lo, mid)
+            need = np.asarray(o.noise_std(model.m)) * lo
+            text += f", or needs sensor noise std <= {_noise_text_of(need)}"
+        else:
+            text += (f"; at any sensor noise this loop is too slow to flag {Ds[j]:g} within {spec.window:g} s "
+                     "(a longer --detect-within, or a faster --track-band)")
+        lines.append(text)
+    if not bad:  # each channel can, but not in one design
+        bad = labels
+        lines.append("every channel meets it in some design, but no single design met it on all at once: "
+                     "relax one of them a little")
+    exc = SpecificationError(f"no tuning meets the specification on {', '.join(bad)} (achievable figures below; "
+                             "no gains file written)", "--track-band/--detect")
+    exc.details = "specification not met:\n" + "\n".join("  " + x for x in lines)
+    return exc
+
+
+def _noise_text_of(v) -> str:
+    v = np.atleast_1d(np.asarray(v, dtype=float))
+    return f"{v[0]:.3g}" if np.ptp(v) == 0 else "[" + ", ".join(f"{x:.3g}" for x in v) + "]"
 
 
 def _noise_if_stable(g: ObserverGains, o: ApoOptions, screen: bool = True) -> np.ndarray:
