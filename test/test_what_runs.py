@@ -119,7 +119,7 @@ def test_design_at_100_hz_calibrates_at_100_hz(tmp_path):
     out = tmp_path / "g.yaml"
     p = run("design", VEHICLE, "--rate", "100", "--calibrate", "--calibration-duration", "12", "-o", out)
     assert p.returncode == 0, p.stderr
-    assert "at 100 Hz; scenario generic" in p.stdout and "at the sample rate (100 Hz" in p.stdout
+    assert "run at 100 Hz (scenario generic" in p.stdout and "at the sample rate (100 Hz" in p.stdout
     gf = load_gains(out)
     assert gf.runtime.verified_rate == 100.0 and 0 < gf.runtime.min_rate <= 100.0
     assert gf.provenance["calibration.rate"] == 100.0

@@ -5,7 +5,7 @@ import argparse
 import shlex
 import sys
 
-from ..core.design import ApoOptions, verify_printed_gains
+from ..core.design import ApoOptions, Specification, verify_printed_gains
 from ..core.decoupling import compute_decoupling
 from ..errors import ApoError, DesignError, ParameterError
 from ..io.gains import RuntimeSettings
@@ -32,9 +32,10 @@ def parser() -> argparse.ArgumentParser:
                    help="-3 dB bandwidth of f_hat/f per fault channel (one value for all, or one each); "
                         "default: each channel as fast as --noise-limit allows, up to --max-bandwidth")
     g.add_argument("--max-bandwidth", type=float, default=d.max_bandwidth, help="[rad/s] the fastest a channel gets")
-    g.add_argument("--noise-limit", type=float, nargs="+", default=[d.noise_limit], metavar="RMS",
-                   help="largest fault-free f_hat RMS (input units) at sensor noise --noise-std: one value for every "
-                        "fault channel, or one per channel")
+    g.add_argument("--noise-limit", type=float, nargs="+", metavar="RMS",
+                   help=f"largest fault-free f_hat RMS (input units) at sensor noise --noise-std: one value for every "
+                        f"fault channel, or one per channel (default {d.noise_limit:g}; not with a specification, which "
+                        "takes the least noise that meets it)")
     g.add_argument("--noise-std", type=float, nargs="+", default=[dc.noise_std], metavar="STD",
                    help="std of the white sensor noise (output units), one value for every output or one per output: "
                         "the noise the limit is stated at, and the noise of the --calibrate run (unless its scenario "
@@ -49,6 +50,19 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--structure", choices=("auto", "decoupled", "classic"), default=d.structure,
                    help="decoupled: fault directions as eigenvectors of N_i and F^T Q F diagonal, so channels never "
                         "couple; classic: the paper's LMI with Gamma fitted; auto: decoupled where it applies")
+    sp = ap.add_argument_group("specification (what the user needs, per fault channel: one value for all or one "
+                               "each; the tuning then meets it with the least noise, or exits 4 saying what is "
+                               "achievable; docs/tuning.md#designing-from-a-specification)")
+    sp.add_argument("--track-band", type=float, nargs="+", metavar="RAD_S",
+                    help="f_hat follows f within 10 %% up to this frequency, at --rate")
+    sp.add_argument("--detect", type=float, nargs="+", metavar="SIZE",
+                    help="the smallest constant fault (input units) that must be flagged: within --detect-within "
+                         "with probability 0.9, at --false-alarm-rate and --noise-std")
+    sp.add_argument("--false-alarm-rate", type=float, nargs="+", metavar="PER_HOUR", default=[1.0],
+                    help="false alarms per hour the thresholds are set for, from the noise statistics of the "
+                         "evaluator's signal (also without --track-band/--detect)")
+    sp.add_argument("--detect-within", type=float, default=Specification().window, metavar="SECONDS",
+                    help="the time within which a fault of the --detect size must be flagged")
     g.add_argument("--tradeoff", action="store_true",
                    help="also print the bandwidth-noise curve of this plant (one LMI per point)")
     g.add_argument("--tradeoff-plot", metavar="PNG", help="and draw it into this file")
@@ -76,9 +90,10 @@ def parser() -> argparse.ArgumentParser:
                     help="verify the paper's printed K_i and U instead of designing (they fail)")
     gp = ap.add_argument_group("PIPO")
     gp.add_argument("--decay-rate", type=float, default=dp.decay_rate, help="decay rate alpha [1/s]")
-    gc = ap.add_argument_group("detection thresholds")
+    gc = ap.add_argument_group("detection thresholds (always written: for --false-alarm-rate, docs/tuning.md)")
     gc.add_argument("--calibrate", action="store_true",
-                    help="derive thresholds from a fault-free simulated run (noise --noise-std)")
+                    help="cross-check the thresholds (from the noise statistics, for --false-alarm-rate) with a "
+                         "fault-free simulated run (noise --noise-std)")
     gc.add_argument("--calibration-scenario",
                     help="scenario file for it (default: the paper scenario for the circuit, else the generic one)")
     gc.add_argument("--calibration-duration", type=float, default=dc.duration, help="[s] length of that run")
@@ -97,8 +112,17 @@ def _positive(values, what: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     _positive(args.noise_std, "--noise-std")
-    _positive(args.noise_limit, "--noise-limit")
     _positive([args.rate], "--rate")
+    spec = Specification(tuple(args.track_band) if args.track_band else None, tuple(args.detect) if args.detect else None,
+                         tuple(args.false_alarm_rate), args.detect_within)
+    if spec.designs and args.noise_limit is not None:
+        raise ParameterError("a specification (--track-band, --detect) takes the least noise that meets it; "
+                             "--noise-limit is for the default tuning", "--noise-limit")
+    if spec.designs and args.observer != "apo":
+        raise ParameterError("a specification designs the APO's loops (--observer apo)",
+                             "--track-band" if spec.track_band else "--detect")
+    args.noise_limit = args.noise_limit or [ApoOptions().noise_limit]
+    _positive(args.noise_limit, "--noise-limit")
     if not (args.threshold_floor == args.threshold_floor and args.threshold_floor >= 0):
         raise ParameterError(f"must be >= 0, got {args.threshold_floor}", "--threshold-floor")
     if args.checks_only:
@@ -125,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
                      proportional=args.proportional, structure=args.structure,
                      sigma=args.sigma, gamma=tuple(args.gamma) if args.gamma else None, gain_scale=args.gain_scale,
                      mu=args.mu, margin=args.margin, p_min=args.p_min, equalities=args.equalities,
-                     t1_method=args.t1, solver=args.solver, formulation=args.formulation)
+                     t1_method=args.t1, solver=args.solver, formulation=args.formulation, spec=spec)
     pipo = PipoOptions(decay_rate=args.decay_rate, t1_method=args.t1, solver=args.solver, rate=args.rate,
                        discretization=args.discretization)
     cal = (Calibration(args.calibration_scenario, noise_std, args.calibration_duration, floor=args.threshold_floor)
@@ -137,7 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         check_writable(args.tradeoff_plot, "--tradeoff-plot")
     try:
         run = run_design(args.model, args.observer, apo, pipo, cal, RuntimeSettings(args.discretization),
-                         command=command, omega=args.omega, notify=lambda text: print(text, file=sys.stderr))
+                         command=command, omega=args.omega, notify=lambda text: print(text, file=sys.stderr),
+                         threshold_floor=args.threshold_floor)
     except ApoError as exc:  # every check is printed every time: also those before the failure
         checks, ver = getattr(exc, "checks", None), getattr(exc, "verification", None)
         if checks is not None:

@@ -11,7 +11,8 @@ import numpy as np
 
 from .. import __version__
 from ..errors import ApoError
-from ..core.design import ApoOptions, DesignResult, design_apo
+from ..core.design import ApoOptions, DesignResult, Specification, design_apo
+from ..core.detectability import Detectability, analyse_detectability, noise_statistics, threshold_for_rate
 from ..core.observer_gains import error_dynamics
 from ..core.tuning import dc_gain, response_at
 from ..core.evaluator import DetectionSettings
@@ -42,6 +43,8 @@ class DesignRun:
     result: DesignResult
     gains_file: GainsFile
     report: str
+    detectability: Detectability | None = None  # what the flags can tell (core.detectability)
+    detectability_text: str = ""  # its report, also in the gains file's header
 
 
 def _fmt_vec(v) -> str:
@@ -84,7 +87,8 @@ def tuning_summary(res: DesignResult, omega: float | None = None, sensor_noise=N
             lim = np.broadcast_to(np.asarray(res.options['noise_limit'], dtype=float), (g.pf,))[j]
             why = {"noise_limit": f"limited by the noise limit {lim:g}",
                    "max_bandwidth": f"at the maximum {res.options['max_bandwidth']:g} rad/s",
-                   "bandwidth": "as asked"}[tu.limited_by[j]]
+                   "bandwidth": "as asked", "track_band": "as fast as --track-band needs",
+                   "detect": "as fast as --detect needs"}[tu.limited_by[j]]
             parts.append(why)
         if tu.loops is not None:
             parts.append(f"kappa {tu.loops.proportional[j]:.3g}, sigma {tu.loops.sigma[j]:.4g}, "
@@ -195,47 +199,73 @@ def run_checks_only(model_path: str | Path, t1_method: str = "fault-preserving")
 def run_design(model_path: str | Path, kind: str = "apo", apo: ApoOptions = ApoOptions(),
                pipo: PipoOptions = PipoOptions(), calibration: Calibration | None = None,
                runtime: RuntimeSettings = RuntimeSettings(), command: str = "", omega: float | None = 2.5,
-               notify=None) -> DesignRun:
+               notify=None, threshold_floor: float = 0.01) -> DesignRun:
     """Design from a model file; raises ModelError / AssumptionError / DesignError (carrying
     ``.checks`` and ``.verification``, the reports of what was checked). Writes nothing.
     ``notify(text)`` gets the estimate of the design's time and memory once the model is loaded
-    (``core.limits.design_estimate``; the model's size was checked against the limits then)."""
+    (``core.limits.design_estimate``; the model's size was checked against the limits then).
+
+    The detection thresholds are those of ``apo.spec``'s false-alarm rate (1 per hour without a
+    specification) from the noise statistics of ε at ``apo.sensor_noise`` and the rate
+    (core.detectability), at least ``threshold_floor``; ``calibration`` adds a simulated
+    fault-free run as a cross-check of them."""
     model = load_model(model_path)
     if notify is not None:
         notify(f"model {model_path}: n={model.n}, h={model.h}; {design_estimate(model.n, model.h).text()}")
     res = None
     rate = apo.rate if kind == "apo" else pipo.rate
+    if apo.spec is not None:
+        apo.spec.validate(model.pf, rate)
     try:
         res = design_apo(model, apo) if kind == "apo" else design_pipo(model, pipo)
         res.verification.raise_if_failed(f"{kind.upper()} design")
     except ApoError as exc:  # name the model file too
         raise _with_checks(exc, str(model_path), res) from None
-    detection = None
-    cal_text = "  none (set detection.threshold, or design with --calibrate)"
-    if calibration is not None:
-        sc = load_scenario(calibration.scenario, model)
-        std = sc.noise_std if calibration.scenario is not None and np.any(np.asarray(sc.noise_std) > 0) \
-            else calibration.noise_std
-        sc = sc.with_(noise_std=std, rate=rate)
-        th = calibrate_thresholds(model, res.gains, sc, runtime.discretization, safety=calibration.safety,
-                                  floor=calibration.floor, duration=calibration.duration)
-        detection = DetectionSettings(threshold=th)
-        floored = [lab for lab, t in zip(model.labels.faults, th) if t <= calibration.floor]
-        cal_text = (f"  {_fmt_vec(th)} = max({calibration.safety:g} x peak |eps| of a {calibration.duration:g} s fault-free run, "
-                    f"{calibration.floor:g}) at {rate:g} Hz; scenario {sc.name}, noise std {_noise_text(std)}"
-                    f"{' (the scenario' + chr(39) + 's)' if std is sc.noise_std and calibration.scenario else ''}, "
-                    f"seed {sc.seed + CALIBRATION_SEED_OFFSET}"
-                    + (f"\n  ({', '.join(floored)}: at the floor {calibration.floor:g} - set --threshold-floor to "
-                       "the smallest fault worth a flag)" if floored else "")
-                    + ("" if calibration.scenario or sc.name != "generic" else
-                       "\n  (generic calibration inputs: " + ", ".join(
-                           f"{u} {a:g}" for u, a in zip(model.labels.inputs, sc.input_amplitudes()))
-                       + "; state typical amplitudes with nominal: in the model file, or give --calibration-scenario)"))
     blending = None
     if res.tuning.stability is not None and res.tuning.stability.certified:
         from ..sim.simulation import blending_error
 
         blending = blending_error(model, res.gains, rate, runtime.discretization)
+    spec = apo.spec if apo.spec is not None else Specification()
+    det = analyse_detectability(model, res.gains, rate, apo.noise_std(model.m), spec.per_channel("false_alarm_rate", model.pf),
+                                spec.window, DetectionSettings.filter_tau, runtime.discretization,
+                                bias=blending if blending is not None else 0.0, figures=res.tuning.discrete,
+                                decoupling=res.decoupling, floor=threshold_floor)
+    detection = DetectionSettings(threshold=det.thresholds)
+    th_text = (f"  {_fmt_vec(det.thresholds)} for {_rates_text(spec)} false alarm(s) per hour: the level the fault-free "
+               f"eps crosses that often (Rice's formula for the sampled eps at {rate:g} Hz, sensor noise "
+               f"{_noise_text(apo.sensor_noise)}, worst vertex" + (", plus the blending error" if blending is not None
+                                                                   and np.any(blending > 0) else "")
+               + f"; at least the floor {threshold_floor:g})")
+    floored = [c.label for c in det.channels if c.threshold <= threshold_floor * (1 + 1e-12) and threshold_floor > 0]
+    if floored:
+        th_text += (f"\n  ({', '.join(floored)}: at the floor {threshold_floor:g} - fewer false alarms than asked; "
+                    "set --threshold-floor to the smallest fault worth a flag)")
+    cal_lines = []
+    if calibration is not None:
+        sc = load_scenario(calibration.scenario, model)
+        std = sc.noise_std if calibration.scenario is not None and np.any(np.asarray(sc.noise_std) > 0) \
+            else calibration.noise_std
+        sc = sc.with_(noise_std=std, rate=rate)
+        peak = np.asarray(calibrate_thresholds(model, res.gains, sc, runtime.discretization, safety=1.0, floor=0.0,
+                                               duration=calibration.duration))
+        counted = max(calibration.duration - 2.0, 1e-3)  # calibrate_thresholds skips the first 2 s
+
+        st = noise_statistics(res.gains, rate, np.broadcast_to(np.asarray(std, float), (model.m,)),
+                              DetectionSettings.filter_tau)
+        once = threshold_for_rate(3600.0 / counted, st)
+        cal_lines.append(
+            f"  calibration cross-check: a {calibration.duration:g} s fault-free run at {rate:g} Hz (scenario {sc.name}, noise std "
+            f"{_noise_text(std)}{' (the scenario' + chr(39) + 's)' if std is sc.noise_std and calibration.scenario else ''}"
+            f", seed {sc.seed + CALIBRATION_SEED_OFFSET}) peaks at |eps| {_fmt_vec(peak)}; the analytic level crossed "
+            f"once in {counted:g} s is {_fmt_vec(once)} (measured / analytic {_fmt_vec(peak / np.maximum(once, 1e-300))})")
+        cal_lines.append(f"  ({calibration.safety:g} x the peaks, the thresholds of the first releases, would be "
+                         f"{_fmt_vec(np.maximum(calibration.safety * peak, calibration.floor))})")
+        if not calibration.scenario and sc.name == "generic":
+            cal_lines.append("  (generic calibration inputs: " + ", ".join(
+                f"{u} {a:g}" for u, a in zip(model.labels.inputs, sc.input_amplitudes()))
+                + "; state typical amplitudes with nominal: in the model file, or give --calibration-scenario)")
+    det_text = detectability_text(det, spec, model, apo.sensor_noise)
     prov = {
         "tool": f"apo_ros {__version__}",
         "command": command,
@@ -252,7 +282,11 @@ def run_design(model_path: str | Path, kind: str = "apo", apo: ApoOptions = ApoO
     }
     if calibration is not None:
         prov["calibration"] = {"scenario": calibration.scenario or sc.name, "noise_std": std, "rate": rate,
-                               "duration": calibration.duration, "safety": calibration.safety, "floor": calibration.floor}
+                               "duration": calibration.duration, "safety": calibration.safety, "floor": calibration.floor,
+                               "peak": [float(x) for x in peak]}
+    prov["detectability"] = _detectability_record(det, apo.noise_std(model.m), threshold_floor)
+    if apo.spec is not None:
+        prov["spec"] = _spec_record(apo.spec)
     rec = res.gains.record
     prov["Q" if kind == "apo" else "P"] = rec["Q" if kind == "apo" else "P"]
     low = res.tuning.lowest_rate
@@ -268,11 +302,104 @@ def run_design(model_path: str | Path, kind: str = "apo", apo: ApoOptions = ApoO
         "verification (independent of the solver):", res.verification.text(),
         "margins: " + ", ".join(f"{k} = {v:.4g}" for k, v in rec["margins"].items()),
         "tuning (continuous time):", tuning_summary(res, omega, None if kind == "apo" else 0.01, model),
-        rate_summary(res, blending, model, detection.threshold if detection is not None else None,
-                     None if kind == "apo" else 0.01),
-        "detection thresholds:", cal_text,
+        rate_summary(res, blending, model, detection.threshold, None if kind == "apo" else 0.01),
+        "detection thresholds:", th_text, *cal_lines,
+        det_text,
     ])
-    return DesignRun(model, res, gf, report)
+    return DesignRun(model, res, gf, report, det, det_text)
+
+
+def _rates_text(spec: Specification) -> str:
+    v = np.atleast_1d(np.asarray(spec.false_alarm_rate, float))
+    return f"{v[0]:g}" if np.ptp(v) == 0 else _fmt_vec(v)
+
+
+def _size(x: float) -> str:
+    return f"{x:.3g}" if np.isfinite(x) else "none"
+
+
+def detectability_text(det: Detectability, spec: Specification, model: PlantModel, sensor_noise) -> str:
+    """The detectability and isolability report ``design`` prints and writes into the gains file's
+    header: per channel the threshold, the fault-free ε, the smallest detectable constant fault
+    and the detection time of twice it, the tracking band, the fault-to-noise ratio and how far
+    faults are isolated; the crosstalk matrix at DC and at the band edges; the visibility of the
+    fault directions (the rank of S C F); and, with a specification, whether it is met."""
+    ch = det.channels
+    labels = [c.label for c in ch]
+    units = _units(model, labels)
+    w = max(len(x) for x in labels)
+    lines = [f"detectability and isolability (sensor noise {_noise_text(sensor_noise)}, {det.rate:g} Hz; eps = f_hat "
+             f"low-passed as the evaluator does; a fault counts as detected when flagged within {det.window:g} s "
+             f"with probability {det.probability:g}; core.detectability):"]
+    for c, u in zip(ch, units):
+        trk = f"{c.tracking:.3g} rad/s" if np.isfinite(c.tracking) else "Nyquist"
+        t2 = f"{c.detection_time * 1e3:.0f} ms" if np.isfinite(c.detection_time) else "never"
+        iso = ("any size" if not np.isfinite(c.isolated_up_to) else
+               f"up to {c.isolated_up_to:.3g}{u} (then {c.wrong_flag} too)" if c.isolable else
+               f"NOT ISOLABLE: a fault of that size raises {c.wrong_flag} too")
+        lines.append(f"  {c.label:<{w}}  threshold {c.threshold:.3g}{u} (eps noise std {c.noise_std:.3g}, "
+                     f"{c.alarm_rate:.3g} crossings/h), smallest detectable constant fault {_size(c.smallest_detectable)}"
+                     f"{u}, twice it flagged within {t2}; tracks within 10 % to {trk}; fault-to-noise "
+                     f"{c.fault_to_noise:.3g} per {u.strip() or 'unit'}; isolated: {iso}")
+    if len(ch) > 1:
+        pairs = [f"{labels[l]} -> {labels[j]}: {abs(det.crosstalk_dc[j, l]):.2g} / {det.crosstalk_edge[j, l]:.2g}"
+                 for l in range(len(ch)) for j in range(len(ch)) if j != l]
+        lines.append("  crosstalk |eps_j / f_l| (a fault on l seen by flag j; DC / at l's band edge): " + "; ".join(pairs))
+        iso_ok = [c.label for c in ch if c.isolable]
+        iso_no = [c.label for c in ch if not c.isolable]
+        lines.append(f"  isolable (a fault of the detectable size raises its own flag alone): {', '.join(iso_ok) or 'none'}"
+                     + (f"; not isolable: {', '.join(iso_no)}" if iso_no else ""))
+    vis = det.visibility
+    smin = float(vis[:, -1].min())
+    rk = int(np.sum(vis.min(axis=0) > 1e-9 * max(1.0, float(vis.max()))))
+    combo = " ".join(f"{'+' if k and x >= 0 else ('-' if x < 0 else '')}{' ' if k else ''}{abs(x):.2g} {lab}"
+                     for k, (x, lab) in enumerate(zip(det.weakest, labels)) if abs(x) >= 0.01)
+    lines.append(f"  fault directions: rank S C F = {rk} of {len(ch)} at every vertex (balanced units; smallest "
+                 f"singular value {smin:.3g}, along {combo})"
+                 + (": no fault combination is hidden from the outputs" if rk == len(ch) else
+                    ": STRUCTURALLY BLIND to that combination"))
+    if spec.designs:
+        TB, Ds = spec.per_channel("track_band", len(ch)), spec.per_channel("detect", len(ch))
+        parts, met = [], True
+        for j, c in enumerate(ch):
+            items = []
+            if TB[j] > 0:
+                ok = c.tracking >= TB[j] * (1 - 1e-3)
+                met &= ok
+                items.append(f"tracks to {c.tracking:.3g} {'>=' if ok else '<'} {TB[j]:g} rad/s")
+            if np.isfinite(Ds[j]):
+                ok = c.smallest_detectable <= Ds[j] * (1 + 1e-3)
+                met &= ok
+                items.append(f"detects {_size(c.smallest_detectable)} {'<=' if ok else '>'} {Ds[j]:g}")
+            parts.append(f"{c.label} " + ", ".join(items))
+        lines.append(f"  specification {'met' if met else 'NOT MET'} on every channel: " + "; ".join(parts)
+                     if met else "  specification NOT MET: " + "; ".join(parts))
+    return "\n".join(lines)
+
+
+def _finite(v) -> list[float]:
+    return [float(x) if np.isfinite(x) else -1.0 for x in np.ravel(v)]
+
+
+def _detectability_record(det: Detectability, sensor_noise, floor: float) -> dict:
+    """The analysis as plain values for the provenance (design.detectability.*; -1: none/infinite)."""
+    ch = det.channels
+    return {"window": det.window, "probability": det.probability, "sensor_noise": [float(x) for x in sensor_noise],
+            "floor": float(floor), "false_alarm_rate": [c.false_alarm_rate for c in ch],
+            "threshold": [c.threshold for c in ch], "alarm_rate": [c.alarm_rate for c in ch],
+            "eps_noise_std": [c.noise_std for c in ch], "smallest_detectable": _finite([c.smallest_detectable for c in ch]),
+            "detection_time": _finite([c.detection_time for c in ch]), "tracking_10pct": _finite([c.tracking for c in ch]),
+            "fault_to_noise": _finite([c.fault_to_noise for c in ch]),
+            "isolated_up_to": _finite([c.isolated_up_to for c in ch])}
+
+
+def _spec_record(spec: Specification) -> dict:
+    out = {"false_alarm_rate": [float(x) for x in np.atleast_1d(spec.false_alarm_rate)], "window": float(spec.window)}
+    if spec.track_band is not None:
+        out["track_band"] = [float(x) for x in spec.track_band]
+    if spec.detect is not None:
+        out["detect"] = [float(x) for x in spec.detect]
+    return out
 
 
 def _tuning_record(res: DesignResult) -> dict:
@@ -299,11 +426,12 @@ def _tuning_record(res: DesignResult) -> dict:
 
 def header_for(run: DesignRun) -> str:
     p = run.gains_file.provenance
-    return (f"apo_ros observer gains ({run.result.gains.kind.upper()}) for model '{run.model.name}'.\n"
+    head = (f"apo_ros observer gains ({run.result.gains.kind.upper()}) for model '{run.model.name}'.\n"
             f"Written by {p['tool']} on {p['date']}; regenerate with:\n  {p['command']}\n"
             f"Model file {p['model_file']} sha256 {p['model_sha256']}.\n"
             "Matrices: {shape: [...], data: [...] row-major}; vertex-indexed ones are (h, rows, cols) in rho order.\n"
             "Use: ros2 run apo_ros observer --ros-args --params-file <this file>")
+    return head + ("\n\n" + run.detectability_text if run.detectability_text else "")
 
 
 def write_design(run: DesignRun, out: str | Path) -> None:
