@@ -5,7 +5,7 @@ import argparse
 import shlex
 import sys
 
-from ..core.design import ApoOptions, Specification, verify_printed_gains
+from ..core.design import ApoOptions, Specification, SpecificationError, verify_printed_gains
 from ..core.decoupling import compute_decoupling
 from ..errors import ApoError, DesignError, ParameterError
 from ..io.gains import RuntimeSettings
@@ -169,8 +169,8 @@ def main(argv: list[str] | None = None) -> int:
             print("checks:\n" + checks.text())
         if ver is not None and ver.items:
             print("verification (independent of the solver):\n" + ver.text())
-        if getattr(exc, "details", ""):
-            print(exc.details)
+        if getattr(exc, "details", ""):  # an unmet specification's figures are the error's message: with it
+            print(exc.details, file=sys.stderr if isinstance(exc, SpecificationError) else sys.stdout)
         if isinstance(exc, DesignError):  # a bad file or an unmet assumption: the error line says it all
             print("no gains file written", file=sys.stderr)
         raise

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..errors import GainsError
+from ..errors import GainsError, ParameterError
 from ..io.paths import config_file
 from ..jobs.engine import ENGINES, RAY_MIN_TASKS
 from .common import Progress, run_main
@@ -73,7 +73,7 @@ def montecarlo_parser() -> argparse.ArgumentParser:
                                              "ROC (detection probability vs false alarms per hour), delay quantiles, "
                                              "isolation rate, f_hat RMSE quantiles; figures and tables in DIR")
     ap.add_argument("model", help="plant model file")
-    ap.add_argument("gains", help="gains file designed for it, with detection thresholds (design --calibrate)")
+    ap.add_argument("gains", help="gains file designed for it (its detection thresholds are the base of the grid)")
     ap.add_argument("--runs", type=int, default=200, help="how many runs")
     ap.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the tables and figures")
     ap.add_argument("--spec", help="spec file (format apo_ros/montecarlo/1, docs/fleet.md); default: the built-in one")
@@ -83,14 +83,38 @@ def montecarlo_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gains-out", help="where that copy goes (default: DIR/gains_<RATE>fa.yaml)")
     ap.add_argument("--chunk", type=int, help="runs per task (default: about four tasks per worker)")
     ap.add_argument("--no-plots", action="store_true", help="do not draw the figures")
+    gc = ap.add_argument_group("checking a design against its specification (docs/tuning.md#designing-from-a-"
+                               "specification)")
+    gc.add_argument("--check", action="store_true",
+                    help="instead of the ROC: fault-free runs over --fault-free-hours count the false alarms per "
+                         "channel against the rate the thresholds were set for (with its 95 %% interval), and "
+                         "--runs step faults per channel of the design's --detect size count how often its flag "
+                         "rises within the design's window; one line per channel, exit 1 when not met")
+    gc.add_argument("--fault-free-hours", type=float, default=1.0, metavar="H",
+                    help="with --check: fault-free hours simulated (runs of the spec file's duration)")
+    gc.add_argument("--check-scale", type=float, nargs="+", default=[], metavar="X",
+                    help="with --check: also steps of X times the design's smallest detectable fault (its "
+                         "report's figure: probability >= 0.9 expected at X >= 1)")
     _engine_options(ap)
     return ap
 
 
 def montecarlo_main(argv: list[str] | None = None) -> int:
-    from ..jobs.montecarlo import run_montecarlo, summary_table
+    from ..jobs.montecarlo import check_design, run_montecarlo, summary_table
 
     a = montecarlo_parser().parse_args(argv)
+    if a.check:
+        if a.target_false_alarms is not None:
+            raise ParameterError("--check checks the thresholds the gains file has; choose new ones without it",
+                             "--target-false-alarms")
+        with Progress("montecarlo --check", unit="run") as bar:
+            chk = check_design(a.model, a.gains, a.output, a.runs, a.fault_free_hours, a.check_scale, a.spec,
+                               a.engine, a.ray, a.workers, bar)
+        print(chk.text())
+        print(f"checked in {chk.seconds:.1f} s -> {a.output}/check.md")
+        for f in chk.failed[:10]:
+            print(f"  run {f['index']} failed: {f['error']}", file=sys.stderr)
+        return 0 if chk.met and not chk.failed else 1
     with Progress("montecarlo", unit="run") as bar:
         res = run_montecarlo(a.model, a.gains, a.runs, a.output, a.spec, a.target_false_alarms, a.gains_out,
                              a.engine, a.ray, a.workers, a.chunk, not a.no_plots, bar)

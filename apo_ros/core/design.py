@@ -1057,8 +1057,7 @@ class _Point:
 def _spec_figures(w: "_Work", o: ApoOptions, g: ObserverGains, need_detect: np.ndarray):
     """(noise, tracking, detect, threshold) per channel of gains ``g`` at ``o.rate`` (module
     core.detectability; the smallest detectable fault only for the channels in ``need_detect``)."""
-    from .detectability import noise_statistics, smallest_detectable, threshold_for_rate
-    from .discrete import step_response
+    from .detectability import noise_statistics, smallest_detectable_sizes, threshold_for_rate
     from .evaluator import DetectionSettings
 
     pf = g.pf
@@ -1068,12 +1067,8 @@ def _spec_figures(w: "_Work", o: ApoOptions, g: ObserverGains, need_detect: np.n
     noise = stats.f_hat_rms.max(axis=0)
     fig = discrete_figures(w.model, g, o.rate, o.discretization)
     T = threshold_for_rate(spec.per_channel("false_alarm_rate", pf), stats)
-    D = np.full(pf, np.inf)
-    if need_detect.any():
-        E = step_response(w.model, g, o.rate, max(2, int(np.floor(spec.window * o.rate + 1e-9)) + 1),
-                          o.discretization, tau)
-        for j in np.flatnonzero(need_detect):
-            D[j] = smallest_detectable(E, T[j], stats, j, j)
+    D = smallest_detectable_sizes(w.model, g, o.rate, o.noise_std(g.m), tau, spec.window, T,
+                                  np.flatnonzero(need_detect), o.discretization)
     return noise, np.asarray(fig.tracking, float), D, T
 
 
@@ -1236,11 +1231,70 @@ def _spec_decoupled(w: "_Work", o: ApoOptions, points: list, screen: bool):
                 if chosen[j] is None or p.noise[j] < chosen[j][0]:
                     chosen[j] = (p.noise[j], kappa[j], p.B[j])
     if any(c is None for c in chosen):
+        _probe_slower(w, o, points, evaluate_with, [j for j in range(pf) if chosen[j] is None], screen)
         return None
     kappa = np.array([c[1] for c in chosen])
     if len(set(kappa)) > 1:  # channels want different shapes: one more search with them, from where each stood
         _spec_search(w, o, evaluate_with(kappa), np.array([c[2] for c in chosen]), tuple(kappa), points, screen)
     return _spec_pick(w, o, [p for p in points if p.shape], TB, Ds, "decoupled", solves)
+
+
+PROBE_STEPS = 6  # slower loops tried for a channel whose detectable size is not met (``_probe_slower``)
+
+
+def _probe_slower(w: "_Work", o: ApoOptions, points: list, evaluate_with, channels, screen: bool) -> None:
+    """For the report of an infeasible specification: how far a channel that cannot detect the
+    size asked at the band asked would track while detecting it. The search only goes up from
+    the band asked; a slower loop has less noise and so a lower threshold, which wins until the
+    loop gets too slow for the window. From the candidate that detected the smallest fault on
+    the channel, its bandwidth divided by SPEC_STEP per step (the other channels kept) until the
+    size is met or stops falling, then three bisections back up; every candidate goes into
+    ``points``."""
+    pf = w.model.pf
+    Ds = o.spec.per_channel("detect", pf)
+    for j in channels:
+        if not np.isfinite(Ds[j]):
+            continue
+        cands = [p for p in points if p.ok and p.shape and np.isfinite(p.detect[j])]
+        if not cands:
+            continue
+        p0 = min(cands, key=lambda q: q.detect[j])
+        evaluate = evaluate_with(np.array(p0.shape, dtype=float))
+        mask = np.zeros(pf, bool)
+        mask[j] = True
+
+        def at(b, p0=p0, evaluate=evaluate, mask=mask, j=j):
+            B = p0.B.copy()
+            B[j] = b
+            try:
+                state, g = evaluate(B)
+                if screen and spectral_radius(g, o.rate) >= STABLE:
+                    return None
+                noise, trk, D, T = _spec_figures(w, o, g, mask)
+            except DesignError:
+                return None
+            points.append(_Point(state, g, B, noise, trk, D, T, p0.shape))
+            return points[-1]
+
+        hi, last, good = p0.B[j], p0.detect[j], None
+        for _ in range(PROBE_STEPS):
+            q = at(hi / SPEC_STEP)
+            if q is None or q.detect[j] >= last:
+                break
+            if q.detect[j] <= Ds[j]:
+                good = q
+                break
+            hi, last = hi / SPEC_STEP, q.detect[j]
+        if good is None:
+            continue
+        lo = good.B[j]
+        for _ in range(3):  # the fastest that still detects it
+            mid = np.sqrt(lo * hi)
+            q = at(mid)
+            if q is not None and q.detect[j] <= Ds[j]:
+                lo = mid
+            else:
+                hi = mid
 
 
 def _spec_pick(w: "_Work", o: ApoOptions, cands: list, TB, Ds, mode: str, solves: int, sigma=None):
@@ -1294,10 +1348,6 @@ def _spec_infeasible(w: "_Work", o: ApoOptions, points: list) -> SpecificationEr
     candidate the search evaluated (and a few more at lower bandwidths for the detection): the
     smallest detectable fault while tracking to the band asked, the band while detecting the
     size asked, and the sensor noise at which both would hold."""
-    from .detectability import noise_statistics, smallest_detectable, threshold_for_rate
-    from .discrete import step_response
-    from .evaluator import DetectionSettings
-
     model = w.model
     pf = model.pf
     spec = o.spec
@@ -1328,34 +1378,18 @@ def _spec_infeasible(w: "_Work", o: ApoOptions, points: list) -> SpecificationEr
         detecting = [q for q in good if q.detect[j] <= Ds[j]]
         if detecting:
             text += f"; detecting {Ds[j]:g} allows tracking to {max(q.tracking[j] for q in detecting):.3g} rad/s"
-        # the sensor noise at which this design would detect Ds[j]: every noise figure scales with it
-        g = p.g
-        tau = DetectionSettings.filter_tau
-        stats = noise_statistics(g, o.rate, o.noise_std(model.m), tau)
-        E = step_response(model, g, o.rate, max(2, int(np.floor(spec.window * o.rate + 1e-9)) + 1), o.discretization,
-                          tau)
-
-        def size_at(scale, j=j, stats=stats, E=E):
-            st = replace(stats, m0=stats.m0 * scale ** 2)
-            return smallest_detectable(E, float(threshold_for_rate(fa, st)[j]), st, j, j)
-
-        lo, hi = 1e-4, 1.0
-        if size_at(lo) <= Ds[j]:
-            for _ in range(30):
-                mid = np.sqrt(lo * hi)
-                lo, hi = (mid, hi) if size_at(mid) <= Ds[j] else (lo, mid)
-            need = np.asarray(o.noise_std(model.m)) * lo
+        # the sensor noise at which this design would detect Ds[j]: every noise figure, the thresholds
+        # and so the detectable size scale with it (the blending error and the floor aside)
+        if np.isfinite(p.detect[j]) and p.detect[j] > 0:
+            need = np.asarray(o.noise_std(model.m)) * Ds[j] / p.detect[j]
             text += f", or needs sensor noise std <= {_noise_text_of(need)}"
-        else:
-            text += (f"; at any sensor noise this loop is too slow to flag {Ds[j]:g} within {spec.window:g} s "
-                     "(a longer --detect-within, or a faster --track-band)")
         lines.append(text)
     if not bad:  # each channel can, but not in one design
         bad = labels
         lines.append("every channel meets it in some design, but no single design met it on all at once: "
                      "relax one of them a little")
-    exc = SpecificationError(f"no tuning meets the specification on {', '.join(bad)} (achievable figures below; "
-                             "no gains file written)", "--track-band/--detect")
+    exc = SpecificationError(f"no tuning meets the specification on {', '.join(bad)} (what is achievable: "
+                             "'specification not met' above)", "--track-band/--detect")
     exc.details = "specification not met:\n" + "\n".join("  " + x for x in lines)
     return exc
 

@@ -25,17 +25,22 @@ evaluator counts a rising flag once and keeps it up until |ε| < release_ratio �
 ``hold_time``, so crossings that come in a cluster raise one alarm: the measured rate is at or
 below ν (``montecarlo`` measures it).
 
-**Smallest detectable fault** (``detection_probability``, ``smallest_detectable``). A constant
+**Smallest detectable fault** (``flag_levels``, ``smallest_detectable_sizes``). A constant
 fault a on channel l from sample 0 moves the mean of ε_j along a · E_jl[k], E the step response
-of the sampled plant, the discrete observer and the filter (core.discrete.step_response). The
-probability that the flag rises within ``window`` seconds is taken from the survival of a
-first-order Markov chain of the samples: P(no flag) = P(ε_0 <= T) Π_k P(ε_k <= T | ε_{k-1} <= T)
-with the bivariate normal of consecutive samples (means a E[k-1], a E[k], correlation ρ1), for
-each sign. The smallest detectable fault D_l is the smallest a flagged with probability
-``probability`` (0.9) within the window, at the worst vertex; the detection time of a fault of
-2 D_l is when that probability is reached for it. Below T (a mean that never reaches the
-threshold) a fault is still flagged by the noise riding on it, which is why D_l can be smaller
-than T_l.
+of the sampled plant, the discrete observer and the filter (core.discrete.step_response). Whether
+the flag rises within ``window`` seconds is a first-passage question of a Gaussian process with a
+long memory, which no formula of consecutive samples answers: a first-order Markov chain of the
+samples forgets the slow part of the noise from one sample to the next and, for a fault below
+the threshold (flagged by the noise riding on it), overstated the probability (0.995 where 17 of
+20 simulated runs flagged). So it is counted on ``DETECT_PATHS`` sample paths of the exact noise
+model (``noise_paths``: the same linear system, started in its stationary distribution, seeded,
+no plant simulated): path q flags a fault of size a exactly when a exceeds its level
+min_k (T - n_qk) / E[k], so P(flag | a) is the fraction of levels below a, for every a at once.
+The smallest detectable fault D_l is the size flagged on ``probability`` (0.9) of the paths at
+the worst vertex; the detection time of a fault of 2 D_l is when that fraction of paths has
+flagged it. Below T (a mean that never reaches the threshold) a fault is still flagged by the
+noise riding on it, which is why D_l can be smaller than T_l. Every noise figure scales with the
+sensor noise, and D with it.
 
 **Isolation**: a step on l raises flag j != l through the crosstalk E_jl; the smallest step on l
 that raises flag j with probability 0.1 within the window bounds the faults that are isolated
@@ -51,11 +56,14 @@ from .discrete import seen_basis, step_response
 from .observer import ObserverCore
 from .observer_gains import ObserverGains
 
-__all__ = ["NoiseStatistics", "noise_statistics", "crossing_rate", "threshold_for_rate", "detection_probability",
-           "smallest_detectable", "ChannelReport", "Detectability", "analyse_detectability", "DETECT_PROBABILITY", "WRONG_FLAG_PROBABILITY"]
+__all__ = ["NoiseStatistics", "noise_statistics", "crossing_rate", "threshold_for_rate", "noise_paths", "flag_levels",
+           "size_for", "probability_at", "detection_time", "smallest_detectable_sizes", "window_steps", "ChannelReport",
+           "Detectability", "analyse_detectability", "DETECT_PROBABILITY", "WRONG_FLAG_PROBABILITY", "DETECT_PATHS"]
 
 DETECT_PROBABILITY = 0.9  # a fault counts as detectable when flagged within the window this often
 WRONG_FLAG_PROBABILITY = 0.1  # ... and as isolated while another flag rises less often than this
+DETECT_PATHS = 1000  # noise sample paths per vertex for the detection figures (0.9 to +-0.01)
+DETECT_SEED = 25  # their seed: a design prints the same figures every time
 _U_MAX = 40.0  # thresholds are sought below 40 noise std
 
 
@@ -98,10 +106,10 @@ class NoiseStatistics:
         """(h, p_f) Rice's rate of upcrossings of zero, (1/2π) sqrt(m2/m0) [1/s]."""
         return np.sqrt(self.m2 / self.m0) / (2 * np.pi)
 
-
-def noise_statistics(g: ObserverGains, rate: float, std, filter_tau: float) -> NoiseStatistics:
-    """``NoiseStatistics`` of ε at every vertex: a discrete Lyapunov equation on the observer's seen
-    state and the filter, driven by white noise of std ``std`` (one value or one per output)."""
+def _eps_systems(g: ObserverGains, rate: float, std, filter_tau: float):
+    """Per vertex the fault-free ε as a linear system driven by the sensor noise v_k (white, std
+    ``std``): s_{k+1} = A s_k + B v_k, ε_k = C s_k + D v_k with s = [seen observer state; ε_{k-1}],
+    and its stationary covariance X: a list of (A, B, C, D, X), and W = cov(v)."""
     import scipy.linalg as sla
 
     core = ObserverCore(g, "vertex")  # at a vertex both schemes step the vertex's own map
@@ -111,20 +119,28 @@ def noise_statistics(g: ObserverGains, rate: float, std, filter_tau: float) -> N
     nx, p, pf = core.nx, core.p, g.pf
     W = np.diag(np.broadcast_to(np.asarray(std, dtype=float) ** 2, (g.m,)))
     a = float(np.exp(-dt_ns * 1e-9 / filter_tau)) if filter_tau > 0 else 0.0
-    m0 = np.empty((g.h, pf))
-    rho = np.empty((g.h, pf))
-    frms = np.empty((g.h, pf))
+    out = []
     for i in range(g.h):
         Phi, Gy = Pb @ M[i, :, :nx] @ Pb.T, Pb @ M[i, :, nx + p:]
         Cf, Df = core.Cf_v[i] @ Pb.T, core.Df_v[i]
         k = Phi.shape[0]
-        # s_k = [ξ_k; ε_{k-1}]: ε_k = (1 - a)(Cf ξ_k + Df v_k) + a ε_{k-1}
+        # ε_k = (1 - a)(Cf ξ_k + Df v_k) + a ε_{k-1}
         A = np.block([[Phi, np.zeros((k, pf))], [(1 - a) * Cf, a * np.eye(pf)]])
         B = np.vstack([Gy, (1 - a) * Df])
         C = np.hstack([(1 - a) * Cf, a * np.eye(pf)])
         D = (1 - a) * Df
         X = sla.solve_discrete_lyapunov(A, B @ W @ B.T)
-        X = (X + X.T) / 2
+        out.append((A, B, C, D, (X + X.T) / 2, Cf, Df, k))
+    return out, W
+
+
+def noise_statistics(g: ObserverGains, rate: float, std, filter_tau: float) -> NoiseStatistics:
+    """``NoiseStatistics`` of ε at every vertex: a discrete Lyapunov equation on the observer's seen
+    state and the filter, driven by white noise of std ``std`` (one value or one per output)."""
+    systems, W = _eps_systems(g, rate, std, filter_tau)
+    pf = g.pf
+    m0, rho, frms = (np.empty((g.h, pf)) for _ in range(3))
+    for i, (A, B, C, D, X, Cf, Df, k) in enumerate(systems):
         var = np.diag(C @ X @ C.T + D @ W @ D.T)
         r1 = np.diag(C @ (A @ X @ C.T + B @ W @ D.T))
         m0[i] = np.maximum(var, 0.0)
@@ -134,46 +150,12 @@ def noise_statistics(g: ObserverGains, rate: float, std, filter_tau: float) -> N
     return NoiseStatistics(float(rate), float(filter_tau), m0, rho, frms)
 
 
-# -- the bivariate normal of consecutive samples ----------------------------------------------------
+# -- the rate of threshold crossings: the bivariate normal of consecutive samples ----------------------------------------------------
 def _owens_t(h, a):
     from scipy.special import owens_t
 
     return owens_t(h, a)
 
-
-def _bvn_upper(h, k, r):
-    """P(X > h, Y > k) for standard normals with correlation r (Owen's T function; element-wise)."""
-    from scipy.special import ndtr
-
-    h = np.where(np.asarray(h, float) == 0, 1e-300, h)
-    k = np.where(np.asarray(k, float) == 0, 1e-300, k)
-    s = np.sqrt(1.0 - r * r)
-    # Φ2(-h, -k; r) by Owen (1956): ½Φ(-h) + ½Φ(-k) - T(-h, a_h) - T(-k, a_k) - β
-    hh, kk = -h, -k
-    ah = (kk - r * hh) / (hh * s)
-    ak = (hh - r * kk) / (kk * s)
-    beta = np.where(hh * kk > 0, 0.0, 0.5)
-    val = 0.5 * ndtr(hh) + 0.5 * ndtr(kk) - _owens_t(hh, ah) - _owens_t(kk, ak) - beta
-    return np.clip(val, 0.0, 1.0)
-
-
-_FAR = 8.5  # standardised levels beyond this: P(X > 8.5) = 9.5e-18, nothing to compute
-
-
-def _up(h0, h1, r):
-    """P(X_0 <= h0, X_1 > h1): an upcrossing between two samples at standardised levels h0, h1
-    (zero where both are above ``_FAR``; P(X_1 > h1) where h0 is: then X_0 <= h0 is certain)."""
-    from scipy.special import ndtr
-
-    h0, h1 = np.broadcast_arrays(np.asarray(h0, float), np.asarray(h1, float))
-    out = np.zeros(h0.shape)
-    near = np.minimum(h0, h1) <= _FAR
-    calm = near & (h0 > _FAR)
-    out[calm] = ndtr(-h1[calm])
-    rest = near & ~calm
-    if rest.any():
-        out[rest] = ndtr(-h1[rest]) - _bvn_upper(h0[rest], h1[rest], r)
-    return np.clip(out, 0.0, 1.0)
 
 
 def crossing_rate(T, m0, rho1, rate: float):
@@ -207,78 +189,92 @@ def threshold_for_rate(per_hour, stats: NoiseStatistics, bias=0.0) -> np.ndarray
     return out + np.broadcast_to(np.asarray(bias, float), (pf,))
 
 
-def detection_probability(mean: np.ndarray, T: float, m0: float, rho1: float, last_only: bool = False):
-    """(K,) the probability that a flag at ±``T`` has risen by each sample when ε has the mean
-    ``mean`` (K,) on top of the stationary fault-free noise (m0, rho1): the first-order Markov
-    survival of the module docstring, for each sign. With ``last_only`` the probability at the
-    last sample (a float): the samples after the mean has settled (to 1e-6 of its size) add one
-    and the same factor each, which is applied once."""
-    from scipy.special import ndtr
+# -- the detection of a step: sample paths of the exact noise model ---------------------------------
+def noise_paths(g: ObserverGains, rate: float, std, filter_tau: float, steps: int, paths: int = DETECT_PATHS,
+                seed: int = DETECT_SEED):
+    """Per vertex (a generator, vertex order) ``paths`` fault-free sample paths of ε over
+    ``steps`` samples, (paths, steps, p_f): the system of ``noise_statistics`` started in its
+    stationary distribution and driven by seeded white noise, the same draws at every vertex
+    (deterministic: a design prints the same figures every time)."""
+    systems, W = _eps_systems(g, rate, std, filter_tau)
+    rng = np.random.default_rng(seed)
+    dim = systems[0][0].shape[0]
+    z0 = rng.standard_normal((paths, dim))
+    sd = np.sqrt(np.diag(W))
+    V = rng.standard_normal((steps, paths, g.m)).astype(np.float32)
+    for A, B, C, D, X, *_ in systems:
+        lam, U = np.linalg.eigh(X)
+        s = z0 @ (U * np.sqrt(np.maximum(lam, 0.0))).T
+        At, Bt, Ct, Dt = A.T, (B * sd).T, C.T, (D * sd).T
+        out = np.empty((paths, steps, g.pf))
+        for k in range(steps):
+            v = V[k]
+            out[:, k] = s @ Ct + v @ Dt
+            s = s @ At + v @ Bt
+        yield out
 
+
+def flag_levels(mean: np.ndarray, T: float, noise: np.ndarray) -> np.ndarray:
+    """(paths,) for each noise path (paths, K) the smallest a >= 0 at which |a·mean_k + n_k|
+    exceeds T at some sample k of the window (``mean`` (K,): ε per unit fault): the path flags a
+    fault of size a exactly when a is above its level, so P(flagged within the window | a) is the
+    fraction of levels <= a. The crossing of -T on the far side of a growing mean is left out
+    (it only becomes rarer as a grows: below the fault-free rate). inf for a path that a mean of
+    zero never lets cross."""
     mean = np.asarray(mean, float)
-    K = len(mean)
-    n = K
-    if last_only and K > 2:
-        moving = np.flatnonzero(np.abs(mean - mean[-1]) > 1e-6 * max(float(np.abs(mean).max()), 1e-300))
-        n = min(K, (int(moving[-1]) + 3) if moving.size else 2)
-    s = np.sqrt(m0)
-    logS = np.zeros(n)
-    tail = 0.0
-    for sign in (1.0, -1.0):
-        lev = (T - sign * mean[:n]) / s  # standardised distance to the threshold
-        first = np.log(max(float(ndtr(lev[0])), 1e-300))
-        up = _up(lev[:-1], lev[1:], rho1)
-        stay = np.log1p(-np.minimum(up / np.maximum(ndtr(lev[:-1]), 1e-300), 1.0 - 1e-16))
-        logS += np.concatenate([[first], first + np.cumsum(stay)])
-        tail += (K - n) * float(stay[-1]) if n < K else 0.0
-    if last_only:
-        return float(1.0 - np.exp(logS[-1] + tail))
-    return 1.0 - np.exp(logS)
+    use = np.abs(mean) > 1e-12 * max(float(np.abs(mean).max()), 1e-300)
+    if not use.any():
+        return np.full(noise.shape[0], np.inf)
+    sgn = np.sign(mean[use])
+    lv = (T - noise[:, use] * sgn) / np.abs(mean[use])
+    return np.maximum(lv.min(axis=1), 0.0)
 
 
-def _smallest(prob_at, target: float, guess: float, cap: float) -> float:
-    """The smallest a >= 0 with prob_at(a) >= target (prob_at increasing in a), to 0.1 %: a
-    bracket from ``guess`` by factors of 2 (inf when none is found below ``cap``), then Brent's
-    method on the probit of the probability (smooth and close to linear in a)."""
-    from scipy.optimize import brentq
-    from scipy.special import ndtri
-
-    if prob_at(0.0) >= target:
-        return 0.0
-    z = float(ndtri(target))
-
-    def f(a):
-        return float(ndtri(min(max(prob_at(a), 1e-15), 1 - 1e-15))) - z
-
-    lo, hi = 0.0, guess
-    fhi = f(hi)
-    while fhi < 0:
-        lo, hi = hi, 2.0 * hi
-        if hi > cap:
-            return float("inf")
-        fhi = f(hi)
-    if lo == 0.0:  # shrink from above too: the bracket is then tight on both sides
-        while hi > 1e-12 * guess:
-            mid = 0.5 * hi
-            fm = f(mid)
-            if fm < 0:
-                lo = mid
-                break
-            hi = mid
-    return float(brentq(f, lo, hi, xtol=1e-12, rtol=1e-3))
+def size_for(levels: np.ndarray, probability: float) -> float:
+    """The smallest a flagged on at least ``probability`` of the paths (``flag_levels``)."""
+    lv = np.sort(np.asarray(levels, float))
+    k = int(np.ceil(probability * lv.size)) - 1
+    return float(lv[min(max(k, 0), lv.size - 1)])
 
 
-def smallest_detectable(E: np.ndarray, T: float, stats: NoiseStatistics, j: int, l: int,
-                        probability: float = DETECT_PROBABILITY, worst=min, guess: float | None = None) -> float:
-    """The smallest step on channel l that raises flag j (threshold ``T``) within the window of
-    ``E`` (the step responses (h, K, p_f, p_f), ``step_response``) with ``probability``, for
-    ``worst`` (min: the least probability over the vertices; max: the largest)."""
-    def p(a):
-        return worst(detection_probability(a * E[i, :, j, l], T, stats.m0[i, j], stats.rho1[i, j], True)
-                     for i in range(E.shape[0]))
+def probability_at(levels: np.ndarray, size: float) -> float:
+    """The fraction of paths that flag a fault of ``size`` (``flag_levels``)."""
+    return float(np.mean(np.asarray(levels) <= size))
 
-    g0 = guess if guess is not None and guess > 0 else max(T, 1e-12)
-    return _smallest(p, probability, g0, 1e6 * max(T, g0))
+
+def detection_time(size: float, mean: np.ndarray, T: float, noise: np.ndarray, probability: float,
+                   rate: float) -> float:
+    """[s] the time by which a fault of ``size`` has been flagged on ``probability`` of the
+    noise paths (inf: not within the window)."""
+    hit = np.abs(size * np.asarray(mean, float)[None, :] + noise) > T
+    first = np.where(hit.any(axis=1), hit.argmax(axis=1), np.iinfo(np.int64).max)
+    k = np.sort(first)[min(int(np.ceil(probability * first.size)) - 1, first.size - 1)]
+    return float(k / rate) if k < np.iinfo(np.int64).max else float("inf")
+
+
+def smallest_detectable_sizes(model, g: ObserverGains, rate: float, std, filter_tau: float, window: float,
+                              thresholds, channels=None, scheme: str = "vertex",
+                              probability: float = DETECT_PROBABILITY) -> np.ndarray:
+    """(p_f,) the smallest constant fault per channel flagged within ``window`` s with
+    ``probability`` at the worst vertex (inf for the channels not in ``channels``)."""
+    pf = g.pf
+    chans = range(pf) if channels is None else list(channels)
+    out = np.full(pf, np.inf)
+    if not chans:
+        return out
+    K = window_steps(window, rate)
+    E = step_response(model, g, rate, K, scheme, filter_tau)
+    worst = np.zeros(pf)
+    for i, n in enumerate(noise_paths(g, rate, std, filter_tau, K)):
+        for j in chans:
+            worst[j] = max(worst[j], size_for(flag_levels(E[i, :, j, j], thresholds[j], n[:, :, j]), probability))
+    out[list(chans)] = worst[list(chans)]
+    return out
+
+
+def window_steps(window: float, rate: float) -> int:
+    """Samples in a detection window of ``window`` s at ``rate`` (the step's own sample included)."""
+    return max(2, int(np.floor(window * rate + 1e-9)) + 1)
 
 
 @dataclass(frozen=True)
@@ -368,6 +364,9 @@ class Detectability:
     weakest : ndarray, shape (p_f,)
         The combination of faults (user units, unit norm) seen least, at the worst vertex.
     noise : NoiseStatistics
+    levels : ndarray, shape (h, p_f, paths)
+        Per vertex and channel the ``flag_levels`` of a step on that channel: the smallest
+        detectable fault and ``probability`` come from them.
     """
 
     channels: list
@@ -380,6 +379,7 @@ class Detectability:
     visibility: np.ndarray
     weakest: np.ndarray
     noise: NoiseStatistics
+    levels: np.ndarray
 
     @property
     def thresholds(self) -> tuple[float, ...]:
@@ -389,11 +389,17 @@ class Detectability:
     def smallest(self) -> np.ndarray:
         return np.array([c.smallest_detectable for c in self.channels])
 
+    def probability_of(self, size: float, channel: int) -> tuple[float, float]:
+        """The probability that a step of ``size`` on ``channel`` raises its flag within the
+        window: (least, largest) over the vertices (the noise paths' ``flag_levels``)."""
+        p = [probability_at(lv, size) for lv in self.levels[:, channel]]
+        return float(min(p)), float(max(p))
+
 
 def analyse_detectability(model, g: ObserverGains, rate: float, sensor_noise, false_alarm_rate=1.0,
                           window: float = 1.0, filter_tau: float = 0.002, scheme: str = "vertex",
                           bias=0.0, figures=None, decoupling=None, probability: float = DETECT_PROBABILITY,
-                          thresholds=None, floor: float = 0.0) -> Detectability:
+                          thresholds=None, floor: float = 0.0, paths: int = DETECT_PATHS) -> Detectability:
     """The detectability and isolability of gains ``g`` for ``model`` at ``rate`` Hz.
 
     Parameters
@@ -423,6 +429,8 @@ def analyse_detectability(model, g: ObserverGains, rate: float, sensor_noise, fa
         Use these thresholds (e.g. a gains file's) instead of those for ``false_alarm_rate``.
     floor : float
         [input units] no threshold below this (``design --threshold-floor``).
+    paths : int
+        Noise sample paths per vertex for the detection figures (``noise_paths``).
 
     Returns
     -------
@@ -439,37 +447,40 @@ def analyse_detectability(model, g: ObserverGains, rate: float, sensor_noise, fa
     T = (np.asarray(thresholds, float) if thresholds is not None else
          np.maximum(threshold_for_rate(fa, stats, bias), float(floor)))
     fig = figures if figures is not None else discrete_figures(model, g, rate, scheme)
-    K = max(2, int(np.floor(window * rate + 1e-9)) + 1)
+    K = window_steps(window, rate)
     E = step_response(model, g, rate, K, scheme, filter_tau)  # (h, K, pf, pf)
     labels = list(g.labels["faults"])
+    levels = np.empty((g.h, pf, paths))
+    t_det = np.zeros(pf)
+    wrong = np.full((pf, pf), np.inf)  # [j, l]: the step on l that raises flag j with WRONG_FLAG_PROBABILITY
+    D = np.zeros(pf)
+    noises = []
+    for i, n in enumerate(noise_paths(g, rate, std, filter_tau, K, paths)):
+        for l in range(pf):
+            levels[i, l] = flag_levels(E[i, :, l, l], T[l], n[:, :, l])
+            for j in range(pf):
+                if j != l:
+                    wrong[j, l] = min(wrong[j, l], size_for(flag_levels(E[i, :, j, l], T[j], n[:, :, j]),
+                                                            WRONG_FLAG_PROBABILITY))
+        noises.append(n)
+    for l in range(pf):
+        D[l] = max(size_for(levels[i, l], probability) for i in range(g.h))
+        t_det[l] = (max(detection_time(2 * D[l], E[i, :, l, l], T[l], noises[i][:, :, l], probability, rate)
+                        for i in range(g.h)) if np.isfinite(D[l]) else float("inf"))
+    del noises
     chans = []
     for l in range(pf):
-        D = smallest_detectable(E, T[l], stats, l, l, probability)
-        # the detection time of 2 D at the worst vertex: when the probability first reaches the target
-        t_det = float("inf")
-        if np.isfinite(D):
-            worst = 0.0
-            for i in range(g.h):
-                P = detection_probability(2 * D * E[i, :, l, l], T[l], stats.m0[i, l], stats.rho1[i, l])
-                k = np.flatnonzero(P >= probability)
-                worst = max(worst, (k[0] / rate) if k.size else float("inf"))
-            t_det = worst
-        iso, who = float("inf"), ""
-        for j in range(pf):
-            if j != l:  # from the step whose crosstalk alone reaches the threshold
-                peak = float(np.abs(E[:, :, j, l]).max())
-                guess = T[j] / peak if peak > 0 else float("inf")
-                a = (smallest_detectable(E, T[j], stats, j, l, WRONG_FLAG_PROBABILITY, max, guess=guess)
-                     if guess < 1e6 * max(T[l], 1e-12) else float("inf"))
-                if a < iso:
-                    iso, who = a, labels[j]
+        others = [j for j in range(pf) if j != l]
+        jw = min(others, key=lambda j: wrong[j, l]) if others else None
+        iso, who = (float(wrong[jw, l]), labels[jw]) if jw is not None and np.isfinite(wrong[jw, l]) else (float("inf"), "")
         dc = float(fig.dc[l, l])
         sd = float(np.max(stats.std[:, l]))
         level = max(float(T[l] - bias_v[l]), 0.0)
         nu = max(float(crossing_rate(level, stats.m0[i, l], stats.rho1[i, l], rate)) for i in range(g.h)) * 3600.0
         chans.append(ChannelReport(labels[l], float(T[l]), float(fa[l]), nu, sd, float(np.max(stats.f_hat_rms[:, l])),
-                                   float(np.max(stats.rice_zero_rate[:, l])), D, t_det, float(fig.tracking[l]),
-                                   float(fig.bandwidth[l]), dc, abs(dc) / sd if sd > 0 else float("inf"), iso, who))
+                                   float(np.max(stats.rice_zero_rate[:, l])), float(D[l]), float(t_det[l]),
+                                   float(fig.tracking[l]), float(fig.bandwidth[l]), dc,
+                                   abs(dc) / sd if sd > 0 else float("inf"), iso, who))
     # the visibility of the fault directions, in balanced units (as the checks state it)
     dec = decoupling if decoupling is not None else compute_decoupling(model)
     bal, decb = dec.scaling.model(model), dec.balanced
@@ -483,4 +494,4 @@ def analyse_detectability(model, g: ObserverGains, rate: float, sensor_noise, fa
             v = dec.scaling.df * vt[-1]  # back to the user's fault units
             weakest = v / max(np.linalg.norm(v), 1e-300)
     return Detectability(chans, float(window), float(probability), float(rate), std, np.asarray(fig.dc, float),
-                         np.asarray(fig.crosstalk_edge, float), vis, weakest, stats)
+                         np.asarray(fig.crosstalk_edge, float), vis, weakest, stats, levels)

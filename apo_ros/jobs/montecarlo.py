@@ -715,3 +715,254 @@ def run_montecarlo(model_path: str | Path, gains_path: str | Path, runs: int, ou
     atomic_write_text(outdir / "summary.md", summary_table(res) + "\n")
     res.files += [outdir / "summary.json", outdir / "summary.md"]
     return res
+
+
+# -- checking a design against its specification ------------------------------------------------------
+CHECK_SETTLE = 3.0  # [s] a check run's fault starts here (the start-up's 2 s and the warm-up behind it)
+
+
+@dataclass
+class SizeCheck:
+    """Steps of one size on one channel: flagged within the window in ``hits`` of ``runs``, with
+    its Clopper-Pearson interval; ``predicted`` the analytic probability (core.detectability),
+    least and largest over the vertices; ``wrong`` runs in which another flag rose too."""
+
+    size: float
+    what: str
+    runs: int
+    hits: int
+    ci: tuple[float, float]
+    predicted: tuple[float, float]
+    wrong: int
+    target: float | None  # the probability the size must reach (the --detect size), None for a probe
+
+    @property
+    def probability(self) -> float:
+        return self.hits / self.runs if self.runs else math.nan
+
+
+@dataclass
+class ChannelCheck:
+    """One fault channel of ``check_design``: the false alarms counted over the fault-free hours
+    (rate and exact Poisson interval) against the rate the thresholds were set for, and the
+    detection of steps of the sizes checked."""
+
+    label: str
+    threshold: float
+    target_rate: float
+    false_alarms: int
+    hours: float
+    rate: float
+    rate_ci: tuple[float, float]
+    sizes: list
+
+    @property
+    def rate_verdict(self) -> str:
+        """'within' (the interval holds the target), 'below' (under it by at most 3x: the
+        evaluator's hysteresis merges crossings), 'far below', or 'ABOVE'."""
+        lo, hi = self.rate_ci
+        if lo <= self.target_rate <= hi:
+            return "within"
+        if hi < self.target_rate:
+            return "below" if hi >= self.target_rate / 3 else "far below"
+        return "ABOVE"
+
+    def line(self, window: float) -> str:
+        lo, hi = self.rate_ci
+        parts = [f"{self.label}: {self.false_alarms} false alarms in {self.hours:.3g} h = {self.rate:.3g}/h "
+                 f"[{lo:.3g}, {hi:.3g}] (95 %) at threshold {self.threshold:.4g}, set for {self.target_rate:g}/h: "
+                 + {"within": "the interval holds it", "below": "below it, by at most 3x",
+                    "far below": "FAR BELOW it (more than 3x: the thresholds are conservative)",
+                    "ABOVE": "ABOVE it"}[self.rate_verdict]]
+        for s in self.sizes:
+            verdict = "" if s.target is None else (
+                f", spec {s.target:g}: {'met' if s.probability >= s.target else 'NOT MET'}")
+            pred = (f"{s.predicted[0]:.2f}" if abs(s.predicted[1] - s.predicted[0]) < 0.005 else
+                    f"{s.predicted[0]:.2f}-{s.predicted[1]:.2f} over the vertices")
+            parts.append(f"steps of {s.size:.4g} ({s.what}) flagged within {window:g} s in {s.hits}/{s.runs} = "
+                         f"{s.probability:.3f} [{s.ci[0]:.3f}, {s.ci[1]:.3f}], predicted {pred}{verdict}"
+                         + (f"; another flag too in {s.wrong}" if s.wrong else ""))
+        return "; ".join(parts)
+
+
+@dataclass
+class SpecCheckResult:
+    """``check_design``: per channel a ChannelCheck; the window and sensor noise checked at, the
+    files written and the wall time [s]."""
+
+    channels: list
+    window: float
+    noise_std: float
+    spec_doc: dict
+    files: list
+    seconds: float
+    failed: list = field(default_factory=list)
+
+    @property
+    def met(self) -> bool:
+        return all(c.rate_verdict in ("within", "below") and all(s.target is None or s.probability >= s.target
+                                                                 for s in c.sizes) for c in self.channels)
+
+    def text(self) -> str:
+        head = (f"check against the design's specification (sensor noise {self.noise_std:g}, no disturbance, "
+                f"theta moving as in the spec file; detection: the channel's own flag within {self.window:g} s "
+                "of the step):")
+        return "\n".join([head] + ["  " + c.line(self.window) for c in self.channels]
+                         + [f"  specification {'met' if self.met else 'NOT MET'}"])
+
+
+def _check_docs(spec: Spec, hours: float, runs: int, sizes: list[list[float]], labels: list[str], window: float,
+                noise: float) -> list[tuple[dict, int, int, float]]:
+    """(spec document, runs, channel (-1: fault-free), size) of each batch of check runs."""
+    base = json.loads(json.dumps(spec.doc))
+    base.update(noise_std=[noise, noise], disturbance=[0.0, 0.0], thresholds={"min_ratio": 1.0, "max_ratio": 1.0,
+                                                                             "count": 2})
+    free = dict(base, fault_free_fraction=1.0)
+    n_free = max(1, math.ceil(hours * 3600.0 / (spec.duration - START_SETTLE)))
+    out = [(free, n_free, -1, 0.0)]
+    dur = CHECK_SETTLE + window + 1.5
+    for j, lab in enumerate(labels):
+        for size in sizes[j]:
+            doc = dict(base, fault_free_fraction=0.0, duration=dur, seed=spec.seed + 7919 * (1 + len(out)))
+            doc["faults"] = dict(base["faults"], actuators=[lab], shapes=["step"], onset=[CHECK_SETTLE, CHECK_SETTLE],
+                                 duration=[window + 1.0, window + 1.0], amplitude={lab: [size, size]})
+            out.append((doc, runs, j, size))
+    return out
+
+
+def check_design(model_path: str | Path, gains_path: str | Path, out: str | Path, runs: int = 200,
+                 hours: float = 1.0, scales=(), spec_path: str | Path | None = None, engine: str = "auto",
+                 address: str | None = None, workers: int | None = None, progress=None) -> SpecCheckResult:
+    """Check a design against its specification by simulation (``montecarlo --check``).
+
+    The gains file's provenance says what the design promised (``design.detectability``: the
+    thresholds' false-alarm rate, the window and the smallest detectable fault per channel;
+    ``design.spec``: the --detect size). Fault-free runs of the spec file (``spec_path`` or the
+    built-in one; sensor noise that of the design, no disturbance) over ``hours`` count the false
+    alarms per channel; per channel ``runs`` runs of a step of the --detect size, and of each
+    ``scales`` x the smallest detectable fault, count how often the channel's flag rises within
+    the window. Writes ``check.json`` and ``check.md`` into ``out``.
+
+    Returns
+    -------
+    SpecCheckResult
+    """
+    from ..core.detectability import analyse_detectability
+    from ..core.model import load_model
+    from ..errors import ParameterError
+    from ..io.files import atomic_write_text, load_yaml
+    from ..io.gains import load_gains, require_model_match
+
+    t0 = time.perf_counter()
+    if runs < 1:
+        raise ParameterError(f"must be >= 1, got {runs}", "--runs")
+    if not (math.isfinite(hours) and hours > 0):
+        raise ParameterError(f"must be > 0 hours, got {hours}", "--fault-free-hours")
+    for s in scales:
+        if not (math.isfinite(s) and s > 0):
+            raise ParameterError(f"must be > 0, got {s}", "--check-scale")
+    model = load_model(model_path)
+    gf = load_gains(gains_path)
+    require_model_match(gf, model, str(gains_path))
+    prov = gf.provenance
+    need = ["detectability.threshold", "detectability.window", "detectability.sensor_noise",
+            "detectability.false_alarm_rate"]
+    if gf.detection is None or any(k not in prov for k in need):
+        raise GainsError("the gains file does not say what it was designed for (no design.detectability in its "
+                         "provenance): design it again with this version", f"{gains_path}: design.detectability")
+    noise = np.asarray(prov["detectability.sensor_noise"], float)
+    if np.ptp(noise) > 0:
+        raise ParameterError(f"the design states one sensor noise per output ({noise.tolist()}); the check runs one "
+                             "std for every output", f"{gains_path}: design.detectability.sensor_noise")
+    spec = load_spec(spec_path, model)
+    labels = list(model.labels.faults)
+    pf = len(labels)
+    window = float(prov["detectability.window"])
+    if spec.rate != gf.runtime.verified_rate and gf.runtime.verified_rate:
+        spec = parse_spec(dict(spec.doc, rate=gf.runtime.verified_rate), model, "<spec at the design's rate>")
+    det = analyse_detectability(model, gf.gains, spec.rate, float(noise[0]), prov["detectability.false_alarm_rate"],
+                                window, gf.detection.filter_tau, gf.runtime.discretization,
+                                thresholds=gf.detection.threshold)
+    want = np.broadcast_to(np.asarray(prov.get("spec.detect", [np.inf]), float), (pf,))
+    smallest = det.smallest
+    sizes, whats, targets = [], [], []
+    for j in range(pf):
+        s_j, w_j, t_j = [], [], []
+        if np.isfinite(want[j]):
+            s_j.append(float(want[j]))
+            w_j.append("the --detect size")
+            t_j.append(det.probability)
+        for k in scales:
+            if np.isfinite(smallest[j]):
+                s_j.append(float(k * smallest[j]))
+                w_j.append(f"{k:g} x the smallest detectable {smallest[j]:.4g}")
+                t_j.append(None)
+        sizes.append(s_j)
+        whats.append(w_j)
+        targets.append(t_j)
+    docs = _check_docs(spec, hours, runs, sizes, labels, window, float(noise[0]))
+    model_doc = load_yaml(model_path)
+    gains_text = Path(gains_path).read_text(encoding="utf-8")
+    from .engine import default_workers
+
+    n_workers = workers or default_workers()
+    tasks, owner = [], []
+    for b, (doc, n, _, _) in enumerate(docs):
+        size = max(1, min(50, math.ceil(n / (4 * n_workers))))
+        for a in range(0, n, size):
+            tasks.append(McTask(model_doc, gains_text, doc, list(range(a, min(a + size, n)))))
+            owner.append(b)
+    total = sum(n for _, n, _, _ in docs)
+    results: list[list[dict]] = [[] for _ in docs]
+    failed: list[dict] = []
+    done = 0
+    if progress is not None:
+        progress(0, total)
+    for i, res in run_tasks(run_chunk, tasks, engine, address, workers, []):
+        if isinstance(res, TaskFailure):
+            failed += [{"index": k, "error": res.error} for k in tasks[i].indices]
+        else:
+            for r in res:
+                (failed if "error" in r else results[owner[i]]).append(r)
+        done += len(tasks[i].indices)
+        if progress is not None:
+            progress(done, total)
+    diverged = [f for f in failed if f.get("diverged")]
+    if diverged:
+        raise DesignError(f"the observer diverged in {len(diverged)} runs, e.g. {diverged[0]['error']}",
+                          f"montecarlo --check {gains_path}")
+    ff = results[0]
+    hrs = sum(r["free_seconds"] for r in ff) / 3600.0
+    chans = []
+    for j, lab in enumerate(labels):
+        fa = int(sum(int(np.asarray(r["false_alarms"])[0, j]) for r in ff))
+        checks = []
+        for b, (_, n, ch, size) in enumerate(docs):
+            if ch != j:
+                continue
+            rs = results[b]
+            hits = sum(1 for r in rs if np.isfinite(r["delay"][0]) and r["delay"][0] <= window + 1e-9)
+            wrong = sum(1 for r in rs if bool(r["isolation"][0]))
+            k = sizes[j].index(size)
+            checks.append(SizeCheck(size, whats[j][k], len(rs), hits, binomial_ci(hits, len(rs)),
+                                    det.probability_of(size, j), wrong, targets[j][k]))
+        chans.append(ChannelCheck(lab, float(gf.detection.threshold[j]),
+                                  float(np.broadcast_to(prov["detectability.false_alarm_rate"], (pf,))[j]), fa, hrs,
+                                  fa / hrs if hrs > 0 else math.nan, poisson_ci(fa, hrs) if hrs > 0 else (0.0, math.inf),
+                                  checks))
+    res = SpecCheckResult(chans, window, float(noise[0]), docs[0][0], [], 0.0, failed)
+    outdir = Path(out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    res.seconds = time.perf_counter() - t0
+    rec = {"gains": str(gains_path), "model": str(model_path), "window": window, "noise_std": res.noise_std,
+           "fault_free_hours": hrs, "met": res.met, "seconds": res.seconds, "failed": failed,
+           "channels": [{"label": c.label, "threshold": c.threshold, "target_rate": c.target_rate,
+                         "false_alarms": c.false_alarms, "rate": c.rate, "rate_ci": list(c.rate_ci),
+                         "rate_verdict": c.rate_verdict,
+                         "sizes": [{"size": s.size, "what": s.what, "runs": s.runs, "hits": s.hits,
+                                    "probability": s.probability, "ci": list(s.ci), "predicted": list(s.predicted),
+                                    "wrong_flags": s.wrong, "target": s.target} for s in c.sizes]} for c in chans]}
+    atomic_write_text(outdir / "check.json", json.dumps(rec, indent=1, default=float, allow_nan=True))
+    atomic_write_text(outdir / "check.md", res.text() + "\n")
+    res.files = [outdir / "check.json", outdir / "check.md"]
+    return res
