@@ -1054,9 +1054,10 @@ class _Point:
         return self.g is not None
 
 
-def _spec_figures(w: "_Work", o: ApoOptions, g: ObserverGains, need_detect: np.ndarray):
+def _spec_figures(w: "_Work", o: ApoOptions, g: ObserverGains, need_detect: np.ndarray, full: bool = False):
     """(noise, tracking, detect, threshold) per channel of gains ``g`` at ``o.rate`` (module
-    core.detectability; the smallest detectable fault only for the channels in ``need_detect``)."""
+    core.detectability; the smallest detectable fault only for the channels in ``need_detect``
+    that track far enough, or, with ``full``, all of them; inf for the others)."""
     from .detectability import noise_statistics, smallest_detectable_sizes, threshold_for_rate
     from .evaluator import DetectionSettings
 
@@ -1067,9 +1068,12 @@ def _spec_figures(w: "_Work", o: ApoOptions, g: ObserverGains, need_detect: np.n
     noise = stats.f_hat_rms.max(axis=0)
     fig = discrete_figures(w.model, g, o.rate, o.discretization)
     T = threshold_for_rate(spec.per_channel("false_alarm_rate", pf), stats)
+    trk = np.asarray(fig.tracking, float)
+    if not full:  # the search moves a channel that does not track far enough yet up whatever it detects
+        need_detect = need_detect & (trk >= spec.per_channel("track_band", pf) * (1 - 1e-3))
     D = smallest_detectable_sizes(w.model, g, o.rate, o.noise_std(g.m), tau, spec.window, T,
                                   np.flatnonzero(need_detect), o.discretization)
-    return noise, np.asarray(fig.tracking, float), D, T
+    return noise, trk, D, T
 
 
 def _spec_search(w: "_Work", o: ApoOptions, evaluate, B0: np.ndarray, shape: tuple, points: list,
@@ -1270,7 +1274,7 @@ def _probe_slower(w: "_Work", o: ApoOptions, points: list, evaluate_with, channe
                 state, g = evaluate(B)
                 if screen and spectral_radius(g, o.rate) >= STABLE:
                     return None
-                noise, trk, D, T = _spec_figures(w, o, g, mask)
+                noise, trk, D, T = _spec_figures(w, o, g, mask, True)
             except DesignError:
                 return None
             points.append(_Point(state, g, B, noise, trk, D, T, p0.shape))

@@ -191,27 +191,54 @@ def threshold_for_rate(per_hour, stats: NoiseStatistics, bias=0.0) -> np.ndarray
 
 # -- the detection of a step: sample paths of the exact noise model ---------------------------------
 def noise_paths(g: ObserverGains, rate: float, std, filter_tau: float, steps: int, paths: int = DETECT_PATHS,
-                seed: int = DETECT_SEED):
-    """Per vertex (a generator, vertex order) ``paths`` fault-free sample paths of ε over
-    ``steps`` samples, (paths, steps, p_f): the system of ``noise_statistics`` started in its
-    stationary distribution and driven by seeded white noise, the same draws at every vertex
-    (deterministic: a design prints the same figures every time)."""
+                seed: int = DETECT_SEED) -> np.ndarray:
+    """(h, paths, steps, p_f) float32: per vertex ``paths`` fault-free sample paths of ε over
+    ``steps`` samples: the system of ``noise_statistics`` started in its stationary distribution
+    and driven by seeded white noise, the same draws at every vertex (deterministic: a design
+    prints the same figures every time). All vertices are stepped together."""
     systems, W = _eps_systems(g, rate, std, filter_tau)
-    rng = np.random.default_rng(seed)
-    dim = systems[0][0].shape[0]
-    z0 = rng.standard_normal((paths, dim))
+    z0, V = _draws(paths, systems[0][0].shape[0], steps, g.m, seed)
     sd = np.sqrt(np.diag(W))
-    V = rng.standard_normal((steps, paths, g.m)).astype(np.float32)
-    for A, B, C, D, X, *_ in systems:
+    At = np.stack([A.T for A, *_ in systems])
+    Bt = np.stack([(B * sd).T for _, B, *_ in systems])
+    Ct = np.stack([C.T for _, _, C, *_ in systems])
+    Dt = np.stack([(D * sd).T for _, _, _, D, *_ in systems])
+    s = np.empty((g.h, paths, At.shape[1]))
+    for i, (*_, X, _, _, _) in enumerate(systems):
         lam, U = np.linalg.eigh(X)
-        s = z0 @ (U * np.sqrt(np.maximum(lam, 0.0))).T
-        At, Bt, Ct, Dt = A.T, (B * sd).T, C.T, (D * sd).T
-        out = np.empty((paths, steps, g.pf))
-        for k in range(steps):
-            v = V[k]
-            out[:, k] = s @ Ct + v @ Dt
-            s = s @ At + v @ Bt
-        yield out
+        s[i] = z0 @ (U * np.sqrt(np.maximum(lam, 0.0))).T
+    out = np.empty((g.h, paths, steps, g.pf), np.float32)
+    chunk = 128
+    d = At.shape[1]
+    f32 = np.float32  # sampling noise: single precision halves the memory traffic, which is the cost
+    At, Bt, Ct, Dt, s = (x.astype(f32) for x in (At, Bt, Ct, Dt, s))
+    hist = np.empty((chunk, paths, d), f32)
+    for i in range(g.h):  # per vertex: 2-D products (BLAS), the noise into the state in one product per chunk
+        si = s[i]
+        for a in range(0, steps, chunk):
+            b = min(a + chunk, steps)
+            Vc = V[a:b].reshape(-1, g.m)
+            VB = (Vc @ Bt[i]).reshape(b - a, paths, d)
+            for k in range(b - a):
+                hist[k] = si
+                si = si @ At[i] + VB[k]
+            eps = (hist[:b - a].reshape(-1, d) @ Ct[i] + Vc @ Dt[i]).reshape(b - a, paths, g.pf)
+            out[i, :, a:b] = eps.transpose(1, 0, 2)
+    return out
+
+
+_DRAWS: dict = {}
+
+
+def _draws(paths: int, dim: int, steps: int, m: int, seed: int):
+    """The seeded standard normals of ``noise_paths`` (the last set kept: a tuning asks for the
+    same ones for every candidate)."""
+    key = (paths, dim, steps, m, seed)
+    if key not in _DRAWS:
+        rng = np.random.default_rng(seed)
+        _DRAWS.clear()
+        _DRAWS[key] = (rng.standard_normal((paths, dim)), rng.standard_normal((steps, paths, m), dtype=np.float32))
+    return _DRAWS[key]
 
 
 def flag_levels(mean: np.ndarray, T: float, noise: np.ndarray) -> np.ndarray:
@@ -265,7 +292,7 @@ def smallest_detectable_sizes(model, g: ObserverGains, rate: float, std, filter_
     K = window_steps(window, rate)
     E = step_response(model, g, rate, K, scheme, filter_tau)
     worst = np.zeros(pf)
-    for i, n in enumerate(noise_paths(g, rate, std, filter_tau, K)):
+    for i, n in enumerate(noise_paths(g, rate, std, filter_tau, K)):  # (paths, K, p_f) per vertex
         for j in chans:
             worst[j] = max(worst[j], size_for(flag_levels(E[i, :, j, j], thresholds[j], n[:, :, j]), probability))
     out[list(chans)] = worst[list(chans)]
