@@ -1,9 +1,16 @@
 # apo_ros observer gains (PIPO) for model 'circuit'.
-# Written by apo_ros 0.2.0 on 2026-12-25T00:12:50+00:00; regenerate with:
+# Written by apo_ros 0.2.0 on 2026-12-25T02:51:40+00:00; regenerate with:
 #   design config/circuit.yaml --observer pipo --calibrate -o config/circuit_pipo.yaml
 # Model file config/circuit.yaml sha256 36c8ec21d859e955bcf27643fa518cab20e3357105862b2ae6977774b07e7587.
 # Matrices: {shape: [...], data: [...] row-major}; vertex-indexed ones are (h, rows, cols) in rho order.
 # Use: ros2 run apo_ros observer --ros-args --params-file <this file>
+#
+# detectability and isolability (sensor noise 0.01, 1000 Hz; eps = f_hat low-passed as the evaluator does; a fault counts as detected when flagged within 1 s with probability 0.9; core.detectability):
+#   e1  threshold 0.182 (eps noise std 0.04, 1 crossings/h), smallest detectable constant fault 0.135, twice it flagged within 90 ms; tracks within 10 % to 1.97 rad/s; fault-to-noise 25 per unit; isolated: up to 9.85 (then e2 too)
+#   e2  threshold 0.236 (eps noise std 0.052, 1 crossings/h), smallest detectable constant fault 0.18, twice it flagged within 85 ms; tracks within 10 % to 1.98 rad/s; fault-to-noise 19.2 per unit; isolated: up to 8.37 (then e1 too)
+#   crosstalk |eps_j / f_l| (a fault on l seen by flag j; DC / at l's band edge): e1 -> e2: 1.8e-14 / 0.041; e2 -> e1: 7.8e-15 / 0.036
+#   isolable (a fault of the detectable size raises its own flag alone): e1, e2
+#   fault directions: rank S C F = 2 of 2 at every vertex (balanced units; smallest singular value 0.202, along 0.71 e1 + 0.71 e2): no fault combination is hidden from the outputs
 /**:
   ros__parameters:
     format: apo_ros/gains/2
@@ -133,7 +140,7 @@
       verified_rate: 1000.0
       min_rate: 1.3810679320049735
     detection:
-      threshold: [0.23218660085923676, 0.2560660097002543]
+      threshold: [0.1819916780108653, 0.23620694728819416]
       release_ratio: 0.5
       hold_time: 0.3
       filter_tau: 0.002
@@ -141,7 +148,7 @@
     design:
       tool: apo_ros 0.2.0
       command: design config/circuit.yaml --observer pipo --calibrate -o config/circuit_pipo.yaml
-      date: '2026-12-25T00:12:50+00:00'
+      date: '2026-12-25T02:51:40+00:00'
       python: 3.11.7
       model_file: config/circuit.yaml
       model_sha256: 36c8ec21d859e955bcf27643fa518cab20e3357105862b2ae6977774b07e7587
@@ -150,7 +157,7 @@
       solver:
         name: CLARABEL
         status: optimal
-        seconds: 0.06657429500046419
+        seconds: 0.054478056999869295
         cvxpy: 1.9.3
         solves: 1
       options:
@@ -172,8 +179,8 @@
         crosstalk: 0.0409747639225036
         rate: 1000.0
         discrete:
-          bandwidth: [27.868977594891607, 27.868977594891607]
-          tracking_10pct: [1.9456464100182582, 1.9456464100182582]
+          bandwidth: [28.22763942241344, 28.32045764267464]
+          tracking_10pct: [1.9706921601184737, 1.9753166802447435]
           crosstalk: 0.04122814555163774
         stability:
           growth: 0.9999697068188836
@@ -186,6 +193,24 @@
         duration: 40.0
         safety: 1.5
         floor: 0.01
+        peak: [0.15479106723949118, 0.17071067313350285]
+      detectability:
+        window: 1.0
+        probability: 0.9
+        sensor_noise: [0.01, 0.01, 0.01]
+        floor: 0.01
+        false_alarm_rate: [1.0, 1.0]
+        threshold: [0.1819916780108653, 0.23620694728819416]
+        alarm_rate: [1.0000000000000342, 1.00000000000004]
+        eps_noise_std: [0.03995248876889259, 0.05196559695497065]
+        smallest_detectable: [0.1352327457208701, 0.1801733666725234]
+        detection_time: [0.09, 0.085]
+        tracking_10pct: [1.9706921601184737, 1.9753166802447435]
+        fault_to_noise: [25.029729831961564, 19.243500673462503]
+        isolated_up_to: [9.854694455215197, 8.36691887228985]
+      spec:
+        false_alarm_rate: [1.0]
+        window: 1.0
       P:
         shape: [6, 6]
         data: [440713.28792435466, -206213.12292949157, -82932.58212996532, -33268.85579993013, 248.83969878373236,

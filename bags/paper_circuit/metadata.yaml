@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 44499311808
+    nanoseconds: 43499947849
   starting_time:
-    nanoseconds_since_epoch: 1798157592198026071
-  message_count: 72091
+    nanoseconds_since_epoch: 1798167104218381653
+  message_count: 72092
   topics_with_message_count:
   - topic_metadata:
       name: /circuit/f_hat
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 91
+    message_count: 92
   - topic_metadata:
       name: /circuit/f
       type: sensor_msgs/msg/JointState
@@ -234,10 +234,10 @@ rosbag2_bagfile_information:
   files:
   - path: paper_circuit_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1798157592198026071
+      nanoseconds_since_epoch: 1798167104218381653
     duration:
-      nanoseconds: 44499311808
-    message_count: 72091
+      nanoseconds: 43499947849
+    message_count: 72092
   custom_data:
     writer: apo_ros 0.2.0
     compression: zstd
