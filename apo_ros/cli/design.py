@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     _positive(args.noise_std, "--noise-std")
     _positive([args.rate], "--rate")
     spec = Specification(tuple(args.track_band) if args.track_band else None, tuple(args.detect) if args.detect else None,
-                         tuple(args.false_alarm_rate), args.detect_within)
+                         tuple(args.false_alarm_rate), args.detect_within, args.threshold_floor)
     if spec.designs and args.noise_limit is not None:
         raise ParameterError("a specification (--track-band, --detect) takes the least noise that meets it; "
                              "--noise-limit is for the default tuning", "--noise-limit")

@@ -58,12 +58,16 @@ class Specification:
         [1/h] the thresholds are set for it (one value or one per channel).
     window : float
         [s] the time within which a fault of the ``detect`` size must be flagged.
+    floor : float
+        [input units] no threshold below this (``design --threshold-floor``): the tuning judges
+        the detectable size with the thresholds the gains file will have.
     """
 
     track_band: tuple[float, ...] | None = None
     detect: tuple[float, ...] | None = None
     false_alarm_rate: tuple[float, ...] = (1.0,)
     window: float = 1.0
+    floor: float = 0.01
 
     @property
     def designs(self) -> bool:
@@ -94,6 +98,8 @@ class Specification:
             if name == "track_band" and max(vals) >= np.pi * rate:
                 raise ParameterError(f"{max(vals):g} rad/s is at or above the Nyquist frequency pi x {rate:g} Hz = "
                                      f"{np.pi * rate:.4g} rad/s: nothing sampled at --rate follows it", opt)
+        if not (isinstance(self.floor, (int, float)) and np.isfinite(self.floor) and self.floor >= 0):
+            raise ParameterError(f"must be >= 0, got {self.floor!r}", "--threshold-floor")
         w = self.window
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not (np.isfinite(w) and 0 < w <= 60):
             raise ParameterError(f"needs a positive number of seconds (at most 60), got {w!r}", "--detect-within")
@@ -957,11 +963,8 @@ def _tune_decoupled(w: "_Work", o: ApoOptions, screen: bool = True):
     def evaluate_with(kappa):
         def evaluate(B):
             nonlocal solves
-            loops = fault_loops(B, o.damping, kappa)
             solves += 1
-            sol = _theorem1(w.bal, w.st, o, loops.sigma, loops.alpha)
-            M = np.diag(fault_metric_from(w.st, sol.Q))
-            g = _apo_gains(w, sol, np.diag(loops.c / M), loops.sigma)
+            sol, loops, g = _decoupled_candidate(w, o, B, kappa)
             noise = _noise_if_stable(g, o, screen)
             return (g, sol, loops, noise), noise
         return evaluate
@@ -1067,7 +1070,7 @@ def _spec_figures(w: "_Work", o: ApoOptions, g: ObserverGains, need_detect: np.n
     stats = noise_statistics(g, o.rate, o.noise_std(g.m), tau)
     noise = stats.f_hat_rms.max(axis=0)
     fig = discrete_figures(w.model, g, o.rate, o.discretization)
-    T = threshold_for_rate(spec.per_channel("false_alarm_rate", pf), stats)
+    T = np.maximum(threshold_for_rate(spec.per_channel("false_alarm_rate", pf), stats), spec.floor)
     trk = np.asarray(fig.tracking, float)
     if not full:  # the search moves a channel that does not track far enough yet up whatever it detects
         need_detect = need_detect & (trk >= spec.per_channel("track_band", pf) * (1 - 1e-3))
@@ -1201,6 +1204,15 @@ def _limited(p: _Point, TB: np.ndarray) -> list[str]:
             for j in range(TB.size)]
 
 
+def _decoupled_candidate(w: "_Work", o: ApoOptions, B, kappa):
+    """(solution, loops, gains) of the decoupled structure for bandwidth targets ``B`` and loop
+    shapes ``kappa`` (one LMI solve; Γ_jj = c_j / (Fᵀ Q F)_jj)."""
+    loops = fault_loops(B, o.damping, kappa)
+    sol = _theorem1(w.bal, w.st, o, loops.sigma, loops.alpha)
+    M = np.diag(fault_metric_from(w.st, sol.Q))
+    return sol, loops, _apo_gains(w, sol, np.diag(loops.c / M), loops.sigma)
+
+
 def _spec_decoupled(w: "_Work", o: ApoOptions, points: list, screen: bool):
     pf = w.model.pf
     spec = o.spec
@@ -1210,11 +1222,9 @@ def _spec_decoupled(w: "_Work", o: ApoOptions, points: list, screen: bool):
     def evaluate_with(kappa):
         def evaluate(B):
             nonlocal solves
-            loops = fault_loops(B, o.damping, kappa)
             solves += 1
-            sol = _theorem1(w.bal, w.st, o, loops.sigma, loops.alpha)
-            M = np.diag(fault_metric_from(w.st, sol.Q))
-            return (sol, loops), _apo_gains(w, sol, np.diag(loops.c / M), loops.sigma)
+            sol, loops, g = _decoupled_candidate(w, o, B, kappa)
+            return (sol, loops), g
         return evaluate
 
     if o.proportional is not None:

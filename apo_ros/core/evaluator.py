@@ -11,8 +11,9 @@ up with a constant fault, r returns to zero while the fault is still there.
     For ``warmup`` seconds after a (re)start no flag rises: the estimate is still converging
     from its initial condition (an observer started on a running plant).
 
-Thresholds come from a fault-free run: threshold_j = safety * max_t |ε_j(t)| after a settling
-time (``derive_thresholds``).
+``design`` sets the thresholds for a false-alarm rate from the noise statistics of ε
+(core.detectability); ``derive_thresholds`` (safety * max_t |ε_j(t)| of a fault-free run after a
+settling time) is the simulated cross-check behind ``design --calibrate``.
 """
 from __future__ import annotations
 

@@ -266,6 +266,14 @@ def run_design(model_path: str | Path, kind: str = "apo", apo: ApoOptions = ApoO
                 f"{u} {a:g}" for u, a in zip(model.labels.inputs, sc.input_amplitudes()))
                 + "; state typical amplitudes with nominal: in the model file, or give --calibration-scenario)")
     det_text = detectability_text(det, spec, model, apo.sensor_noise)
+    unmet = spec_unmet(det, spec)
+    if unmet:  # the tuning judged the same figures; the blending error added to the thresholds can tip one
+        from ..core.design import SpecificationError
+
+        exc = SpecificationError(f"the design does not meet the specification: {'; '.join(unmet)} (the "
+                                 "thresholds with the vertex scheme's blending error added)", "--track-band/--detect")
+        exc.details = "specification not met:\n" + det_text
+        raise _with_checks(exc, str(model_path), res)
     prov = {
         "tool": f"apo_ros {__version__}",
         "command": command,
@@ -375,6 +383,21 @@ def detectability_text(det: Detectability, spec: Specification, model: PlantMode
         lines.append(f"  specification {'met' if met else 'NOT MET'} on every channel: " + "; ".join(parts)
                      if met else "  specification NOT MET: " + "; ".join(parts))
     return "\n".join(lines)
+
+
+def spec_unmet(det: Detectability, spec: Specification) -> list[str]:
+    """What of ``spec`` the analysed design does not meet, one text per channel and item."""
+    if not spec.designs:
+        return []
+    pf = len(det.channels)
+    TB, Ds = spec.per_channel("track_band", pf), spec.per_channel("detect", pf)
+    out = []
+    for j, c in enumerate(det.channels):
+        if TB[j] > 0 and not c.tracking >= TB[j] * (1 - 1e-3):
+            out.append(f"{c.label} tracks to {c.tracking:.3g} < {TB[j]:g} rad/s")
+        if np.isfinite(Ds[j]) and not c.smallest_detectable <= Ds[j] * (1 + 1e-3):
+            out.append(f"{c.label} detects {_size(c.smallest_detectable)} > {Ds[j]:g}")
+    return out
 
 
 def _finite(v) -> list[float]:
