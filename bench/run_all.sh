@@ -12,6 +12,9 @@ tools/netns.sh --private $py bench/max_rate.py
 $py bench/offline_throughput.py
 $py bench/design_scaling.py
 $py bench/tradeoff.py
+$py bench/spec_front.py
+$py bench/spec_design_time.py
+$py bench/spec_check.py  # 2 x 10 fault-free hours: about 30 min
 tools/netns.sh --private $py bench/soak.py
 tools/netns.sh --private $py bench/long_bags.py  # generates /tmp/apo_long/l10, l60 first (about 25 min once)
 $py bench/offline_equality.py  # the 10-minute bag of long_bags.py

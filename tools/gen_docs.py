@@ -47,6 +47,16 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
      "SIGKILLed and started again estimates: `bench/burst_depth.py`"),
     ("any_plant", "The default tuning on other plants", "10 seeded random plants (3 inputs, 2 fault channels), "
      "the acceptance scenario, the old default in the same run: `bench/any_plant.py`"),
+    ("spec_front", "The default and a specification on the trade-off front", "the default design and a "
+     "specification's (`--track-band` the default's slowest band, `--detect` twice its largest detectable size) "
+     "against a sweep of `--bandwidth` x `--proportional` and the classic LMI on the shipped models, the random "
+     "n = 6 plant of docs/tuning.md and the ten random plants of bench/any_plant.py: `bench/spec_front.py`"),
+    ("spec_check", "Designs from a specification, checked by simulation", "`design --track-band --detect` on the "
+     "random n = 6 plant checked with `simulate`, and `montecarlo --check` over 10 fault-free hours of it and of "
+     "the shipped circuit gains (issue 25 acceptance 1-3): `bench/spec_check.py`"),
+    ("spec_design_time", "The cost of a specification", "the whole `design` command on the circuit with "
+     "`--track-band 1.5 --detect 0.5`, today's default and the default before issue 25, alternating in one run: "
+     "`bench/spec_design_time.py`"),
     ("tradeoff", "Estimation trade-off", "f1 RMSE against fault-free noise on the circuit, APO and PIPO over their "
      "knobs: `bench/tradeoff.py`"),
     ("soak", "Soak", "10 minutes at 1 kHz: drops and memory: `bench/soak.py`"),

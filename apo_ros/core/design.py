@@ -933,8 +933,10 @@ def _tune(w: "_Work", o: ApoOptions, screen: bool):
                 raise
             why_not = f"the decoupled structure is infeasible here ({exc.message[:120]})"
         else:
-            if o.structure == "decoupled" or _certified(w, decoupled[0], o):
+            if o.structure == "decoupled":
                 return decoupled
+            if _certified(w, decoupled[0], o):
+                return _or_classic(w, o, screen, decoupled)
             # N_i F = -F diag(alpha) fixes the fault poles, which can take a large K to hold: the
             # classic LMI may be stable at the rate where the decoupled one is not
             why_not = f"the decoupled design is not stable at {o.rate:g} Hz ({o.discretization} scheme)"
@@ -948,6 +950,32 @@ def _tune(w: "_Work", o: ApoOptions, screen: bool):
         return decoupled  # neither is stable at the rate: the default structure is reported
     report.note = why_not
     return g, sol, report
+
+
+CLASSIC_GAIN = 1.25  # the default takes the classic structure where its slowest channel tracks this much further
+
+
+def _or_classic(w: "_Work", o: ApoOptions, screen: bool, decoupled):
+    """The default tuning (``structure`` auto, no ``bandwidth``, no ``proportional``): the
+    decoupled design, unless the classic one, at the same noise limit and maximum bandwidth,
+    lets its slowest channel track CLASSIC_GAIN times as far at the sample rate (measured on
+    random plants and a vehicle: the decoupling constraints fix the fault poles, which can cost
+    a channel half its band, bench/results/spec_front.md). Below that the decoupled loops win:
+    their crosstalk is at rounding level."""
+    if o.bandwidth is not None or o.proportional is not None:
+        return decoupled
+    try:
+        classic = _tune_classic(w, o, screen)
+    except DesignError:
+        return decoupled
+    slow = [float(np.min(discrete_figures(w.model, g, o.rate, o.discretization).tracking))
+            for g in (decoupled[0], classic[0])]
+    if not (slow[1] > CLASSIC_GAIN * slow[0] and _certified(w, classic[0], o)):
+        return decoupled
+    classic[2].note = (f"the classic structure: its slowest channel tracks within 10 % to {slow[1]:.3g} rad/s at the "
+                       f"noise limit, {slow[1] / slow[0]:.2f}x the decoupled loops' {slow[0]:.3g} rad/s"
+                       + (" (its channels couple a little: the crosstalk below)" if w.model.pf > 1 else ""))
+    return classic
 
 
 def _tune_decoupled(w: "_Work", o: ApoOptions, screen: bool = True):
@@ -1187,6 +1215,17 @@ def _tune_spec(w: "_Work", o: ApoOptions, screen: bool = True):
         found = _spec_classic(w, o, points, screen)
         if found is not None and not why_not:
             found[2].note = "the decoupled structure cannot meet the specification here"
+    elif found is not None and o.structure == "auto" and o.proportional is None:
+        # the classic structure too: where it meets the specification with less noise on every
+        # channel, it is the better design (bench/results/spec_front.md: random plants where the
+        # decoupling constraints cost noise)
+        classic = _spec_classic(w, o, points, screen)
+        if classic is not None:
+            nd, nc = found[2].noise_rms, classic[2].noise_rms
+            if np.all(nc <= nd * (1 - 1e-3)):
+                classic[2].note = ("the classic structure meets it with less noise on every channel than the decoupled "
+                                   f"loops ({_noise_text_of(nc)} against {_noise_text_of(nd)})")
+                found = classic
     if found is None:
         raise _spec_infeasible(w, o, points)
     g, sol, report = found
