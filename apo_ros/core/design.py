@@ -953,24 +953,28 @@ def _tune(w: "_Work", o: ApoOptions, screen: bool):
 
 
 CLASSIC_GAIN = 1.25  # the default takes the classic structure where its slowest channel tracks this much further
+CLASSIC_CROSSTALK = 0.05  # ... and a fault shows on another channel's f_hat at most this much (isolation)
 
 
 def _or_classic(w: "_Work", o: ApoOptions, screen: bool, decoupled):
     """The default tuning (``structure`` auto, no ``bandwidth``, no ``proportional``): the
     decoupled design, unless the classic one, at the same noise limit and maximum bandwidth,
-    lets its slowest channel track CLASSIC_GAIN times as far at the sample rate (measured on
-    random plants and a vehicle: the decoupling constraints fix the fault poles, which can cost
-    a channel half its band, bench/results/spec_front.md). Below that the decoupled loops win:
-    their crosstalk is at rounding level."""
+    lets its slowest channel track CLASSIC_GAIN times as far at the sample rate with a crosstalk
+    of at most CLASSIC_CROSSTALK at any frequency (measured on a vehicle: the decoupling
+    constraints fix the fault poles, which can cost a channel half its band,
+    bench/results/spec_front.md). Otherwise the decoupled loops win: their crosstalk is at
+    rounding level, so faults stay isolated (a random plant's classic design, 1.5x the band,
+    raised a wrong-actuator flag for a fault of 1 in test_any_plant)."""
     if o.bandwidth is not None or o.proportional is not None:
         return decoupled
     try:
         classic = _tune_classic(w, o, screen)
     except DesignError:
         return decoupled
-    slow = [float(np.min(discrete_figures(w.model, g, o.rate, o.discretization).tracking))
-            for g in (decoupled[0], classic[0])]
-    if not (slow[1] > CLASSIC_GAIN * slow[0] and _certified(w, classic[0], o)):
+    figs = [discrete_figures(w.model, g, o.rate, o.discretization) for g in (decoupled[0], classic[0])]
+    slow = [float(np.min(f.tracking)) for f in figs]
+    if not (slow[1] > CLASSIC_GAIN * slow[0] and figs[1].crosstalk <= CLASSIC_CROSSTALK
+            and _certified(w, classic[0], o)):
         return decoupled
     classic[2].note = (f"the classic structure: its slowest channel tracks within 10 % to {slow[1]:.3g} rad/s at the "
                        f"noise limit, {slow[1] / slow[0]:.2f}x the decoupled loops' {slow[0]:.3g} rad/s"
@@ -1220,7 +1224,8 @@ def _tune_spec(w: "_Work", o: ApoOptions, screen: bool = True):
         # channel, it is the better design (bench/results/spec_front.md: random plants where the
         # decoupling constraints cost noise)
         classic = _spec_classic(w, o, points, screen)
-        if classic is not None:
+        if classic is not None and discrete_figures(w.model, classic[0], o.rate,
+                                                    o.discretization).crosstalk <= CLASSIC_CROSSTALK:
             nd, nc = found[2].noise_rms, classic[2].noise_rms
             if np.all(nc <= nd * (1 - 1e-3)):
                 classic[2].note = ("the classic structure meets it with less noise on every channel than the decoupled "
