@@ -707,6 +707,11 @@ def design_apo(model: PlantModel, options: ApoOptions = ApoOptions()) -> DesignR
     rep.raise_if_failed()
     try:
         w = _Work.of(model, dec)
+        for lmi in w.st.__dict__.get("lmis", {}).values():
+            # cvxpy hands Clarabel the last solver of this problem to update (warm start), whose
+            # result then depends on what was solved before to ~1e-4: every design starts afresh,
+            # so that it gives what it gives in a process of its own (the shipped gains' test)
+            lmi.prob._solver_cache.clear()
         return _design(w, o, rep)
     except ApoError as exc:  # the checks passed; say which LMI failed where, and keep the checks for printing
         exc.checks = rep
