@@ -20,8 +20,10 @@ point counts when ``design`` would accept it (verified, stable at the rate).
 * **acceptance 4**: the default's slowest channel tracks at least 0.8x as far as the best sweep
   point (by its slowest channel) whose noise stays within the default noise limit on every
   channel (0.048, with the tuning's own 3 % tolerance) and whose bandwidth is within the
-  default's ``--max-bandwidth`` (50 rad/s); the same ratio against the whole sweep (to 100
-  rad/s) is shown too: a plant whose noise is far below the limit stops at --max-bandwidth.
+  default's ``--max-bandwidth`` (50 rad/s); the same ratio against the sweep points that keep
+  faults isolated (crosstalk <= 5 %, what the default requires of a classic design) and against
+  the whole sweep (to 100 rad/s) is shown too: a plant whose noise is far below the limit stops at
+  --max-bandwidth.
 
     .venv/bin/python bench/spec_front.py [--workers 2] [--plants 10]
 """
@@ -92,6 +94,11 @@ def figures(res):
     return True, np.asarray(tu.discrete.tracking, float), np.asarray(tu.noise(), float), tu.mode
 
 
+def crosstalk(res) -> float:
+    """The largest |f_hat_j / f_k|, j != k, at the sample rate (any frequency)."""
+    return float(res.tuning.discrete.crosstalk)
+
+
 def dominated_by(trk, noise, sweep):
     """The sweep points with a higher band on every channel at no more noise on every channel."""
     return [p for p in sweep if np.all(p["tracking"] > trk * (1 + TOL)) and np.all(p["noise"] <= noise * (1 + TOL))]
@@ -100,7 +107,7 @@ def dominated_by(trk, noise, sweep):
 def one(item):
     name, kind, src = item
     warnings.filterwarnings("ignore")
-    from apo_ros.core.design import NOISE_RTOL, ApoOptions, Specification, design_apo
+    from apo_ros.core.design import CLASSIC_CROSSTALK, NOISE_RTOL, ApoOptions, Specification, design_apo
     from apo_ros.core.detectability import analyse_detectability
     from apo_ros.errors import ApoError
 
@@ -117,7 +124,7 @@ def one(item):
     if not ok:
         return dict(out, error="the default design is refused: " + "; ".join(f[0] for f in d.verification.failures))
     det = analyse_detectability(model, d.gains, 1000.0, 0.01, figures=d.tuning.discrete, decoupling=d.decoupling)
-    out["default"] = {"tracking": trk, "noise": noise, "mode": mode, "smallest": det.smallest,
+    out["default"] = {"tracking": trk, "noise": noise, "mode": mode, "smallest": det.smallest, "crosstalk": crosstalk(d),
                       "kappa": None if d.tuning.loops is None else np.asarray(d.tuning.loops.proportional)}
     spec = Specification((round(float(trk.min()), 3),), (round(2 * float(det.smallest.max()), 4),))
     try:
@@ -140,13 +147,17 @@ def one(item):
             pok, ptrk, pnoise, pmode = figures(r)
             if pok:
                 sweep.append({"structure": structure, "kappa": kappa, "bandwidth": B, "tracking": ptrk,
-                              "noise": pnoise, "mode": pmode})
+                              "noise": pnoise, "mode": pmode, "crosstalk": crosstalk(r)})
     out["sweep_points"] = len(sweep)
     out["sweep_tried"] = len(shapes) * len(BANDS)
     lim = ApoOptions().noise_limit * (1 + NOISE_RTOL)
     top = ApoOptions().max_bandwidth
     within = [p for p in sweep if np.all(p["noise"] <= lim)]
     capped = [p for p in within if p["bandwidth"] <= top * (1 + TOL)]
+    isolated = [p for p in capped if p["crosstalk"] <= CLASSIC_CROSSTALK]
+    best_iso = max(isolated, key=lambda p: p["tracking"].min()) if isolated else None
+    out["best_isolated"] = best_iso
+    out["ratio_isolated"] = float(trk.min() / best_iso["tracking"].min()) if best_iso else float("nan")
     best = max(capped, key=lambda p: p["tracking"].min()) if capped else None
     best_any = max(within, key=lambda p: p["tracking"].min()) if within else None
     out["best"], out["best_uncapped"] = best, best_any
@@ -174,23 +185,25 @@ def main():
     with Pool(a.workers) as pool:
         rows = pool.map(one, items, chunksize=1)
     lines = ["| plant | default: 10 % band / noise per channel | best sweep point within the noise limit and "
-             "--max-bandwidth | slowest channel default / best (>= 0.8) | the same against the whole sweep | default on "
-             "the front | spec (track band, detect): band / noise | spec on the front | sweep points |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    ratios, unc, front_d, front_s, errors = [], [], [], [], []
+             "--max-bandwidth | slowest channel default / best (>= 0.8) | the same against the isolated ones (crosstalk "
+             "<= 5 %) | against the whole sweep (to 100 rad/s) | default on the front | spec (track band, detect): band "
+             "/ noise | spec on the front | sweep points |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    ratios, unc, iso, front_d, front_s, errors = [], [], [], [], [], []
     for r in rows:
         if "error" in r:
             errors.append(r)
-            lines.append(f"| {r['plant']} | {r['error'][:120]} | - | - | - | - | - | - | - |")
+            lines.append(f"| {r['plant']} | {r['error'][:120]} | - | - | - | - | - | - | - | - |")
             continue
         d, b, s = r["default"], r["best"], r["spec"]
         ratios.append(r["ratio"])
         unc.append(r["ratio_uncapped"])
+        iso.append(r["ratio_isolated"])
         fd = not r["default_dominated_by"]
         front_d.append(fd)
         bt = (f"{v(b['tracking'])} / {v(b['noise'])} ({b['structure']}"
-              + (f", kappa {b['kappa']:g}" if b["kappa"] is not None else "") + f", {b['bandwidth']:.3g} rad/s)"
-              if b else "none")
+              + (f", kappa {b['kappa']:g}" if b["kappa"] is not None else "") + f", {b['bandwidth']:.3g} rad/s, "
+              f"crosstalk {b['crosstalk']:.2g})" if b else "none")
         if s.get("ok"):
             fs = not r["spec_dominated_by"]
             front_s.append(fs)
@@ -199,13 +212,15 @@ def main():
         else:
             st, fst = f"({s['track_band']:g}, {s['detect']:g}): {s.get('error', 'refused')[:100]}", "-"
         lines.append(f"| {r['plant']} | {v(d['tracking'])} / {v(d['noise'])} ({d['mode']}) | {bt} | {r['ratio']:.3f} | "
-                     f"{r['ratio_uncapped']:.3f} | "
+                     f"{r['ratio_isolated']:.3f} | {r['ratio_uncapped']:.3f} | "
                      f"{'yes' if fd else 'NO (%d dominate)' % len(r['default_dominated_by'])} | {st} | {fst} | "
                      f"{r['sweep_points']} of {r['sweep_tried']} |")
     ok4 = bool(ratios) and min(ratios) >= 0.8
     verdict = (f"acceptance 4 {'holds' if ok4 else 'FAILS'}: the default's slowest channel tracks "
                f"{min(ratios):.3f}x to {max(ratios):.3f}x as far as the best sweep point within the noise limit "
-               f"(>= 0.8 wanted; against the whole sweep to 100 rad/s {min(unc):.3f}x to {max(unc):.3f}x) on "
+               f"(>= 0.8 wanted; against the sweep points that keep faults isolated, crosstalk <= 5 %, "
+               f"{min(iso):.3f}x to {max(iso):.3f}x; against the whole sweep to 100 rad/s {min(unc):.3f}x to "
+               f"{max(unc):.3f}x) on "
                f"{len(ratios)} plants; the default is on the front on {sum(front_d)} of "
                f"{len(front_d)}, the specification design on {sum(front_s)} of {len(front_s)}"
                + (f"; {len(errors)} plants without a default design" if errors else ""))
