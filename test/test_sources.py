@@ -622,3 +622,33 @@ def test_the_shipped_sources_files_fit_their_models_and_the_installed_types():
         sm = load_sources(ROOT / "config" / "examples" / src, labels)
         readers = topic_readers(sm, lambda topic, t: installed_definition(t))
         assert set(readers) == set(sm.topics) and len(sm.signals) == sum(map(len, labels.values()))
+
+
+def test_unmatched_outputs_and_late_messages_are_warned_naming_the_topic():
+    """Through the pipeline the node runs: a joint_states message whose probe never comes has no
+    partner within the tolerance and is dropped; a probe not newer than the last one is ignored;
+    each is a WARN event naming the topic with the most, and counted."""
+    from apo_ros.core.pipeline import EstimatorPipeline
+    from apo_ros.io.gains import load_gains
+    from apo_ros.io.sources import load_sources
+
+    gf = load_gains(GAINS)
+    lab = gf.gains.labels
+    sm = load_sources(RIG_SOURCES, {"inputs": lab["inputs"], "outputs": lab["outputs"], "parameters": lab["parameters"]})
+    pipe = EstimatorPipeline(gf.gains, gf.detection, gf.runtime.discretization, gf.runtime.reset_after, sources=sm)
+    ms = 1_000_000
+    for k in range(20):  # 1 kHz: command, both outputs, theta every sample
+        t = (1000 + k) * ms
+        pipe.push_source("/rig/temp", t, [25.0])
+        pipe.push_source("/rig/odom", t, [0.0])
+        pipe.push_source("/rig/cmd", t, [0.0, 0.0])
+        pipe.push_source("/joint_states", t, [0.0, 0.0])
+        if k != 7:  # sample 7: no probe
+            pipe.push_source("/rig/probe", t, [0.0])
+        if k == 12:  # the same probe again: not newer than the last
+            pipe.push_source("/rig/probe", t, [0.0])
+    events = {e.kind: e for e in pipe.events}
+    assert (pipe.counters.unmatched_outputs, pipe.counters.late) == (1, 1), pipe.counters
+    assert events["unmatched"].text.endswith("dropped (/joint_states: 1)"), events["unmatched"].text
+    assert "no partner within 0.0002 s" in events["unmatched"].text
+    assert events["late"].text == "messages not newer than the last of their topic: ignored (/rig/probe: 1)"

@@ -756,18 +756,15 @@ class EstimatorPipeline:
                 since = "no value yet" if sk.since is None else (
                     f"held since {sk.since * 1e-9:.6f} s ({(sk.t - sk.since) * 1e-9:.4g} s old, hold {hold * 1e-9:g} s)")
                 self._event(WARN, "skipped", f"sample at {sk.t * 1e-9:.6f} s skipped: {sk.label} on {sk.topic} {since}")
-        unmatched = sum(a.unmatched.values())
-        if unmatched > c.unmatched_outputs:
-            c.unmatched_outputs = unmatched
-            worst = max(a.unmatched, key=a.unmatched.get)
-            self._event(WARN, "unmatched", f"output messages with no partner within {a.tol * 1e-9:g} s on the other "
-                                           f"output topics: dropped ({worst}: {a.unmatched[worst]})")
-        late = sum(a.late.values())
-        if late > c.late:
-            c.late = late
-            worst = max(a.late, key=a.late.get)
-            self._event(WARN, "late", f"messages not newer than the last of their topic: ignored ({worst}: "
-                                      f"{a.late[worst]})")
+        for key, counter, per_topic, text in (
+                ("unmatched", "unmatched_outputs", a.unmatched,
+                 f"output messages with no partner within {a.tol * 1e-9:g} s on the other output topics: dropped"),
+                ("late", "late", a.late, "messages not newer than the last of their topic: ignored")):
+            total = sum(per_topic.values())
+            if total > getattr(c, counter):  # reported when the count grows, naming the topic with the most
+                setattr(c, counter, total)
+                worst = max(per_topic, key=per_topic.get)
+                self._event(WARN, key, f"{text} ({worst}: {per_topic[worst]})")
 
     def _batch(self, t, u, y, th, log) -> OutputBlock:
         X, R, F = self.core.run_batch(t, u, y, th)
