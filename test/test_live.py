@@ -484,7 +484,7 @@ def test_subset_of_actuators_end_to_end_over_topics(tmp_path):
 
 
 def test_a_diverging_observer_reports_error_and_restarts_live(tmp_path):
-    """Gains verified for 100 kHz (raw knobs far too fast) run on a 200 Hz plant: the observer node
+    """Gains verified for 10 kHz (raw knobs far too fast) run on a 200 Hz plant: the observer node
     never dies and never publishes an absurd estimate; /diagnostics says ERROR 'diverged' and that
     the rate is below the verified one, the observer restarts each time, and it logs a summary."""
     from apo_ros.core.design import ApoOptions
@@ -492,7 +492,7 @@ def test_a_diverging_observer_reports_error_and_restarts_live(tmp_path):
 
     model = ROOT / "examples" / "models" / "motor_flex.yaml"
     gains = tmp_path / "fast.yaml"
-    write_design(run_design(model, apo=ApoOptions(sigma=50.0, gain_scale=1e4, rate=1e5)), gains)
+    write_design(run_design(model, apo=ApoOptions(sigma=50.0, gain_scale=1e4, rate=1e4)), gains)
     with ros_test(tmp_path) as rt:
         col = rt.add(Collector("/m", topics=("f_hat",), context=rt.context))
         obs = rt.observer(gains, "/m")
@@ -503,7 +503,7 @@ def test_a_diverging_observer_reports_error_and_restarts_live(tmp_path):
         assert obs.running(), "the observer died:\n" + obs.output()
         msgs = " | ".join(f"{d.message} | {d.values.get('recent_events', '')}" for d in col.diagnostics)
         assert "the observer diverged" in msgs and any(d.level == 2 for d in col.diagnostics), msgs[:3000]
-        assert "below the 1e+05 Hz the gains were verified for (NOT certified stable" in msgs, msgs[:3000]
+        assert "below the 1e+04 Hz the gains were verified for (NOT certified stable" in msgs, msgs[:3000]
         assert any("rate_warning" in d.values for d in col.diagnostics)
         last = col.diagnostics[-1].values
         assert int(last["diverged"]) >= 1 and int(last["samples"]) >= 1
