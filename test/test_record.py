@@ -1,10 +1,12 @@
 """record and play over real topics: complete bags on SIGINT, ≤ 0.1 % lost on SIGKILL, and a
 bag played into a live observer reproduces the recorded f_hat."""
 import signal
+import threading
 import time
 
 import numpy as np
 import pytest
+import scipy.stats
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -14,6 +16,7 @@ from apo_ros.io.bag import BagReader
 from apo_ros.io.cdr import decode_joint_state, encode_joint_state
 from apo_ros.ros.collector import Collector
 from apo_ros.ros.launch import NodeProcess
+from apo_ros.ros.take import Receiver
 from apo_ros.ros.messages import VECTOR_QOS, to_msg
 from conftest import ROOT
 from rosharness import ros_test
@@ -176,20 +179,25 @@ def test_play_keeps_the_original_timing_scaled_by_rate_and_the_recorded_qos(tmp_
     with ros_test(tmp_path) as rt:
         node = rt.add(Node("watch", context=rt.context))
         got = []
-        node.create_subscription(JointState, "/t/u", lambda m: got.append(
-            (time.monotonic_ns(), m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)),
-            QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
+        # timed by the middleware's receive timestamp in a thread of its own (Receiver), so that
+        # the watcher's executor running late under load cannot bend the player's timing
+        watch = Receiver(node, {"/t/u": JointState},
+                         QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT),
+                         lambda topic, data, received: got.append((received, decode_joint_state(data)[0])),
+                         threading.Lock(), poll_s=0.02)
         play = _play(rt, folder, "--rate", "2.0", "--wait-for-subscribers", "1")
         rt.spin_until(lambda: node.count_publishers("/t/u") > 0, 30, "the player's publisher")
         info = node.get_publishers_info_by_topic("/t/u")
         rt.spin_until(lambda: len(got) >= 400 or not play.running(), 60, "the whole bag")
         rt.spin_for(0.3)
+        watch.close()
         assert play.wait(20) == 0, play.output()
     assert info[0].qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
     assert info[0].qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert len(got) >= 390  # best effort over loopback: (almost) all
     wall, stamp = (np.array(x, dtype=float) for x in zip(*got))
-    slope = np.polyfit(stamp - stamp[0], wall - wall[0], 1)[0]
+    # Theil-Sen: a player that was descheduled once and caught up does not bend the fit
+    slope = scipy.stats.theilslopes(wall - wall[0], stamp - stamp[0])[0]
     assert slope == pytest.approx(0.5, rel=0.03)  # half the recorded spacing at --rate 2
     assert (wall[-1] - wall[0]) * 1e-9 == pytest.approx((stamp[-1] - stamp[0]) * 1e-9 / 2, rel=0.05)
 
