@@ -127,3 +127,29 @@ def test_montecarlo_check_confirms_the_shipped_design(tmp_path):
         assert lo["hits"] <= 8 and hi["hits"] >= 13, c
         for s in (lo, hi):  # measured and predicted agree within the interval, widened for 16 runs
             assert s["ci"][0] - 0.1 <= s["predicted"][0] and s["predicted"][1] <= s["ci"][1] + 0.1, s
+
+
+def test_the_default_says_which_farther_tracking_design_it_left_out_and_why():
+    """A random plant (bench/spec_front.py's random #1) whose classic design tracks twice as far
+    but lets a fault show on the other channel: the default keeps the isolating design and says
+    so, with figures that are those of ``--structure classic`` at the same limits."""
+    import re
+
+    from apo_ros.core.model import model_from_dict
+    from apo_ros.sim.synthetic import draw_plant
+
+    doc, _ = draw_plant(4, 4, np.random.default_rng(12345), p=3, pf=2)
+    m = model_from_dict(doc, "p")
+    d = design_apo(m, ApoOptions())
+    assert d.tuning.mode == "decoupled"
+    got = re.search(r"the classic structure would track within 10 % to (\S+) rad/s, (\S+)x this design's (\S+), but "
+                    r"a fault shows up to (\d+) % on another channel's f_hat \(isolation lost; --structure classic "
+                    r"takes it\)", d.tuning.note)
+    assert got, d.tuning.note
+    c = design_apo(m, ApoOptions(structure="classic"))
+    assert c.verification.ok
+    band, ratio, own, ct = float(got[1]), float(got[2]), float(got[3]), int(got[4])
+    assert band == pytest.approx(c.tuning.discrete.tracking.min(), rel=5e-3)
+    assert own == pytest.approx(d.tuning.discrete.tracking.min(), rel=5e-3)
+    assert ratio == pytest.approx(band / own, rel=1e-2) and ratio > 1.25
+    assert ct == round(100 * c.tuning.discrete.crosstalk) and ct > 5

@@ -980,6 +980,13 @@ def _or_classic(w: "_Work", o: ApoOptions, screen: bool, decoupled):
     slow = [float(np.min(f.tracking)) for f in figs]
     if not (slow[1] > CLASSIC_GAIN * slow[0] and figs[1].crosstalk <= CLASSIC_CROSSTALK
             and _certified(w, classic[0], o)):
+        if slow[1] > CLASSIC_GAIN * slow[0] and figs[1].crosstalk > CLASSIC_CROSSTALK:
+            # the farther-tracking design left out is said, with what it costs and how to take it
+            rep = decoupled[2]
+            rep.note = "; ".join(x for x in (rep.note, (
+                f"the classic structure would track within 10 % to {slow[1]:.3g} rad/s, {slow[1] / slow[0]:.2f}x this "
+                f"design's {slow[0]:.3g}, but a fault shows up to {100 * figs[1].crosstalk:.0f} % on another channel's "
+                f"f_hat (isolation lost; --structure classic takes it)")) if x)
         return decoupled
     classic[2].note = (f"the classic structure: its slowest channel tracks within 10 % to {slow[1]:.3g} rad/s at the "
                        f"noise limit, {slow[1] / slow[0]:.2f}x the decoupled loops' {slow[0]:.3g} rad/s"
