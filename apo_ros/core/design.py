@@ -1013,10 +1013,7 @@ def _tune_decoupled(w: "_Work", o: ApoOptions, screen: bool = True):
             return (g, sol, loops, noise), noise
         return evaluate
 
-    if o.proportional is not None:
-        grid = (tuple(np.broadcast_to(np.asarray(o.proportional, dtype=float), (pf,))),)
-    else:
-        grid = tuple(k for k in KAPPA_GRID if k < 2 * o.damping)
+    grid = _kappa_grid(o, pf)
     start = np.full(pf, o.max_bandwidth)
     tried = {}
     errors = []
@@ -1029,18 +1026,15 @@ def _tune_decoupled(w: "_Work", o: ApoOptions, screen: bool = True):
         raise errors[0]
     tol = o.limits(pf) * (1 + NOISE_RTOL)
 
-    def kap(k, j):
-        return k[j] if isinstance(k, tuple) else k
-
     def merit(k, j):  # meets the noise limit first, then tracks to the highest frequency
         _, B, noise, _ = tried[k]
-        return (bool(noise[j] <= tol[j]), B[j] * loop_tracking_bandwidth(o.damping, kap(k, j)), -noise[j])
+        return (bool(noise[j] <= tol[j]), B[j] * loop_tracking_bandwidth(o.damping, k[j]), -noise[j])
 
     choice = [max(tried, key=lambda k: merit(k, j)) for j in range(pf)]
     if len(set(choice)) == 1:
         state, B, noise, limited = tried[choice[0]]
     else:  # channels want different shapes: one more search with them, from where each stood
-        kappa = np.array([kap(k, j) for j, k in enumerate(choice)])
+        kappa = np.array([k[j] for j, k in enumerate(choice)])
         start = np.array([tried[k][1][j] for j, k in enumerate(choice)])
         state, B, noise, limited = _run_policy(o, evaluate_with(kappa), start)
     g, sol, loops, _ = state
@@ -1260,6 +1254,14 @@ def _limited(p: _Point, TB: np.ndarray) -> list[str]:
             for j in range(TB.size)]
 
 
+def _kappa_grid(o: ApoOptions, pf: int) -> list[tuple[float, ...]]:
+    """The loop shapes the decoupled searches try, one κ per channel each: ``proportional`` when
+    given, else every KAPPA_GRID shape below 2 ζ (the fault pole α = (2 ζ - κ) ω_n must be positive)."""
+    if o.proportional is not None:
+        return [tuple(float(k) for k in np.broadcast_to(np.asarray(o.proportional, dtype=float), (pf,)))]
+    return [(k,) * pf for k in KAPPA_GRID if k < 2 * o.damping]
+
+
 def _decoupled_candidate(w: "_Work", o: ApoOptions, B, kappa):
     """(solution, loops, gains) of the decoupled structure for bandwidth targets ``B`` and loop
     shapes ``kappa`` (one LMI solve; Γ_jj = c_j / (Fᵀ Q F)_jj)."""
@@ -1283,10 +1285,7 @@ def _spec_decoupled(w: "_Work", o: ApoOptions, points: list, screen: bool):
             return (sol, loops), g
         return evaluate
 
-    if o.proportional is not None:
-        grid = [tuple(np.broadcast_to(np.asarray(o.proportional, dtype=float), (pf,)))]
-    else:
-        grid = [(k,) * pf for k in KAPPA_GRID if k < 2 * o.damping]
+    grid = _kappa_grid(o, pf)
     chosen: list[tuple | None] = [None] * pf  # per channel (noise, kappa, B)
     for kappa in grid:
         t_unit = np.array([loop_tracking_bandwidth(o.damping, k) for k in kappa])
