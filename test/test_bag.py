@@ -33,8 +33,8 @@ def read_rosbags(folder, topics=None):
     with RosbagsReader(folder) as r:
         conns = None if topics is None else [c for c in r.connections if c.topic in topics]
         for conn, t, raw in r.messages(connections=conns) if conns is not None else r.messages():
-            m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
             if conn.msgtype == JS:
+                m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
                 out.setdefault(conn.topic, []).append(
                     (t, m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, np.array(m.position)))
             else:
@@ -42,7 +42,7 @@ def read_rosbags(folder, topics=None):
     return out
 
 
-def read_mcap(folder):
+def read_mcap(folder, topics=None):
     """The same through mcap's own reader and our CDR decoder."""
     out = {}
     files = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["relative_file_paths"]
@@ -50,12 +50,26 @@ def read_mcap(folder):
         with open(folder / f, "rb") as fh:
             # in file order, then a stable sort by log time: the order log_time_order=True gives (ties in
             # file order), without its heap of Python comparisons (the slow part of this reader here)
-            for schema, channel, msg in make_reader(fh).iter_messages(log_time_order=False):
+            for schema, channel, msg in make_reader(fh).iter_messages(topics=topics, log_time_order=False):
                 if schema.name == JS:
                     stamp, values, _ = decode_joint_state(msg.data)
                     out.setdefault(channel.topic, []).append((msg.log_time, stamp, values))
                 else:
                     out.setdefault(channel.topic, []).append((msg.log_time, None, None))
+    for records in out.values():
+        records.sort(key=lambda r: r[0])
+    return out
+
+
+def raw_messages(folder, topics=None):
+    """{topic: [(log_time, publish_time, bytes)]} through mcap's own reader, not decoded: what a
+    copy must keep byte for byte (in log-time order, ties in file order); only ``topics`` if given."""
+    out = {}
+    files = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["relative_file_paths"]
+    for f in files:
+        with open(folder / f, "rb") as fh:
+            for _, channel, msg in make_reader(fh).iter_messages(topics=topics, log_time_order=False):
+                out.setdefault(channel.topic, []).append((msg.log_time, msg.publish_time, bytes(msg.data)))
     for records in out.values():
         records.sort(key=lambda r: r[0])
     return out

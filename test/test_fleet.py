@@ -122,9 +122,10 @@ def ray_cluster(tmp_path_factory):
                 os.killpg(p.pid, signal.SIGTERM)
             except ProcessLookupError:
                 pass
-        for p in procs:  # a disposable cluster: 5 s to stop by itself (it took up to 30), then SIGKILL
+        end = time.monotonic() + 3.0  # a disposable cluster: 3 s in all to stop by itself (it took up to 30), then SIGKILL
+        for p in procs:
             try:
-                p.wait(timeout=5)
+                p.wait(timeout=max(0.0, end - time.monotonic()))
             except subprocess.TimeoutExpired:
                 pass
         time.sleep(0.5)

@@ -557,7 +557,8 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         # 11 000-16 000 of 40 000 samples without an f_hat, with or without a burst 2.5x smaller);
         # at 500 Hz they take 0.45 and 0.33 and this burst loses nothing. bench/burst_depth.py
         # measures the 1 kHz case on its own.
-        plant = rt.plant(ns, {"rate": 500.0, "duration": 40.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
+        # 26 s: the burst's window (to 5 s after its last message) ends about 19 s into the plant's run (measured)
+        plant = rt.plant(ns, {"rate": 500.0, "duration": 26.0, "wait_for_subscribers": 2, "wait_topics": "['y']",
                               "start_delay": 1.0})
         rt.spin_until(lambda: len(ls.f_hat) > 1000, 40, "estimates")
         small = _flood(rt, ns, "big", "--count", "300", "--bytes", "200000", "--linger", "2", name="flood_200k")
@@ -576,7 +577,7 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         t_sent = time.monotonic() - (time.time_ns() - res["end_ns"]) * 1e-9  # the last 8 MB message went out
         t_end = time.monotonic()  # the flooder left (4 s after its last message)
         back = None
-        while time.monotonic() - t_end < 8.0:
+        while time.monotonic() - t_end < 6.0:  # 5 s after the flooder left, and a little more
             rt.spin_for(0.1)
             r = _rss_mib(obs.proc.pid)
             rss.append((time.monotonic(), r))
@@ -590,6 +591,7 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
         held = next(r for t, r in rss if t >= t_sent + 5.0)
         arrived = [t for t in ls.arrivals if t_start <= t <= t_sent + 5.0]
         gap = max(b - a for a, b in zip(arrived, arrived[1:]))
+        assert ls.arrivals[-1] > t_sent + 5.0, "the plant ended inside the burst's window: the gaps measure nothing"
         rt.spin_until(lambda: not plant.running(), 60, "the plant")
         rt.spin_for(1.0)
         assert plant.proc.returncode == 0 and obs.running(), obs.output()[-3000:]
@@ -613,12 +615,12 @@ def test_live_burst_of_oversized_messages_memory_returns_and_estimation_goes_on(
               f"publisher stays 4 s more); longest wait between two f_hat {gap:.2f} s; observer RSS "
               f"{base:.0f} MiB before, peak {peak:.0f}, {held:.0f} 5 s after the last one was sent, {after5:.0f} 5 s after "
               f"the flooder left; back within 50 MiB after "
-              f"{'never (8 s)' if back is None else f'{back:.1f} s'}; trace {trace[::10]}; oversized counted: "
+              f"{'never (6 s)' if back is None else f'{back:.1f} s'}; trace {trace[::10]}; oversized counted: "
               f"{oversized_200k} of 300 x 200 kB, {int(last['oversized']) - oversized_200k} of the 8 MB ones "
               f"(the middleware dropped the others); the observer's count: {last['samples']} samples estimated, "
               f"{last['missing']} missing, {last['unpaired']} unpaired; this test's subscriber: y of {len(y)} "
               f"samples, f_hat of {len(y) - lost} ({caught_up:.1f} s after the plant's end)")
-        assert back is not None and back <= 5.0, f"RSS {trace[-1][1]} MiB 8 s after the burst, baseline {base:.0f}"
+        assert back is not None and back <= 5.0, f"RSS {trace[-1][1]} MiB 6 s after the burst, baseline {base:.0f}"
         assert after5 <= base + 100.0, (after5, base)  # issue 26: within 100 MB 5 s after the burst (it left)
         # estimates keep coming while the 8 MB messages are dropped: no stall like the 7-12 s of issue 26.
         # Not within 1 s every time: when all 300 arrive whole they queue on u ahead of the plant's samples,

@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 from mcap.reader import make_reader
 from mcap.exceptions import EndOfFile
 from mcap.records import Channel, Message
@@ -25,7 +26,7 @@ from apo_ros.jobs.report import make_report
 from apo_ros.sim.metrics import compute_metrics, fault_windows_from_truth
 from apo_ros.sim.simulation import channel_names
 from conftest import ROOT
-from test_bag import TYPESTORE, assert_same, read_mcap, read_rosbags
+from test_bag import TYPESTORE, assert_same, raw_messages, read_mcap, read_rosbags
 
 sys.path.insert(0, str(ROOT / "tools"))
 from make_long_bag import write_jittered_recording, write_long_bag  # noqa: E402
@@ -66,17 +67,23 @@ def test_offline_equals_the_message_by_message_pipeline_in_any_block_size(long_b
     small = tmp_path / "small_blocks"
     res = run_offline(long_bag, small, GAINS, block_messages=7_919, outputs_only=True)  # blocks end mid-sample
     assert res.counters == counters and res.samples == len(want) == 32_000
-    out = read_rosbags(offline_out)  # read once: rosbags decodes in Python, the slow part of this test
+    # the inputs copied with their chunks: every input topic byte for byte, with its log and publish times
+    src = raw_messages(long_bag)
+    copied = raw_messages(offline_out, list(src))
+    for t in src:
+        assert src[t] == copied[t], t
+    # the outputs read back by two independent readers, value for value (rosbags decodes in Python,
+    # the slow part of this test: read once)
+    meta = yaml.safe_load((offline_out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    outputs = [t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]
+               if t["topic_metadata"]["name"] not in src]
+    assert sorted(outputs) == [f"/circuit/{t}" for t in ("f_hat", "fault_state", "residual", "x_hat")], outputs
+    out = read_rosbags(offline_out, outputs)
+    assert_same(out, read_mcap(offline_out, outputs))
     for back in (out, read_rosbags(small, ["/circuit/f_hat"])):
         got = {s: v for _, s, v in back["/circuit/f_hat"]}
         assert sorted(got) == sorted(want)
         assert max(np.abs(got[s] - want[s]).max() for s in want) <= 1e-12
-    # read back by two independent readers, value for value, inputs copied with their chunks
-    assert_same(out, read_mcap(offline_out))
-    src = read_rosbags(long_bag)
-    for t in src:
-        assert [(a, b) for a, b, _ in src[t]] == [(a, b) for a, b, _ in out[t]], t
-        assert all(np.array_equal(x, y) for (_, _, x), (_, _, y) in zip(src[t], out[t])), t
 
 
 def in_memory_metrics(folder):
