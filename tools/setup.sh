@@ -18,9 +18,7 @@ if [ ! -x .venv/bin/python ] || [ ! -f "$stamp" ] || [ requirements.txt -nt "$st
    || [ setup.py -nt "$stamp" ]; then
   echo "setting up .venv (pinned: requirements.txt + constraints.txt)" >&2
   "$PY" -m venv .venv
-  # --no-compile: Python compiles what it imports on first use; compiling every installed module up
-  # front (ray, scipy, cvxpy, the ROS wheels) took 16 of the 70 s of this install
-  .venv/bin/python -m pip install --quiet --disable-pip-version-check --no-compile -r requirements.txt -c constraints.txt
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt -c constraints.txt
   .venv/bin/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
   # the wheels of apo_ros's own dependencies, for the test that installs apo_ros into a fresh venv
   # inside the network namespace (no index reachable there)
