@@ -124,7 +124,8 @@ def test_play_into_a_live_observer_reproduces_the_recorded_f_hat(tmp_path):
         col = rt.add(Collector("/circuit", topics=("f_hat",), context=rt.context))
         obs = rt.observer(GAINS, "/circuit")
         rt.spin_until(lambda: col.matched(["f_hat"]), 30, "the observer's outputs")
-        play = _play(rt, REFERENCE, "--topics", "/circuit/u", "/circuit/y", "/circuit/theta", "--rate", "2.0",
+        # at 4x: 800 samples/s, inside what the observer keeps up with (the values do not depend on the pace)
+        play = _play(rt, REFERENCE, "--topics", "/circuit/u", "/circuit/y", "/circuit/theta", "--rate", "4.0",
                      "--wait-for-subscribers", "1")
         rt.spin_until(lambda: play.proc.poll() is not None, 120, "the player")
         rt.spin_for(1.0)
