@@ -56,7 +56,8 @@ BENCHMARKS = [  # (result name, title, what it measures and against what)
      "the acceptance scenario, the old default in the same run: `bench/any_plant.py`"),
     ("spec_front", "The default and a specification on the trade-off front", "the default design and a "
      "specification's (`--track-band` the default's slowest band, `--detect` twice its largest detectable size) "
-     "against a sweep of `--bandwidth` x `--proportional` and the classic LMI on the shipped models, the random "
+     "against a sweep of `--bandwidth` x `--proportional` (each point what `design` gives for them) and the other "
+     "structure, the classic LMI at the same bandwidths, on the shipped models, the random "
      "n = 6 plant of docs/tuning.md and the ten random plants of bench/any_plant.py: `bench/spec_front.py`"),
     ("spec_check", "Designs from a specification, checked by simulation", "`design --track-band --detect` on the "
      "random n = 6 plant checked with `simulate`, and `montecarlo --check` over 10 fault-free hours of it and of "
