@@ -681,7 +681,9 @@ HOSTILE_CASES = [
                                                                      for j in range(9)]), "ModelError"),
          "9 parameters, at most 8", (1.0, 64.0)),
     Case("msg-unpaired-flood", "hostile", "2000 u messages more than pairing.max_pending whose stamps y and theta never have",
-         _message_case_keep(_flood_u), "unpaired messages on u", (2.0, 64.0)),
+         # 1.0 s quiet, 2.15 s under load 4, inside tracemalloc: the bound catches a hang or a pairing that
+         # grows with the backlog, not speed (bench/flood.py measures that side by side)
+         _message_case_keep(_flood_u), "unpaired messages on u", (5.0, 64.0)),
     Case("msg-oversized", "hostile", "an 8 MB message on u (refused by size before decoding)",
          _message_case_keep(_oversized), "dropped before decoding", (1.0, 64.0)),
     Case("output-directory", "hostile", "design -o onto a directory", _output(lambda t: t), "is a directory", (1.0, 64.0)),
