@@ -127,7 +127,10 @@ def one(item):
     ok, trk, noise, mode = figures(d)
     if not ok:
         return dict(out, error="the default design is refused: " + "; ".join(f[0] for f in d.verification.failures))
-    det = analyse_detectability(model, d.gains, 1000.0, 0.01, figures=d.tuning.discrete, decoupling=d.decoupling)
+    # with the threshold floor design applies (--threshold-floor, 0.01): the smallest detectable size the
+    # default's own report prints (without it the vehicle's was 4.5x too small, and its spec refused)
+    det = analyse_detectability(model, d.gains, 1000.0, 0.01, figures=d.tuning.discrete, decoupling=d.decoupling,
+                                floor=Specification().floor)
     out["default"] = {"tracking": trk, "noise": noise, "mode": mode, "smallest": det.smallest, "crosstalk": crosstalk(d),
                       "kappa": None if d.tuning.loops is None else np.asarray(d.tuning.loops.proportional)}
     spec = Specification((round(float(trk.min()), 3),), (round(2 * float(det.smallest.max()), 4),))
