@@ -153,3 +153,12 @@ def test_the_default_says_which_farther_tracking_design_it_left_out_and_why():
     assert own == pytest.approx(d.tuning.discrete.tracking.min(), rel=5e-3)
     assert ratio == pytest.approx(band / own, rel=1e-2) and ratio > 1.25
     assert ct == round(100 * c.tuning.discrete.crosstalk) and ct > 5
+
+
+def test_a_plant_with_slow_observer_modes_designs_without_solver_warnings():
+    """The vehicle's observer has modes at |eig| 0.99998 per sample at 1 kHz: scipy's Lyapunov
+    solver warned of an ill-conditioned system twice per design although its solution is exact
+    (residual 1e-15); the residual is what is checked now, and the user sees no warning."""
+    p = run("design", ROOT / "examples" / "models" / "vehicle.yaml")
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "Warning" not in p.stderr and "warn" not in p.stderr.lower(), p.stderr[-2000:]

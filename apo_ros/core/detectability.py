@@ -48,6 +48,7 @@ that raises flag j with probability 0.1 within the window bounds the faults that
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,7 +130,17 @@ def _eps_systems(g: ObserverGains, rate: float, std, filter_tau: float):
         B = np.vstack([Gy, (1 - a) * Df])
         C = np.hstack([(1 - a) * Cf, a * np.eye(pf)])
         D = (1 - a) * Df
-        X = sla.solve_discrete_lyapunov(A, B @ W @ B.T)
+        Q = B @ W @ B.T
+        # scipy's direct solver warns of an ill-conditioned Kronecker system on observers with slow
+        # modes (the vehicle's: |eig| 0.99998 at 1 kHz) although its solution is exact to 1e-15..1e-11:
+        # the residual is checked instead of the condition number
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", sla.LinAlgWarning)
+            X = sla.solve_discrete_lyapunov(A, Q)
+        resid = np.linalg.norm(A @ X @ A.T - X + Q) / max(float(np.linalg.norm(Q)), 1e-300)
+        if not np.isfinite(resid) or resid > 1e-6:  # said only when it matters (the figures are then unreliable)
+            warnings.warn(f"the fault-free noise statistics at vertex {i + 1} and {rate:g} Hz are inexact (Lyapunov "
+                          f"residual {resid:.2g}): the observer has a mode too close to the unit circle", RuntimeWarning)
         out.append((A, B, C, D, (X + X.T) / 2, Cf, Df, k))
     return out, W
 
