@@ -199,15 +199,9 @@ def main():
     t0 = time.perf_counter()
     if a.table_only:
         import json
-        import re
 
         saved = json.loads((ROOT / "bench" / "results" / "spec_front.json").read_text())
-        rows = saved["rows"]
-        elapsed = saved.get("seconds")
-        if elapsed is None:  # a result saved before "seconds" was: its table's last line
-            last = (ROOT / "bench" / "results" / "spec_front.md").read_text().strip().splitlines()[-1]
-            elapsed = float(re.match(r"(\d+) s with", last)[1])
-        a.workers = saved.get("workers", a.workers)
+        rows, elapsed, a.workers = saved["rows"], saved["seconds"], saved["workers"]
     else:
         items = plants(a.plants, a.seed)
         with Pool(a.workers) as pool:

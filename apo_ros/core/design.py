@@ -978,10 +978,9 @@ def _or_classic(w: "_Work", o: ApoOptions, screen: bool, decoupled):
         return decoupled
     figs = [discrete_figures(w.model, g, o.rate, o.discretization) for g in (decoupled[0], classic[0])]
     slow = [float(np.min(f.tracking)) for f in figs]
-    if not (slow[1] > CLASSIC_GAIN * slow[0] and figs[1].crosstalk <= CLASSIC_CROSSTALK
-            and _certified(w, classic[0], o)):
-        if slow[1] > CLASSIC_GAIN * slow[0] and figs[1].crosstalk > CLASSIC_CROSSTALK:
-            # the farther-tracking design left out is said, with what it costs and how to take it
+    farther, isolated = slow[1] > CLASSIC_GAIN * slow[0], figs[1].crosstalk <= CLASSIC_CROSSTALK
+    if not (farther and isolated and _certified(w, classic[0], o)):
+        if farther and not isolated:  # the farther-tracking design left out is said, with its cost and how to take it
             rep = decoupled[2]
             rep.note = "; ".join(x for x in (rep.note, (
                 f"the classic structure would track within 10 % to {slow[1]:.3g} rad/s, {slow[1] / slow[0]:.2f}x this "
@@ -1002,13 +1001,11 @@ def _tune_decoupled(w: "_Work", o: ApoOptions, screen: bool = True):
     into f̂; a well-seen fault wants more, for tracking), and the bandwidth by ``_run_policy``
     (one LMI solve per round)."""
     pf = w.model.pf
-    solves = 0
+    solve = _DecoupledSolves(w, o)
 
     def evaluate_with(kappa):
         def evaluate(B):
-            nonlocal solves
-            solves += 1
-            sol, loops, g = _decoupled_candidate(w, o, B, kappa)
+            sol, loops, g = solve(B, kappa)
             noise = _noise_if_stable(g, o, screen)
             return (g, sol, loops, noise), noise
         return evaluate
@@ -1040,7 +1037,7 @@ def _tune_decoupled(w: "_Work", o: ApoOptions, screen: bool = True):
     g, sol, loops, _ = state
     tracking = np.array([b * loop_tracking_bandwidth(o.damping, k) for b, k in zip(B, loops.proportional)])
     report = TuningReport("decoupled", loops.sigma, bandwidths(g).min(axis=0), noise_gains(g, o.rate).max(axis=0),
-                          crosstalk(g), o.rate, target=B, limited_by=limited, lmi_solves=solves, loops=loops,
+                          crosstalk(g), o.rate, target=B, limited_by=limited, lmi_solves=solve.count, loops=loops,
                           tracking=tracking, noise_rms=noise)
     return g, sol, report
 
@@ -1262,6 +1259,17 @@ def _kappa_grid(o: ApoOptions, pf: int) -> list[tuple[float, ...]]:
     return [(k,) * pf for k in KAPPA_GRID if k < 2 * o.damping]
 
 
+class _DecoupledSolves:
+    """``_decoupled_candidate`` counting its LMI solves (the report's ``lmi_solves``)."""
+
+    def __init__(self, w: "_Work", o: ApoOptions):
+        self.w, self.o, self.count = w, o, 0
+
+    def __call__(self, B, kappa):
+        self.count += 1
+        return _decoupled_candidate(self.w, self.o, B, kappa)
+
+
 def _decoupled_candidate(w: "_Work", o: ApoOptions, B, kappa):
     """(solution, loops, gains) of the decoupled structure for bandwidth targets ``B`` and loop
     shapes ``kappa`` (one LMI solve; Γ_jj = c_j / (Fᵀ Q F)_jj)."""
@@ -1275,13 +1283,11 @@ def _spec_decoupled(w: "_Work", o: ApoOptions, points: list, screen: bool):
     pf = w.model.pf
     spec = o.spec
     TB, Ds = spec.per_channel("track_band", pf), spec.per_channel("detect", pf)
-    solves = 0
+    solve = _DecoupledSolves(w, o)
 
     def evaluate_with(kappa):
         def evaluate(B):
-            nonlocal solves
-            solves += 1
-            sol, loops, g = _decoupled_candidate(w, o, B, kappa)
+            sol, loops, g = solve(B, kappa)
             return (sol, loops), g
         return evaluate
 
@@ -1305,7 +1311,7 @@ def _spec_decoupled(w: "_Work", o: ApoOptions, points: list, screen: bool):
     kappa = np.array([c[1] for c in chosen])
     if len(set(kappa)) > 1:  # channels want different shapes: one more search with them, from where each stood
         _spec_search(w, o, evaluate_with(kappa), np.array([c[2] for c in chosen]), tuple(kappa), points, screen)
-    return _spec_pick(w, o, [p for p in points if p.shape], TB, Ds, "decoupled", solves)
+    return _spec_pick(w, o, [p for p in points if p.shape], TB, Ds, "decoupled", solve.count)
 
 
 PROBE_STEPS = 6  # slower loops tried for a channel whose detectable size is not met (``_probe_slower``)
